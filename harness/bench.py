@@ -1,0 +1,98 @@
+"""`penumbra bench raster`: rasterizer throughput on fixed meshes.
+
+Cases (at res × res): `quad` (2 triangles covering the screen), `sphere20k` (an
+icosphere of 20 480 triangles filling ~80 % of the image height), `grid200k` (a
+screen-covering 317×317-quad grid, 200 978 triangles). Modes: `depth` (depth test and
+write only) and `shaded` (visibility buffer, normal interpolation, Lambert lighting
+from one directional light, colour written). A frame includes clearing the buffers.
+Each case is run once to warm up, then `repeats` times; the median is reported.
+"""
+from __future__ import annotations
+
+import statistics
+import time
+
+import numba
+import numpy as np
+
+from rasterizer import transforms
+from rasterizer.framebuffer import Framebuffer
+from rasterizer.interpolate import Fragments
+from rasterizer.pipeline import blend, draw
+from rasterizer.shading import build_emitters, direct_radiance, normalize
+from rasterizer.state import DEPTH_ONLY, Cull, PipelineState
+from scenes import shapes
+from scenes.model import DirectionalLight
+
+CASES = ("quad", "sphere20k", "grid200k")
+MODES = ("depth", "shaded")
+
+
+def _grid(n: int):
+    """n×n quads over [−1, 1]² at z = 0, as (positions (N, 3), normals, triangles)."""
+    xs = np.linspace(-1.0, 1.0, n + 1)
+    x, y = np.meshgrid(xs, xs)
+    pos = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
+    idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+    tris = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)]).astype(np.int32)
+    return pos, np.tile([0.0, 0.0, 1.0], (len(pos), 1)), tris
+
+
+def case_geometry(case: str):
+    """(positions, normals, triangles, view_proj) of a benchmark case."""
+    view = transforms.look_at((0, 0, 3), (0, 0, 0), (0, 1, 0))
+    proj = transforms.perspective(45.0, 1.0, 0.1, 10.0)
+    if case == "quad":
+        pos, nrm, tris = _grid(1)
+        return pos * 1.0, nrm, tris, np.eye(4)
+    if case == "grid200k":
+        pos, nrm, tris = _grid(317)
+        return pos, nrm, tris, np.eye(4)
+    if case == "sphere20k":
+        m = shapes.icosphere(1.0, 5)
+        return m.positions, m.normals, m.triangles, proj @ view
+    raise ValueError(f"unknown bench case '{case}' (known: {', '.join(CASES)})")
+
+
+def _frame(fb, pos, nrm, tris, view_proj, mode, emitters):
+    """One frame; returns the number of fragments that passed the depth test."""
+    fb.clear(color=(0, 0, 0, 1), depth=1.0)
+    if mode == "depth":
+        return draw(fb, pos, tris, view_proj, DEPTH_ONLY).fragments
+    state = PipelineState(cull=Cull.NONE)
+    vis = draw(fb, pos, tris, view_proj, state)
+    frags = Fragments(vis)
+    n = normalize(frags.interpolate(tris, nrm, np.float64))
+    p = frags.interpolate(tris, pos, np.float64)
+    k = len(frags)
+    albedo = np.full((k, 3), 0.8)
+    rad = direct_radiance(p, n, (0.0, 0.0, 3.0), albedo, np.zeros((k, 3)), np.ones(k), emitters)[:, 0]
+    blend(fb, vis, rad, state)
+    return vis.fragments
+
+
+def bench_raster(res: int = 1024, repeats: int = 10, cases=CASES, modes=MODES, progress=None) -> list[dict]:
+    """Median ms per frame and fragments/s for each (case, mode)."""
+    emitters = build_emitters([DirectionalLight((0.3, -0.5, -1.0), (3.0, 3.0, 3.0))])
+    rows = []
+    for case in cases:
+        pos, nrm, tris, view_proj = case_geometry(case)
+        for mode in modes:
+            fb = Framebuffer.create(res, res)
+            fragments = _frame(fb, pos, nrm, tris, view_proj, mode, emitters)  # warm-up (and JIT)
+            times = []
+            for _ in range(repeats):
+                start = time.perf_counter()
+                _frame(fb, pos, nrm, tris, view_proj, mode, emitters)
+                times.append(time.perf_counter() - start)
+            median = statistics.median(times)
+            rows.append({
+                "case": case, "mode": mode, "res": res, "triangles": int(len(tris)),
+                "ms_median": median * 1e3, "ms_min": min(times) * 1e3,
+                "fragments": int(fragments), "fragments_per_s": fragments / median,
+                "threads": numba.get_num_threads(), "repeats": repeats,
+            })
+            if progress:
+                progress(rows[-1])
+    return rows

@@ -1,0 +1,6 @@
+"""penumbra's CPU rasterizer: GL-like pipeline (numba kernels) and the techniques."""
+from .frame import Frame
+from .render import render
+from .techniques import TechniqueError, registry
+
+__all__ = ["Frame", "render", "TechniqueError", "registry"]

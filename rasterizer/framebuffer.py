@@ -1,0 +1,50 @@
+"""The framebuffer: colour, depth and stencil planes of one render target."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(eq=False)
+class Framebuffer:
+    """color: (H, W, 4) float32 linear RGBA; depth: (H, W) float32 window depth in [0, 1];
+    stencil: (H, W) uint8. Row 0 is the top of the image.
+
+    The buffers are the one mutable thing in the pipeline: draws write into them."""
+
+    color: np.ndarray
+    depth: np.ndarray
+    stencil: np.ndarray
+
+    @staticmethod
+    def create(width: int, height: int) -> "Framebuffer":
+        if width <= 0 or height <= 0:
+            raise ValueError(f"framebuffer size must be positive, got {width}×{height}")
+        return Framebuffer(
+            color=np.zeros((height, width, 4), np.float32),
+            depth=np.ones((height, width), np.float32),
+            stencil=np.zeros((height, width), np.uint8),
+        )
+
+    @property
+    def width(self) -> int:
+        return int(self.depth.shape[1])
+
+    @property
+    def height(self) -> int:
+        return int(self.depth.shape[0])
+
+    def clear(self, color=None, depth: float | None = None, stencil: int | None = None) -> None:
+        """glClear with the given values; a plane whose value is None is left alone."""
+        if color is not None:
+            self.color[...] = np.broadcast_to(np.asarray(color, np.float32), (4,))
+        if depth is not None:
+            self.depth.fill(np.float32(depth))
+        if stencil is not None:
+            self.stencil.fill(np.uint8(stencil))
+
+    @property
+    def rgb(self) -> np.ndarray:
+        """(H, W, 3) float32 view of the colour plane."""
+        return self.color[..., :3]

@@ -1,0 +1,180 @@
+"""Phong illumination (ambient + diffuse + normalized Blinn-Phong specular) in the
+physical units of DESIGN.md, evaluated per fragment, per vertex or per face.
+
+Lights become *emitters*: point-like samples that each belong to one scene light, so
+per-light shadow factors can multiply each light's direct term:
+  kind 0 point:       E = I·cosθ/r²
+  kind 1 spot:        E = I·falloff·cosθ/r², Mitsuba's falloff (linear in angle between
+                      beam_width and cutoff_angle; emitters/spot.cpp)
+  kind 2 directional: E = E⊥·cosθ
+  kind 3 area sample: a one-sided Lambertian patch of a rect light: I = L·(A/n)·cosθ_e
+A sphere light is exact as a point light of intensity L·π·r² at its centre (for points
+outside it with the whole sphere above the horizon). A rect light is n stratified
+samples (`area_samples`, regular grid, deterministic).
+
+BRDF: albedo/π + specular·(e + 8)/(8π)·max(0, n·h)^e; both directions must be above the
+shading normal's surface (one-sided, as Mitsuba's BSDFs are).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from scenes.model import DirectionalLight, PointLight, RectLight, SphereLight, SpotLight
+
+
+@dataclass(frozen=True, eq=False)
+class Emitters:
+    """E emitters: light (E,) int32 owning scene light; kind (E,) int32; pos (E, 3)
+    position or (directional) travel direction; power (E, 3) intensity or irradiance;
+    axis (E, 3) spot axis / patch normal; cone (E, 3) cos_cutoff, cutoff, 1/(cutoff − beam)
+    (radians); cos_beam in cone[:, 2] is implied by those."""
+
+    light: np.ndarray
+    kind: np.ndarray
+    pos: np.ndarray
+    power: np.ndarray
+    axis: np.ndarray
+    cone: np.ndarray
+    n_lights: int
+
+
+def _rect_samples(light: RectLight, n_side: int):
+    """Cell centres of an n×n grid over the rect: (n², 3) world positions."""
+    c = (np.arange(n_side) + 0.5) / n_side - 0.5
+    su, sv = np.meshgrid(c, c, indexing="ij")
+    p0 = np.asarray(light.position, float)
+    u, v = np.asarray(light.u, float), np.asarray(light.v, float)
+    return p0 + su.reshape(-1, 1) * u + sv.reshape(-1, 1) * v
+
+
+def build_emitters(lights, area_samples: int = 16) -> Emitters:
+    """Scene lights → emitters. area_samples: samples per rect light (rounded to a square)."""
+    rows = []
+    n_side = max(1, int(round(math.sqrt(area_samples))))
+    for index, light in enumerate(lights):
+        zero = (0.0, 0.0, 0.0)
+        if isinstance(light, PointLight):
+            rows.append((index, 0, light.position, light.intensity, zero, zero))
+        elif isinstance(light, SpotLight):
+            cut = math.radians(light.cutoff_angle)
+            beam = math.radians(light.beam_width)
+            inv = 1.0 / (cut - beam) if cut > beam else 0.0
+            rows.append((index, 1, light.position, light.intensity, light.direction, (math.cos(cut), cut, inv)))
+        elif isinstance(light, DirectionalLight):
+            rows.append((index, 2, light.direction, light.irradiance, zero, zero))
+        elif isinstance(light, SphereLight):
+            power = tuple(np.asarray(light.radiance) * math.pi * light.radius**2)
+            rows.append((index, 0, light.position, power, zero, zero))
+        elif isinstance(light, RectLight):
+            share = light.area / n_side**2
+            power = tuple(np.asarray(light.radiance) * share)
+            for p in _rect_samples(light, n_side):
+                rows.append((index, 3, tuple(p), power, tuple(light.normal), zero))
+        else:
+            raise TypeError(f"unknown light type {type(light).__name__}")
+    if not rows:
+        empty = np.zeros((0, 3))
+        return Emitters(np.zeros(0, np.int32), np.zeros(0, np.int32), empty, empty, empty, empty, len(lights))
+    col = list(zip(*rows))
+    return Emitters(
+        light=np.array(col[0], np.int32),
+        kind=np.array(col[1], np.int32),
+        pos=np.array(col[2], np.float64),
+        power=np.array(col[3], np.float64),
+        axis=np.array(col[4], np.float64),
+        cone=np.array(col[5], np.float64),
+        n_lights=len(lights),
+    )
+
+
+@nb.njit(cache=True, parallel=True)
+def _direct(pos, nrm, eye, albedo, spec, expo, e_light, e_kind, e_pos, e_power, e_axis, e_cone, out):
+    """Per-light direct radiance towards the eye.
+
+    pos, nrm: (K, 3) world position and unit shading normal; eye: (3,) camera origin;
+    albedo, spec: (K, 3); expo: (K,). out: (K, L, 3) float32, zeroed by the caller."""
+    k = pos.shape[0]
+    inv_pi = 1.0 / math.pi
+    for p in nb.prange(k):
+        nx, ny, nz = nrm[p, 0], nrm[p, 1], nrm[p, 2]
+        vx, vy, vz = eye[0] - pos[p, 0], eye[1] - pos[p, 1], eye[2] - pos[p, 2]
+        vl = math.sqrt(vx * vx + vy * vy + vz * vz)
+        if vl == 0.0:
+            continue
+        vx, vy, vz = vx / vl, vy / vl, vz / vl
+        if nx * vx + ny * vy + nz * vz <= 0.0:
+            continue  # seen from below the shading surface: one-sided BSDF
+        norm_spec = (expo[p] + 8.0) / (8.0 * math.pi)
+        for e in range(e_kind.shape[0]):
+            kind = e_kind[e]
+            # Direction to the light and irradiance scale along it.
+            if kind == 2:
+                lx, ly, lz = -e_pos[e, 0], -e_pos[e, 1], -e_pos[e, 2]
+                ll = math.sqrt(lx * lx + ly * ly + lz * lz)
+                lx, ly, lz = lx / ll, ly / ll, lz / ll
+                scale = 1.0
+            else:
+                lx, ly, lz = e_pos[e, 0] - pos[p, 0], e_pos[e, 1] - pos[p, 1], e_pos[e, 2] - pos[p, 2]
+                r2 = lx * lx + ly * ly + lz * lz
+                if r2 == 0.0:
+                    continue
+                ll = math.sqrt(r2)
+                lx, ly, lz = lx / ll, ly / ll, lz / ll
+                scale = 1.0 / r2
+                if kind == 1:
+                    cos_t = -(lx * e_axis[e, 0] + ly * e_axis[e, 1] + lz * e_axis[e, 2])
+                    if cos_t <= e_cone[e, 0]:
+                        continue
+                    fall = (e_cone[e, 1] - math.acos(min(cos_t, 1.0))) * e_cone[e, 2]
+                    scale *= min(fall, 1.0) if e_cone[e, 2] > 0.0 else 1.0
+                elif kind == 3:
+                    cos_e = -(lx * e_axis[e, 0] + ly * e_axis[e, 1] + lz * e_axis[e, 2])
+                    if cos_e <= 0.0:
+                        continue
+                    scale *= cos_e
+            cos_i = nx * lx + ny * ly + nz * lz
+            if cos_i <= 0.0:
+                continue
+            # Normalized Blinn-Phong half vector.
+            hx, hy, hz = lx + vx, ly + vy, lz + vz
+            hl = math.sqrt(hx * hx + hy * hy + hz * hz)
+            cos_h = max(0.0, (nx * hx + ny * hy + nz * hz) / hl) if hl > 0.0 else 0.0
+            lobe = norm_spec * cos_h ** expo[p]
+            li = e_light[e]
+            for c in range(3):
+                f = albedo[p, c] * inv_pi + spec[p, c] * lobe
+                out[p, li, c] += np.float32(f * e_power[e, c] * scale * cos_i)
+
+
+def direct_radiance(pos, nrm, eye, albedo, spec, expo, emitters: Emitters) -> np.ndarray:
+    """(K, L, 3) float32 direct radiance from each scene light (unshadowed).
+
+    pos, nrm: (K, 3) world-space position and unit normal; albedo, spec: (K, 3); expo (K,)."""
+    out = np.zeros((pos.shape[0], emitters.n_lights, 3), np.float32)
+    if pos.shape[0] and emitters.kind.shape[0]:
+        _direct(
+            np.ascontiguousarray(pos, np.float64), np.ascontiguousarray(nrm, np.float64),
+            np.asarray(eye, np.float64), np.ascontiguousarray(albedo, np.float64),
+            np.ascontiguousarray(spec, np.float64), np.ascontiguousarray(expo, np.float64),
+            emitters.light, emitters.kind, emitters.pos, emitters.power, emitters.axis, emitters.cone, out,
+        )
+    return out
+
+
+def combine(ambient: np.ndarray, direct: np.ndarray, shadow: np.ndarray | None = None) -> np.ndarray:
+    """ambient (K, 3) + Σ_l shadow_l · direct_l → (K, 3) float32.
+
+    direct: (K, L, 3); shadow: (K, L) factors in [0, 1] (1 = lit), None = all lit."""
+    if shadow is None:
+        return (ambient + direct.sum(axis=1)).astype(np.float32)
+    return (ambient + np.einsum("kl,klc->kc", shadow, direct)).astype(np.float32)
+
+
+def normalize(v: np.ndarray) -> np.ndarray:
+    """Unit vectors along the last axis (zero vectors stay zero)."""
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.divide(v, n, out=np.zeros_like(v), where=n > 0)

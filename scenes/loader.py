@@ -1,0 +1,436 @@
+"""Scene files: TOML in, a validated `scenes.model.Scene` out.
+
+Format (every key is checked: unknown keys, missing required keys, wrong types, NaN/Inf
+and out-of-range values are errors; ints are accepted where floats are, bools never;
+vectors are lists of 3 numbers unless stated)::
+
+    name = "box_on_plane"        # required; must equal the file stem for library scenes
+    purpose = "one line"         # required, one line
+    features = ["planar_receiver", "point_light"]   # required, from scenes.model.FEATURES
+    ambient = [0.0, 0.0, 0.0]    # optional, >= 0
+
+    [camera]                     # required
+    origin = [0, 4, 8]           # required
+    target = [0, 0, 0]           # required, != origin
+    up = [0, 1, 0]               # optional, non-zero, not parallel to target - origin
+    fov_y = 45                   # required, degrees, in (0, 180)
+    near = 0.1                   # required, > 0
+    far = 100                    # required, > near
+    width = 256                  # required, int in [1, 8192] (load() may override)
+    height = 256                 # required, int in [1, 8192]
+
+    [materials.NAME]             # at least one; NAME is what objects refer to
+    albedo = [0.8, 0.8, 0.8]     # required, each in [0, 1]
+    specular = [0, 0, 0]         # optional, >= 0
+    exponent = 1                 # optional, Blinn-Phong exponent, > 0
+    mirror = [0, 0, 0]           # optional, mirror reflectance, each in [0, 1]
+
+    [[lights]]                   # optional list; needs lights or an environment
+    type = "point"               # position, intensity (W/sr, >= 0)
+         | "spot"                # position, exactly one of target | direction,
+                                 #   intensity, cutoff_angle in (0, 90],
+                                 #   beam_width in [0, cutoff_angle] (default 0.75·cutoff)
+         | "directional"         # direction (travel direction, non-zero), irradiance
+         | "rect"                # position (centre), u, v (edge vectors, not parallel;
+                                 #   emits towards u × v), radiance
+         | "sphere"              # position, radius > 0, radiance
+    name = "key"                 # optional
+
+    [[objects]]                  # at least one
+    name = "floor"               # required, unique
+    shape = "plane"              # required: see scenes.shapes (plane, box, sphere,
+                                 #   icosphere, cylinder, torus, stairs, mesh)
+    material = "NAME"            # required, a [materials.NAME]
+    role = "auto"                # optional: auto | occluder | receiver | both
+    translate = [0, 0, 0]        # optional
+    rotate = [0, 0, 0]           # optional, degrees: X, then Y, then Z (M = T·Rz·Ry·Rx·S)
+    scale = 1                    # optional, a number or a vector, no zero component
+    size = [10, 10]              # ...the shape's parameters inline; `file` of a mesh
+                                 #   is relative to this TOML file
+
+    [environment]                # optional distant environment (equirectangular)
+    type = "sky"                 # sun_direction (towards the sun), sun_radiance,
+                                 #   sun_angular_radius_deg in (0, 90), zenith, horizon,
+                                 #   ground (see scenes.envmaps.sky for defaults)
+         | "checker"             # squares_u, squares_v (ints >= 1), color_a, color_b
+         | "file"                # file = "sky.exr" (relative to this TOML file)
+    width = 256                  # sky/checker only: map size, width >= 2, height >= 3
+    height = 128
+    scale = 1.0                  # optional radiance scale, > 0
+
+Errors are `SceneError`, one line: ``<file>: <key.path>: <problem>`` (key paths like
+``objects[2].size``, ``lights[0].intensity``, ``materials.floor.albedo``), or
+``<file>: <problem>`` when no key applies (syntax errors, bad encoding).
+"""
+from __future__ import annotations
+
+import inspect
+import os
+import tomllib
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Callable, Mapping, Optional, Union
+
+import numpy as np
+
+from . import _validate as v
+from . import envmaps, shapes
+from .model import (
+    FEATURES, Camera, DirectionalLight, Environment, Material, Object, PointLight,
+    RectLight, Scene, SphereLight, SpotLight,
+)
+
+#: Where the built-in scenes live.
+LIBRARY_DIR = Path(__file__).resolve().parent / "library"
+
+_MAX_PIXELS = 8192
+ROLES = ("auto", "occluder", "receiver", "both")
+LIGHT_TYPES = ("point", "spot", "directional", "rect", "sphere")
+ENVIRONMENT_TYPES = ("sky", "checker", "file")
+
+
+class SceneError(Exception):
+    """A bad scene file. `str()` is one line: ``<file>: <key>: <problem>`` (or
+    ``<file>: <problem>`` without a key); the parts are `file`, `key`, `problem`."""
+
+    def __init__(self, file: str, key: str, problem: str):
+        self.file, self.key = str(file), key
+        self.problem = " ".join(str(problem).split())
+        super().__init__(self.file, key, self.problem)  # picklable: args rebuild it
+
+    def __str__(self) -> str:
+        return ": ".join(part for part in (self.file, self.key, self.problem) if part)
+
+
+# --- public entry points ---------------------------------------------------------
+
+
+def library() -> list[tuple[str, Path]]:
+    """The built-in scenes as (name, path of the TOML), sorted by name."""
+    return sorted((p.stem, p) for p in LIBRARY_DIR.glob("*.toml"))
+
+
+def load(path_or_name: Union[str, os.PathLike], width: Optional[int] = None, height: Optional[int] = None) -> Scene:
+    """Load and validate a scene: a TOML path, or a library name like ``box_on_plane``.
+
+    `width` / `height` override the camera's image size. Every problem with the file
+    (or the overrides) raises `SceneError`.
+    """
+    path = _resolve(path_or_name)
+    try:
+        data = _read_toml(path)
+        return _scene(data, path, {"width": width, "height": height})
+    except v.Invalid as exc:
+        raise SceneError(str(path), exc.key, exc.problem) from None
+    except Exception as exc:  # a bug must still read as one line naming the file
+        raise SceneError(str(path), "", f"internal error: {type(exc).__name__}: {exc}") from exc
+
+
+def _resolve(path_or_name: Union[str, os.PathLike]) -> Path:
+    """A TOML path from a path or a bare library name."""
+    text = os.fspath(path_or_name)
+    is_name = not isinstance(path_or_name, Path) and "/" not in text and os.sep not in text \
+        and not text.endswith(".toml")
+    path = LIBRARY_DIR / f"{text}.toml" if is_name else Path(text)
+    if not path.is_file():
+        if is_name:
+            names = ", ".join(name for name, _ in library())
+            raise SceneError(text, "", f"unknown library scene (available: {names})")
+        raise SceneError(text, "", "no such scene file")
+    return path
+
+
+def _read_toml(path: Path) -> dict:
+    """The parsed TOML document at `path`."""
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise v.Invalid("", f"cannot read: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise v.Invalid("", f"not valid UTF-8 (byte offset {exc.start})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise v.Invalid("", f"TOML syntax error: {exc}") from None
+
+
+# --- the document ----------------------------------------------------------------
+
+
+def _tables(value: Any, key: str) -> list:
+    """An array of tables (``[[lights]]``), each element checked to be a table."""
+    if not isinstance(value, list):
+        raise v.Invalid(key, f"must be an array of tables ([[{key}]]), got {v.describe(value)}")
+    return [v.table(item, f"{key}[{i}]") for i, item in enumerate(value)]
+
+
+_TOP = MappingProxyType({
+    "name": (v.text(), v.REQUIRED),
+    "purpose": (v.text(), v.REQUIRED),
+    "features": (v.string_list(FEATURES), v.REQUIRED),
+    "ambient": (v.vector(3, 0.0), (0.0, 0.0, 0.0)),
+    "camera": (v.table, v.REQUIRED),
+    "materials": (v.table, v.REQUIRED),
+    "lights": (_tables, ()),
+    "objects": (_tables, v.REQUIRED),
+    "environment": (v.table, None),
+})
+
+
+def _scene(data: dict, path: Path, overrides: Mapping[str, Optional[int]]) -> Scene:
+    """Validate the whole document and build the Scene."""
+    top = v.parse(data, _TOP)
+    if path.resolve().parent == LIBRARY_DIR and top["name"] != path.stem:
+        raise v.Invalid("name", f"must equal the file name {path.stem!r} for a library scene, got {top['name']!r}")
+    camera = _camera(top["camera"], overrides)
+    materials = {name: _material(name, t) for name, t in top["materials"].items()}
+    lights = tuple(_light(t, f"lights[{i}]") for i, t in enumerate(top["lights"]))
+    objects = _objects(top["objects"], materials, path.parent)
+    environment = _environment(top["environment"], path.parent) if top["environment"] is not None else None
+    if not lights and environment is None:
+        raise v.Invalid("lights", "the scene has no lights and no environment")
+    return Scene(
+        name=top["name"], purpose=top["purpose"], features=top["features"], camera=camera,
+        lights=lights, materials=materials, objects=objects, environment=environment,
+        ambient=top["ambient"], path=str(path),
+    )
+
+
+# --- camera ----------------------------------------------------------------------
+
+_SIZE = v.integer(1, _MAX_PIXELS)
+_CAMERA = MappingProxyType({
+    "origin": (v.vector(3), v.REQUIRED),
+    "target": (v.vector(3), v.REQUIRED),
+    "up": (v.vector(3, nonzero=True), (0.0, 1.0, 0.0)),
+    "fov_y": (v.real(0.0, 180.0, lo_open=True, hi_open=True), v.REQUIRED),
+    "near": (v.real(0.0, lo_open=True), v.REQUIRED),
+    "far": (v.real(0.0, lo_open=True), v.REQUIRED),
+    "width": (_SIZE, v.REQUIRED),
+    "height": (_SIZE, v.REQUIRED),
+})
+
+
+def _camera(table: Any, overrides: Mapping[str, Optional[int]]) -> Camera:
+    c = v.parse(table, _CAMERA, "camera")
+    if c["far"] <= c["near"]:
+        raise v.Invalid("camera.far", f"must be > near ({c['near']:g}), got {c['far']:g}")
+    view = np.subtract(c["target"], c["origin"])
+    if not view.any():
+        raise v.Invalid("camera.target", "must differ from origin")
+    if _parallel(view, c["up"]):
+        raise v.Invalid("camera.up", "must not be parallel to the view direction (target - origin)")
+    for key, value in overrides.items():
+        if value is not None:
+            c[key] = _SIZE(value, f"{key} (override)")
+    return Camera(**c)
+
+
+def _parallel(a, b) -> bool:
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return float(np.linalg.norm(np.cross(a / np.linalg.norm(a), b / np.linalg.norm(b)))) < 1e-6
+
+
+# --- materials -------------------------------------------------------------------
+
+_MATERIAL = MappingProxyType({
+    "albedo": (v.vector(3, 0.0, 1.0), v.REQUIRED),
+    "specular": (v.vector(3, 0.0), (0.0, 0.0, 0.0)),
+    "exponent": (v.real(0.0, lo_open=True), 1.0),
+    "mirror": (v.vector(3, 0.0, 1.0), (0.0, 0.0, 0.0)),
+})
+
+
+def _material(name: str, table: Any) -> Material:
+    return Material(name=name, **v.parse(table, _MATERIAL, f"materials.{name}"))
+
+
+# --- lights ----------------------------------------------------------------------
+
+_COLOR = v.vector(3, 0.0)
+_DIRECTION = v.vector(3, nonzero=True)
+_LIGHTS: Mapping[str, Mapping] = MappingProxyType({
+    "point": {"position": (v.vector(3), v.REQUIRED), "intensity": (_COLOR, v.REQUIRED)},
+    "spot": {
+        "position": (v.vector(3), v.REQUIRED), "target": (v.vector(3), None),
+        "direction": (_DIRECTION, None), "intensity": (_COLOR, v.REQUIRED),
+        "cutoff_angle": (v.real(0.0, 90.0, lo_open=True), v.REQUIRED),
+        "beam_width": (v.real(0.0), None),
+    },
+    "directional": {"direction": (_DIRECTION, v.REQUIRED), "irradiance": (_COLOR, v.REQUIRED)},
+    "rect": {
+        "position": (v.vector(3), v.REQUIRED), "u": (_DIRECTION, v.REQUIRED),
+        "v": (_DIRECTION, v.REQUIRED), "radiance": (_COLOR, v.REQUIRED),
+    },
+    "sphere": {
+        "position": (v.vector(3), v.REQUIRED), "radius": (v.real(0.0, lo_open=True), v.REQUIRED),
+        "radiance": (_COLOR, v.REQUIRED),
+    },
+})
+
+
+def _light(table: Any, where: str):
+    kind = _kind(table, where, LIGHT_TYPES)
+    spec = {"type": (v.text(), v.REQUIRED), "name": (v.text(), ""), **_LIGHTS[kind]}
+    p = v.parse(table, spec, where)
+    del p["type"]
+    return _LIGHT_BUILDERS[kind](p, where)
+
+
+def _kind(table: Any, where: str, choices: tuple[str, ...]) -> str:
+    """The ``type`` of a light / environment table, checked first (it picks the spec)."""
+    table = v.table(table, where)
+    if "type" not in table:
+        raise v.Invalid(v.join(where, "type"), f"missing required key (one of: {', '.join(choices)})")
+    return v.text(choices)(table["type"], v.join(where, "type"))
+
+
+def _spot(p: dict, where: str) -> SpotLight:
+    target, direction = p.pop("target"), p.pop("direction")
+    if (target is None) == (direction is None):
+        raise v.Invalid(where, "needs exactly one of 'target' or 'direction'")
+    if target is not None:
+        direction = np.subtract(target, p["position"])
+        if not direction.any():
+            raise v.Invalid(f"{where}.target", "must differ from position")
+    if p["beam_width"] is None:
+        p["beam_width"] = 0.75 * p["cutoff_angle"]
+    if p["beam_width"] > p["cutoff_angle"]:
+        raise v.Invalid(f"{where}.beam_width", f"must be <= cutoff_angle ({p['cutoff_angle']:g}), got {p['beam_width']:g}")
+    return SpotLight(direction=_unit(direction), **p)
+
+
+def _rect(p: dict, where: str) -> RectLight:
+    if _parallel(p["u"], p["v"]):
+        raise v.Invalid(f"{where}.v", "must not be parallel to u (zero area)")
+    return RectLight(**p)
+
+
+def _unit(d) -> tuple[float, float, float]:
+    d = np.asarray(d, dtype=np.float64)
+    return tuple(float(x) for x in d / np.linalg.norm(d))
+
+
+_LIGHT_BUILDERS: Mapping[str, Callable[[dict, str], Any]] = MappingProxyType({
+    "point": lambda p, where: PointLight(**p),
+    "spot": _spot,
+    "directional": lambda p, where: DirectionalLight(**dict(p, direction=_unit(p["direction"]))),
+    "rect": _rect,
+    "sphere": lambda p, where: SphereLight(**p),
+})
+
+
+# --- objects ---------------------------------------------------------------------
+
+
+def _scale(value: Any, key: str) -> tuple[float, float, float]:
+    """A uniform (number) or per-axis (vector) scale without zero components."""
+    s = v.vector(3)(value, key) if isinstance(value, list) else (v.real()(value, key),) * 3
+    if not all(s):
+        raise v.Invalid(key, "must not have a zero component")
+    return s
+
+
+_PLACEMENT = MappingProxyType({
+    "name": (v.text(), v.REQUIRED),
+    "shape": (v.text(shapes.SHAPES), v.REQUIRED),
+    "material": (v.text(), v.REQUIRED),
+    "role": (v.text(ROLES), "auto"),
+    "translate": (v.vector(3), (0.0, 0.0, 0.0)),
+    "rotate": (v.vector(3), (0.0, 0.0, 0.0)),
+    "scale": (_scale, (1.0, 1.0, 1.0)),
+})
+
+
+def _objects(tables: list, materials: Mapping[str, Material], base_dir: Path) -> tuple[Object, ...]:
+    if not tables:
+        raise v.Invalid("objects", "must list at least one object ([[objects]])")
+    objects, seen = [], {}
+    for i, table in enumerate(tables):
+        obj = _object(table, f"objects[{i}]", materials, base_dir)
+        if obj.name in seen:
+            raise v.Invalid(f"objects[{i}].name", f"duplicate object name {obj.name!r} (also objects[{seen[obj.name]}])")
+        seen[obj.name] = i
+        objects.append(obj)
+    return tuple(objects)
+
+
+def _object(table: Any, where: str, materials: Mapping[str, Material], base_dir: Path) -> Object:
+    table = v.table(table, where)
+    if "shape" not in table:
+        raise v.Invalid(f"{where}.shape", f"missing required key (one of: {', '.join(shapes.SHAPES)})")
+    kind = v.text(shapes.SHAPES)(table["shape"], f"{where}.shape")
+    p = v.parse(table, {**_PLACEMENT, **shapes.param_spec(kind)}, where)
+    if p["material"] not in materials:
+        raise v.Invalid(f"{where}.material", f"unknown material {p['material']!r} (defined: {', '.join(materials) or 'none'})")
+    params = {k: p[k] for k in shapes.param_spec(kind)}
+    try:
+        local = shapes.make_shape(kind, params, base_dir)
+    except v.Invalid as exc:
+        raise exc.within(where) from None
+    transform = shapes.compose_transform(p["translate"], p["rotate"], p["scale"])
+    transform.setflags(write=False)
+    return Object(
+        name=p["name"], shape=kind, params=params, transform=transform, material=p["material"],
+        mesh=shapes.transform_mesh(local, transform), role=p["role"],
+    )
+
+
+# --- environment -----------------------------------------------------------------
+
+
+def _defaults(fn: Callable) -> dict:
+    """Keyword defaults of `fn` (the procedural maps' parameter defaults)."""
+    return {k: p.default for k, p in inspect.signature(fn).parameters.items()}
+
+
+def _environment_specs() -> dict:
+    """The spec per environment type (built from the envmaps functions' defaults)."""
+    sky, chk = _defaults(envmaps.sky), _defaults(envmaps.checker)
+    size = {"width": (v.integer(2, _MAX_PIXELS), 256), "height": (v.integer(3, _MAX_PIXELS), 128)}
+    return {
+        "sky": {**size,
+                "sun_direction": (_DIRECTION, sky["sun_direction"]),
+                "sun_radiance": (_COLOR, sky["sun_radiance"]),
+                "sun_angular_radius_deg": (v.real(0.0, 90.0, lo_open=True, hi_open=True), sky["sun_angular_radius_deg"]),
+                "zenith": (_COLOR, sky["zenith"]), "horizon": (_COLOR, sky["horizon"]),
+                "ground": (_COLOR, sky["ground"])},
+        "checker": {**size,
+                    "squares_u": (v.integer(1, _MAX_PIXELS), chk["squares_u"]),
+                    "squares_v": (v.integer(1, _MAX_PIXELS), chk["squares_v"]),
+                    "color_a": (_COLOR, chk["color_a"]), "color_b": (_COLOR, chk["color_b"])},
+        "file": {"file": (v.text(), v.REQUIRED)},
+    }
+
+
+def _environment(table: Any, base_dir: Path) -> Environment:
+    kind = _kind(table, "environment", ENVIRONMENT_TYPES)
+    spec = {"type": (v.text(), v.REQUIRED), "scale": (v.real(0.0, lo_open=True), 1.0), **_environment_specs()[kind]}
+    p = v.parse(table, spec, "environment")
+    del p["type"]
+    scale = p.pop("scale")
+    path = None
+    if kind == "file":
+        path = str(base_dir / p["file"])
+        image = _read_envmap(path)
+    else:
+        image = (envmaps.sky if kind == "sky" else envmaps.checker)(**p)
+    image = np.ascontiguousarray(image * np.float32(scale), dtype=np.float32)
+    image.setflags(write=False)
+    return Environment(kind=kind, image=image, params=dict(p, scale=scale), path=path)
+
+
+def _read_envmap(path: str) -> np.ndarray:
+    """An EXR environment map, checked: at least 2 × 3 texels, finite, non-negative."""
+    try:
+        image = envmaps.read_exr(path)
+    except (OSError, ValueError) as exc:
+        raise v.Invalid("environment.file", str(exc)) from None
+    if image.shape[0] < 3 or image.shape[1] < 2:
+        raise v.Invalid("environment.file", f"{path}: must be at least 2 × 3 texels, got {image.shape[1]} × {image.shape[0]}")
+    if not np.isfinite(image).all() or (image < 0).any():
+        raise v.Invalid("environment.file", f"{path}: has non-finite or negative values")
+    return image
+

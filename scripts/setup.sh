@@ -1,0 +1,77 @@
+#!/usr/bin/env bash
+# Set up penumbra: a virtual environment in .venv with the project and its test tools,
+# and (where this runs as root with apt) Debian's libLLVM 19 for Mitsuba's llvm_ad_rgb.
+# Idempotent: a second run only re-installs when pyproject.toml changed.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+VENV=.venv
+STAMP=$VENV/.installed
+
+say() { printf 'setup: %s\n' "$*"; }
+as_root_apt() { [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; }
+apt_install() {
+  # apt-get update once per run, then install quietly.
+  if [ -z "${APT_UPDATED:-}" ]; then apt-get update -qq >/dev/null; APT_UPDATED=1; fi
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "$@" >/dev/null 2>&1
+}
+
+# 1. A Python >= 3.11.
+PY=""
+for cand in python3.11 python3.12 python3.13 python3; do
+  if command -v "$cand" >/dev/null 2>&1 && "$cand" -c 'import sys; sys.exit(sys.version_info < (3, 11))'; then
+    PY=$cand; break
+  fi
+done
+if [ -z "$PY" ]; then
+  if as_root_apt; then say "installing python3 (Debian)"; apt_install python3 python3-venv; PY=python3
+  else echo "setup: error: need Python >= 3.11 (none found on PATH)" >&2; exit 2; fi
+fi
+
+# 2. The virtual environment (Debian splits venv/ensurepip into python3-venv).
+if [ ! -x "$VENV/bin/python" ]; then
+  if ! "$PY" -m venv "$VENV" >/dev/null 2>&1; then
+    rm -rf "$VENV"
+    if as_root_apt; then
+      ver=$("$PY" -c 'import sys; print(f"{sys.version_info[0]}.{sys.version_info[1]}")')
+      say "installing python$ver-venv (Debian)"; apt_install "python$ver-venv" || apt_install python3-venv
+      "$PY" -m venv "$VENV"
+    else
+      echo "setup: error: '$PY -m venv' failed; install your distribution's python3-venv" >&2; exit 2
+    fi
+  fi
+  say "created $VENV with $("$VENV/bin/python" --version)"
+fi
+
+# 3. The project (editable) and its test tools.
+if [ ! -f "$STAMP" ] || [ pyproject.toml -nt "$STAMP" ]; then
+  say "installing penumbra and its dependencies into $VENV"
+  log=$VENV/pip.log
+  if ! { "$VENV/bin/python" -m pip install -q --disable-pip-version-check --upgrade pip &&
+         "$VENV/bin/python" -m pip install -q --disable-pip-version-check -e '.[test]'; } >"$log" 2>&1; then
+    tail -n 30 "$log" >&2
+    echo "setup: error: pip install failed (full log: $log)" >&2
+    exit 1
+  fi
+  touch "$STAMP"
+fi
+
+# 4. libLLVM >= 17 for Mitsuba's llvm_ad_rgb variant (Debian's default LLVM 15 aborts it).
+have_llvm() {
+  for f in /usr/lib/llvm-{17,18,19,20,21}/lib/libLLVM*.so* /usr/lib/x86_64-linux-gnu/libLLVM-{17,18,19,20,21}*.so* /usr/lib/x86_64-linux-gnu/libLLVM.so.{17,18,19,20,21}*; do
+    [ -e "$f" ] && { echo "$f"; return 0; }
+  done
+  return 1
+}
+if lib=$(have_llvm); then
+  say "libLLVM for llvm_ad_rgb: $lib"
+elif as_root_apt; then
+  apt-get update -qq >/dev/null 2>&1 && APT_UPDATED=1 || true
+  candidate=$(apt-cache policy libllvm19 2>/dev/null | sed -n 's/^ *Candidate: *//p')
+  if [ -n "$candidate" ] && [ "$candidate" != "(none)" ] && apt_install libllvm19; then
+    say "installed Debian's libllvm19 for Mitsuba's llvm_ad_rgb: $(have_llvm || echo 'library not found after install')"
+  else
+    say "could not install libllvm19 with apt; Mitsuba will fall back to scalar_rgb"
+  fi
+else
+  say "no libLLVM >= 17 and not root with apt; Mitsuba will fall back to scalar_rgb"
+fi
