@@ -5,7 +5,8 @@ icosphere of 20 480 triangles filling ~80 % of the image height), `grid200k` (a
 screen-covering 317×317-quad grid, 200 978 triangles). Modes: `depth` (depth test and
 write only) and `shaded` (visibility buffer, normal interpolation, Lambert lighting
 from one directional light, colour written). A frame includes clearing the buffers.
-Each case is run once to warm up, then `repeats` times; the median is reported.
+Each case is run once to warm up, then `repeats` times; the median is reported. The
+framebuffer and visibility buffer are reused from frame to frame, as a renderer does.
 """
 from __future__ import annotations
 
@@ -18,8 +19,8 @@ import numpy as np
 from rasterizer import transforms
 from rasterizer.framebuffer import Framebuffer
 from rasterizer.interpolate import Fragments
-from rasterizer.pipeline import blend, draw
-from rasterizer.shading import build_emitters, direct_radiance, normalize
+from rasterizer.pipeline import VisBuffer, blend, draw
+from rasterizer.shading import build_emitters, direct_radiance
 from rasterizer.state import DEPTH_ONLY, Cull, PipelineState
 from scenes import shapes
 from scenes.model import DirectionalLight
@@ -55,20 +56,21 @@ def case_geometry(case: str):
     raise ValueError(f"unknown bench case '{case}' (known: {', '.join(CASES)})")
 
 
-def _frame(fb, pos, nrm, tris, view_proj, mode, emitters):
-    """One frame; returns the number of fragments that passed the depth test."""
-    fb.clear(color=(0, 0, 0, 1), depth=1.0)
+def _frame(fb, vis, pos, nrm, tris, view_proj, mode, emitters):
+    """One frame into fb (reusing the visibility buffer `vis`, as a renderer reuses its
+    render targets); returns the number of fragments that passed the depth test."""
     if mode == "depth":
+        fb.clear(depth=1.0)
         return draw(fb, pos, tris, view_proj, DEPTH_ONLY).fragments
+    fb.clear(color=(0, 0, 0, 1), depth=1.0)
     state = PipelineState(cull=Cull.NONE)
-    vis = draw(fb, pos, tris, view_proj, state)
+    vis = draw(fb, pos, tris, view_proj, state, reuse=vis)
     frags = Fragments(vis)
-    n = normalize(frags.interpolate(tris, nrm, np.float64))
+    n = frags.interpolate(tris, nrm, np.float32, unit=True)
     p = frags.interpolate(tris, pos, np.float64)
-    k = len(frags)
-    albedo = np.full((k, 3), 0.8)
-    rad = direct_radiance(p, n, (0.0, 0.0, 3.0), albedo, np.zeros((k, 3)), np.ones(k), emitters)[:, 0]
-    blend(fb, vis, rad, state)
+    mat = np.zeros(len(frags), np.int32)  # one Lambertian material, albedo 0.8
+    rad = direct_radiance(p, n, (0.0, 0.0, 3.0), mat, np.full((1, 3), 0.8), np.zeros((1, 3)), np.ones(1), emitters)[:, 0]
+    blend(fb, vis, rad, state, frags.pixels)
     return vis.fragments
 
 
@@ -80,11 +82,12 @@ def bench_raster(res: int = 1024, repeats: int = 10, cases=CASES, modes=MODES, p
         pos, nrm, tris, view_proj = case_geometry(case)
         for mode in modes:
             fb = Framebuffer.create(res, res)
-            fragments = _frame(fb, pos, nrm, tris, view_proj, mode, emitters)  # warm-up (and JIT)
+            vis = VisBuffer.empty(res, res)
+            fragments = _frame(fb, vis, pos, nrm, tris, view_proj, mode, emitters)  # warm-up (and JIT)
             times = []
             for _ in range(repeats):
                 start = time.perf_counter()
-                _frame(fb, pos, nrm, tris, view_proj, mode, emitters)
+                _frame(fb, vis, pos, nrm, tris, view_proj, mode, emitters)
                 times.append(time.perf_counter() - start)
             median = statistics.median(times)
             rows.append({

@@ -22,7 +22,9 @@ class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors (no usage dump) and exit code 2."""
 
     def error(self, message: str):
-        raise UserError(f"{self.prog}: {message}")
+        # main() adds "penumbra: error: "; name the subcommand only ("render: ...")
+        where = self.prog.removeprefix("penumbra").strip()
+        raise UserError(f"{where}: {message}" if where else message)
 
 
 # --- commands ----------------------------------------------------------------------
@@ -77,6 +79,11 @@ def _check_out(path: str) -> Path:
         raise UserError(f"--out {path}: must end in .png or .exr")
     if out.exists() and out.is_dir():
         raise UserError(f"--out {path}: is a directory")
+    folder = out.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    if folder.exists() and not folder.is_dir():
+        raise UserError(f"--out {path}: {folder} is not a folder")
     return out
 
 
@@ -110,6 +117,9 @@ def _check_size(args) -> None:
         value = getattr(args, key)
         if value is not None and not 1 <= value <= 8192:
             raise UserError(f"--{key} {value}: must be between 1 and 8192")
+    # 2.0**exposure overflows (a traceback) past ~1024 stops; nan/inf make no image
+    if not -64.0 <= args.exposure <= 64.0:
+        raise UserError(f"--exposure {args.exposure:g}: must be a number of stops between -64 and 64")
 
 
 def cmd_bench(args) -> int:
@@ -173,6 +183,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
+    from .runtime import keep_freed_memory
+
+    keep_freed_memory()
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)

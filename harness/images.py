@@ -21,13 +21,24 @@ def srgb_encode(linear: np.ndarray, exposure: float = 0.0) -> np.ndarray:
     return np.round(s * 255.0).astype(np.uint8)
 
 
+def _default_mode() -> int:
+    """The mode `open()` would give a new file (0o666 less the umask)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def _atomic(path: Path, write) -> None:
-    """Write through a temporary file in the same folder, then rename over `path`."""
+    """Write through a temporary file in the same folder, then rename over `path`.
+
+    mkstemp creates the temporary file 0o600; it gets the mode an ordinary new file
+    would have before it is renamed into place."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
     os.close(fd)
     try:
         write(tmp)
+        os.chmod(tmp, _default_mode())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -35,9 +46,13 @@ def _atomic(path: Path, write) -> None:
 
 
 def write_png(path, linear: np.ndarray, exposure: float = 0.0) -> None:
-    from PIL import Image
+    """8-bit sRGB PNG, tagged as sRGB (an sRGB chunk, rendering intent 0: perceptual)."""
+    from PIL import Image, PngImagePlugin
 
-    _atomic(Path(path), lambda tmp: Image.fromarray(srgb_encode(linear, exposure), "RGB").save(tmp, format="PNG"))
+    info = PngImagePlugin.PngInfo()
+    info.add(b"sRGB", b"\x00")
+    image = Image.fromarray(srgb_encode(linear, exposure), "RGB")
+    _atomic(Path(path), lambda tmp: image.save(tmp, format="PNG", pnginfo=info))
 
 
 def write_exr(path, linear: np.ndarray) -> None:

@@ -146,10 +146,11 @@ def _count_pieces(clip, tris, dist, codes, gx, gy):
 
 
 @nb.njit(cache=True, parallel=True)
-def _emit_pieces(clip, tris, dist, codes, gx, gy, counts, clipped, offsets, clip_offsets, rpos, rsrc, rcl, cbary):
+def _emit_pieces(clip, tris, dist, codes, gx, gy, counts, clipped, offsets, clip_offsets, rsrc, rcl, cpos, cbary):
     """Write the raster triangles in the original order (fan triangulation of clipped
-    polygons). rpos: (K, 3, 4) clip coords; rsrc: (K,) original triangle; rcl: (K,) row
-    of cbary or −1; cbary: (C, 3, 3) original barycentrics of each piece's vertices."""
+    polygons). rsrc: (K,) original triangle; rcl: (K,) row of cpos/cbary for a clipped
+    piece, −1 for a triangle drawn as it is; cpos: (C, 3, 4) the pieces' clip coords;
+    cbary: (C, 3, 3) original barycentrics of the pieces' vertices."""
     m = tris.shape[0]
     n_planes = N_FIXED_PLANES + dist.shape[1]
     for t in nb.prange(m):
@@ -157,8 +158,6 @@ def _emit_pieces(clip, tris, dist, codes, gx, gy, counts, clipped, offsets, clip
             continue
         o = offsets[t]
         if not clipped[t]:
-            for v in range(3):
-                rpos[o, v, :] = clip[tris[t, v]]
             rsrc[o] = t
             rcl[o] = -1
             continue
@@ -170,7 +169,7 @@ def _emit_pieces(clip, tris, dist, codes, gx, gy, counts, clipped, offsets, clip
         for k in range(n - 2):
             for v in range(3):
                 src = 0 if v == 0 else k + v
-                rpos[o + k, v, :] = poly[src, :4]
+                cpos[c + k, v, :] = poly[src, :4]
                 cbary[c + k, v, :] = poly[src, 4:7]
             rsrc[o + k] = t
             rcl[o + k] = c + k
@@ -183,20 +182,25 @@ def clip_triangles(clip: np.ndarray, tris: np.ndarray, dist: np.ndarray, guard: 
     tris:  (M, 3) int32 vertex indices.
     dist:  (N, P) float64 user clip distances (P ≤ 2; kept where ≥ 0).
     guard: (gx, gy) guard-band extents in NDC units.
-    Returns rpos (K, 3, 4) float64, rsrc (K,) int32, rcl (K,) int32, cbary (C, 3, 3) float64.
+    Returns the K raster triangles in submission order as rsrc (K,) int32 (original
+    triangle) and rcl (K,) int32 (−1: drawn as it is, else a row of the clipped pieces'
+    cpos (C, 3, 4) float64 clip coords and cbary (C, 3, 3) float64 original barycentrics).
     """
     gx, gy = float(guard[0]), float(guard[1])
     codes = _outcodes(clip, dist, gx, gy)
     counts, clipped = _count_pieces(clip, tris, dist, codes, gx, gy)
+    if not clipped.any() and counts.all():  # nothing to clip or reject: the common case
+        return (np.arange(len(tris), dtype=np.int32), np.full(len(tris), -1, np.int32),
+                np.empty((0, 3, 4)), np.empty((0, 3, 3)))
     offsets = np.zeros(len(counts) + 1, np.int64)
     np.cumsum(counts, out=offsets[1:])
     clip_counts = np.where(clipped, counts, 0)
     clip_offsets = np.zeros(len(counts) + 1, np.int64)
     np.cumsum(clip_counts, out=clip_offsets[1:])
     k, c = int(offsets[-1]), int(clip_offsets[-1])
-    rpos = np.empty((k, 3, 4), np.float64)
     rsrc = np.empty(k, np.int32)
     rcl = np.empty(k, np.int32)
+    cpos = np.empty((c, 3, 4), np.float64)
     cbary = np.empty((c, 3, 3), np.float64)
-    _emit_pieces(clip, tris, dist, codes, gx, gy, counts, clipped, offsets, clip_offsets, rpos, rsrc, rcl, cbary)
-    return rpos, rsrc, rcl, cbary
+    _emit_pieces(clip, tris, dist, codes, gx, gy, counts, clipped, offsets, clip_offsets, rsrc, rcl, cpos, cbary)
+    return rsrc, rcl, cpos, cbary

@@ -3,7 +3,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
+
+
+@nb.njit(cache=True, parallel=True)
+def _fill_rgba(color, value):
+    """color (H, W, 4) float32 ← value (4,) float32 (numpy's broadcast over a trailing
+    axis of 4 is several times slower)."""
+    for i in nb.prange(color.shape[0]):
+        for j in range(color.shape[1]):
+            for c in range(4):
+                color[i, j, c] = value[c]
 
 
 @dataclass(eq=False)
@@ -38,7 +49,7 @@ class Framebuffer:
     def clear(self, color=None, depth: float | None = None, stencil: int | None = None) -> None:
         """glClear with the given values; a plane whose value is None is left alone."""
         if color is not None:
-            self.color[...] = np.broadcast_to(np.asarray(color, np.float32), (4,))
+            _fill_rgba(self.color, np.broadcast_to(np.asarray(color, np.float32), (4,)).copy())
         if depth is not None:
             self.depth.fill(np.float32(depth))
         if stencil is not None:

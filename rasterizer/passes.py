@@ -13,7 +13,7 @@ from .framebuffer import Framebuffer
 from .geometry import SceneGeometry, camera_matrices, camera_rays, scene_geometry
 from .interpolate import Fragments
 from .pipeline import VisBuffer, draw
-from .shading import Emitters, build_emitters, combine, direct_radiance, normalize
+from .shading import Emitters, build_emitters, combine, direct_radiance
 from .state import Cull, PipelineState
 from .textures import sample_equirect
 
@@ -78,14 +78,14 @@ def _lighting(v: View, frags: Fragments, pos, nrm, obj, shading: str) -> np.ndar
     fragment) evaluation of the same illumination model."""
     g = v.geo
     if shading == "phong":
-        return direct_radiance(pos, nrm, v.eye, g.albedo[obj], g.specular[obj], g.exponent[obj], v.emitters)
+        return direct_radiance(pos, nrm, v.eye, obj, g.albedo, g.specular, g.exponent, v.emitters)
     if shading == "gouraud":
-        vo = g.vertex_object
-        per_vertex = direct_radiance(g.positions, g.normals, v.eye, g.albedo[vo], g.specular[vo], g.exponent[vo], v.emitters)
+        per_vertex = direct_radiance(g.positions, g.normals, v.eye, g.vertex_object, g.albedo, g.specular,
+                                     g.exponent, v.emitters)
         return frags.interpolate(g.triangles, per_vertex)
-    fo = g.tri_object
     centroids = g.positions[g.triangles].mean(axis=1)
-    per_face = direct_radiance(centroids, g.face_normals, v.eye, g.albedo[fo], g.specular[fo], g.exponent[fo], v.emitters)
+    per_face = direct_radiance(centroids, g.face_normals, v.eye, g.tri_object, g.albedo, g.specular,
+                               g.exponent, v.emitters)
     return frags.per_triangle(per_face)
 
 
@@ -96,7 +96,10 @@ def surface(v: View, vis: VisBuffer, shading: str, log: PassLog) -> Surface:
         frags = Fragments(vis)
         pos = frags.interpolate(g.triangles, g.positions, np.float64)
         obj = g.tri_object[frags.tri]
-        nrm = g.face_normals[frags.tri] if shading == "flat" else normalize(frags.interpolate(g.triangles, g.normals, np.float64))
+        if shading == "flat":
+            nrm = g.face_normals[frags.tri]
+        else:
+            nrm = frags.interpolate(g.triangles, g.normals, np.float64, unit=True)
     with log.run("shade"):
         direct = _lighting(v, frags, pos, nrm, obj, shading)
         ambient = (np.asarray(v.scene.ambient) * g.albedo[obj]).astype(np.float32)

@@ -27,7 +27,7 @@ import numpy as np
 
 SUBPIXEL = 256.0  # 8 sub-pixel bits
 HALF = 128.0  # pixel centre offset in sub-pixel units
-TILE = 64  # tile size in pixels
+TILE = 128  # tile size in pixels
 GUARD_PIXELS = 16384.0  # window coordinates are kept within ±GUARD_PIXELS of the viewport
 
 
@@ -78,33 +78,50 @@ R_INVW = 18  # 3: 1/w per vertex
 R_SWAP = 21  # 1.0 when vertices 1 and 2 were exchanged to make the area positive
 R_FRONT = 22  # 1.0 for a front face
 R_BBOX = 23  # 4: x0, y0, x1, y1 inclusive pixel bounds (empty when x0 > x1)
-R_SIZE = 27
+R_INVA = 27  # 3: 1/(256·A) per edge (0 for horizontal edges), for the row spans
+R_SIZE = 30
 
 
-@nb.njit(cache=True)
-def _setup(rpos, t, vp, cull, front_ccw, offset_factor, offset_units, rec):
-    """Set up raster triangle t (rpos (K, 3, 4) clip coords) into rec (R_SIZE,).
+@nb.njit(cache=True, inline="always")
+def _window(clip, tris, cpos, src, c, v, vx, vy, vw, vh):
+    """Vertex v of a raster triangle (original: clip[tris[src]], clipped: cpos[c]) in
+    window space: (x, y) in sub-pixel units, depth in [0, 1] units, 1/w."""
+    if c < 0:
+        idx = tris[src, v]
+        x, y, z, w = clip[idx, 0], clip[idx, 1], clip[idx, 2], clip[idx, 3]
+    else:
+        x, y, z, w = cpos[c, v, 0], cpos[c, v, 1], cpos[c, v, 2], cpos[c, v, 3]
+    iw = 1.0 / w if w > 0.0 else 0.0
+    xw = (vx + (x * iw + 1.0) * 0.5 * vw) * SUBPIXEL
+    yw = (vy + (1.0 - y * iw) * 0.5 * vh) * SUBPIXEL
+    return xw, yw, (z * iw + 1.0) * 0.5, iw
+
+
+@nb.njit(cache=True, inline="always")
+def _sane(x, y, z, iw):
+    """Positive w and finite, bounded coordinates (the guard band bounds x and y)."""
+    return iw > 0.0 and abs(x) < 1e15 and abs(y) < 1e15 and abs(z) < 1e15
+
+
+@nb.njit(cache=True, inline="always")
+def _setup(clip, tris, cpos, rsrc, rcl, t, vp, cull, front_ccw, offset_factor, offset_units, full, rec):
+    """Set up raster triangle t into rec (R_SIZE,): bounds and facing, and with `full`
+    also edges, barycentric and depth planes. clip (N, 4) / tris (M, 3) hold the
+    original triangles, cpos (C, 3, 4) the clipped pieces (see clip.clip_triangles).
     Returns False when it draws nothing (w ≤ 0, zero area, culled, off-viewport).
 
     Coverage uses the snapped vertices (exact); depth and barycentrics use the unsnapped
-    ones, so snapping moves edges by at most 1/512 pixel but never biases depth."""
+    ones, so snapping moves edges by at most 1/512 pixel but never biases depth.
+    No array views are made here: numba reference-counts views atomically, which
+    serialises threads that share an array."""
     vx, vy, vw, vh = vp[0], vp[1], vp[2], vp[3]
-    xf = rec[0:3]  # scratch, overwritten by the edges below
-    yf = rec[3:6]
-    zs = rec[6:9]
-    iw = rec[R_INVW:R_INVW + 3]
+    src, c = rsrc[t], rcl[t]
     # Perspective divide and viewport transform, in sub-pixel units.
-    for v in range(3):
-        w = rpos[t, v, 3]
-        if not w > 0.0:
-            return False
-        iw[v] = 1.0 / w
-        xf[v] = (vx + (rpos[t, v, 0] * iw[v] + 1.0) * 0.5 * vw) * SUBPIXEL
-        yf[v] = (vy + (1.0 - rpos[t, v, 1] * iw[v]) * 0.5 * vh) * SUBPIXEL
-        zs[v] = (rpos[t, v, 2] * iw[v] + 1.0) * 0.5
-    fx0, fx1, fx2 = xf[0], xf[1], xf[2]
-    fy0, fy1, fy2 = yf[0], yf[1], yf[2]
-    z0, z1, z2 = zs[0], zs[1], zs[2]
+    fx0, fy0, z0, iw0 = _window(clip, tris, cpos, src, c, 0, vx, vy, vw, vh)
+    fx1, fy1, z1, iw1 = _window(clip, tris, cpos, src, c, 1, vx, vy, vw, vh)
+    fx2, fy2, z2, iw2 = _window(clip, tris, cpos, src, c, 2, vx, vy, vw, vh)
+    if not (_sane(fx0, fy0, z0, iw0) and _sane(fx1, fy1, z1, iw1) and _sane(fx2, fy2, z2, iw2)):
+        return False
     # Snapping to 1/256 pixel: integers, so the edge functions below are exact.
     x0, x1, x2 = math.floor(fx0 + 0.5), math.floor(fx1 + 0.5), math.floor(fx2 + 0.5)
     y0, y1, y2 = math.floor(fy0 + 0.5), math.floor(fy1 + 0.5), math.floor(fy2 + 0.5)
@@ -122,10 +139,11 @@ def _setup(rpos, t, vp, cull, front_ccw, offset_factor, offset_units, rec):
         fx1, fx2 = fx2, fx1
         fy1, fy2 = fy2, fy1
         z1, z2 = z2, z1
-        iw[1], iw[2] = iw[2], iw[1]
+        iw1, iw2 = iw2, iw1
         area = -area
         rec[R_SWAP] = 1.0
     rec[R_FRONT] = 1.0 if is_front else 0.0
+    rec[R_INVW], rec[R_INVW + 1], rec[R_INVW + 2] = iw0, iw1, iw2
     # Pixel bounds: centres (j + ½)·256 inside the snapped bounding box and viewport.
     bx0 = max(vx, int(math.ceil((min(x0, x1, x2) - HALF) / SUBPIXEL)))
     bx1 = min(vx + vw - 1, int(math.floor((max(x0, x1, x2) - HALF) / SUBPIXEL)))
@@ -134,10 +152,15 @@ def _setup(rpos, t, vp, cull, front_ccw, offset_factor, offset_units, rec):
     if bx0 > bx1 or by0 > by1:
         return False
     rec[R_BBOX], rec[R_BBOX + 1], rec[R_BBOX + 2], rec[R_BBOX + 3] = bx0, by0, bx1, by1
+    if not full:
+        return True
     # Edge functions (vertex i ↔ edge i+1 → i+2) with the top-left bias.
     _edge(rec, 0, x1, y1, x2, y2)
     _edge(rec, 1, x2, y2, x0, y0)
     _edge(rec, 2, x0, y0, x1, y1)
+    for i in range(3):
+        ea = rec[R_EDGE + 3 * i]
+        rec[R_INVA + i] = 1.0 / (ea * SUBPIXEL) if ea != 0.0 else 0.0
     # Barycentric plane of the unsnapped triangle (the snapped one for slivers whose
     # unsnapped orientation disagrees).
     d1x, d1y, d2x, d2y = fx1 - fx0, fy1 - fy0, fx2 - fx0, fy2 - fy0
@@ -173,16 +196,16 @@ def _edge(rec, i, xa, ya, xb, yb):
 
 
 @nb.njit(cache=True, parallel=True)
-def bounds(rpos, vp, cull, front_ccw):
+def bounds(clip, tris, cpos, rsrc, rcl, vp, cull, front_ccw):
     """(K, 4) int64 pixel bounds x0, y0, x1, y1 of each raster triangle that draws
     something (x0 > x1 for those that do not)."""
-    k = rpos.shape[0]
+    k = rsrc.shape[0]
     bbox = np.empty((k, 4), np.int64)
     chunk = 1024
     for c in nb.prange((k + chunk - 1) // chunk):
         rec = np.empty(R_SIZE)  # one scratch record per chunk, not per triangle
         for t in range(c * chunk, min(k, (c + 1) * chunk)):
-            if _setup(rpos, t, vp, cull, front_ccw, 0.0, 0.0, rec):
+            if _setup(clip, tris, cpos, rsrc, rcl, t, vp, cull, front_ccw, 0.0, 0.0, False, rec):
                 for q in range(4):
                     bbox[t, q] = int(rec[R_BBOX + q])
             else:
@@ -222,22 +245,24 @@ def _row_span(rec, py, j0, j1):
     the triangle, clipped to [j0, j1]; lo > hi when empty.
 
     Per edge E(j) = a·j + k with a = 256·A and k = 128·A + B·py + C, exact integers held
-    in float64: E ≥ 0 ⇔ j ≥ −k/a (a > 0) or j ≤ −k/a (a < 0). The rounded quotient
-    gives a candidate bound, which one exact evaluation of E on each side corrects."""
+    in float64: E ≥ 0 ⇔ j ≥ −k/a (a > 0) or j ≤ −k/a (a < 0). The quotient (by the
+    stored reciprocal) gives a candidate bound, which one exact evaluation of E on each
+    side corrects."""
     lo, hi = j0, j1
     for i in range(3):
         ea = rec[R_EDGE + 3 * i]
         kk = ea * HALF + rec[R_EDGE + 3 * i + 1] * py + rec[R_EDGE + 3 * i + 2]
         a = ea * SUBPIXEL
+        q = -kk * rec[R_INVA + i]  # ≈ −k/a; off by far less than 1, corrected below
         if a > 0.0:
-            c = math.ceil(-kk / a)
+            c = math.ceil(q)
             if a * (c - 1.0) + kk >= 0.0:
                 c -= 1.0
             elif a * c + kk < 0.0:
                 c += 1.0
             lo = max(lo, int(c))
         elif a < 0.0:
-            c = math.floor(-kk / a)
+            c = math.floor(q)
             if a * (c + 1.0) + kk >= 0.0:
                 c += 1.0
             elif a * c + kk < 0.0:
@@ -248,6 +273,30 @@ def _row_span(rec, py, j0, j1):
     return lo, hi
 
 
+@nb.njit(cache=True)
+def _depth_span(depth, i, j_lo, j_hi, z_row, zx, ox, or_equal):
+    """Depth test LESS (or LEQUAL) and write over pixels j_lo..j_hi (≥ 0) of row i;
+    returns the number of fragments that passed. Indices are unsigned so that numba
+    drops its negative-index wraparound, which keeps this loop from vectorizing."""
+    n = 0
+    iu = np.uint64(i)
+    if or_equal:
+        for j in range(j_lo, j_hi + 1):
+            zf = np.float32(min(max(z_row + zx * (j * SUBPIXEL + HALF - ox), 0.0), 1.0))
+            ju = np.uint64(j)
+            d = depth[iu, ju]
+            n += zf <= d
+            depth[iu, ju] = zf if zf <= d else d
+    else:
+        for j in range(j_lo, j_hi + 1):
+            zf = np.float32(min(max(z_row + zx * (j * SUBPIXEL + HALF - ox), 0.0), 1.0))
+            ju = np.uint64(j)
+            d = depth[iu, ju]
+            n += zf < d
+            depth[iu, ju] = zf if zf < d else d
+    return n
+
+
 @nb.njit(cache=True, inline="always")
 def _write_stencil(stencil, i, j, op, s, ref, wmask):
     ns = _stencil_op(op, s, ref)
@@ -256,25 +305,27 @@ def _write_stencil(stencil, i, j, op, s, ref, wmask):
 
 @nb.njit(cache=True, parallel=True)
 def traverse(
-    rpos, vp, cull, front_ccw, offset_factor, offset_units,
-    rsrc, rcl, cbary, starts, items, order, tiles_x,
+    clip, tris, cpos, rsrc, rcl, cbary, vp, cull, front_ccw, offset_factor, offset_units,
+    starts, items, order, tiles_x,
     depth, stencil, vis_tri, vis_bary, vis_depth,
     depth_test, depth_func, depth_write,
-    stencil_on, st_front, st_back, write_vis,
+    stencil_on, st_faces, write_vis,
 ):
     """Rasterize the binned triangles into depth/stencil and the visibility buffer.
 
-    rpos (K, 3, 4) clip coords of the raster triangles; rsrc (K,) their original
-    triangle; rcl (K,) row of cbary (C, 3, 3) for clipped pieces or −1.
+    clip, tris, cpos, rsrc, rcl, cbary: the raster triangles (see clip.clip_triangles).
     depth (H, W) float32, stencil (H, W) uint8; vis_tri (H, W) int32 original triangle id,
     vis_bary (H, W, 2) float32 perspective-correct barycentrics (b1, b2) of the original
     triangle, vis_depth (H, W) float32 (only written when write_vis).
-    st_front / st_back: (7,) int64 = func, ref, read_mask, write_mask, sfail, dpfail, dppass.
+    st_faces: (2, 7) int64 for front and back faces: func, ref, read_mask, write_mask,
+    sfail, dpfail, dppass.
     order: (T,) tile processing order (scrambled to balance threads; any order gives the
     same image). Returns the number of fragments that passed all tests.
     """
     n_tiles = order.shape[0]
     passed = np.zeros(n_tiles, np.int64)
+    depth_only_less = (depth_test and depth_write and (depth_func == 1 or depth_func == 3)
+                       and not stencil_on and not write_vis)
     for k in nb.prange(n_tiles):
         tile = order[k]
         tx0 = (tile % tiles_x) * TILE
@@ -283,9 +334,10 @@ def traverse(
         count = 0
         for it in range(starts[tile], starts[tile + 1]):
             t = items[it]
-            _setup(rpos, t, vp, cull, front_ccw, offset_factor, offset_units, rec)
-            st = st_front if rec[R_FRONT] > 0.0 else st_back
-            s_func, s_ref, s_rmask, s_wmask = st[0], st[1], st[2], st[3]
+            _setup(clip, tris, cpos, rsrc, rcl, t, vp, cull, front_ccw, offset_factor, offset_units, True, rec)
+            f = 0 if rec[R_FRONT] > 0.0 else 1
+            s_func, s_ref, s_rmask, s_wmask = st_faces[f, 0], st_faces[f, 1], st_faces[f, 2], st_faces[f, 3]
+            s_sfail, s_dpfail, s_dppass = st_faces[f, 4], st_faces[f, 5], st_faces[f, 6]
             x_lo = max(int(rec[R_BBOX]), tx0)
             y_lo = max(int(rec[R_BBOX + 1]), ty0)
             x_hi = min(int(rec[R_BBOX + 2]), tx0 + TILE - 1)
@@ -296,28 +348,34 @@ def traverse(
                 py = i * SUBPIXEL + HALF
                 j_lo, j_hi = _row_span(rec, py, x_lo, x_hi)
                 z_row = z0 + zy * (py - oy)  # unsnapped origin: u = P − P0
+                if depth_only_less:
+                    # Depth-only LESS/LEQUAL with writes and no stencil: a branch-free
+                    # min() loop the compiler vectorizes; same result as the general path.
+                    count += _depth_span(depth, i, j_lo, j_hi, z_row, zx, ox, depth_func == 3)
+                    continue
                 for j in range(j_lo, j_hi + 1):
                     # Window depth is affine in screen space: evaluate the plane directly.
                     px = j * SUBPIXEL + HALF
+                    iu, ju = np.uint64(i), np.uint64(j)  # unsigned: no wraparound code
                     zf = np.float32(min(max(z_row + zx * (px - ox), 0.0), 1.0))
                     # Stencil test, then depth test (GL 4.6 §17.3.5, §17.3.6).
                     s = 0
                     if stencil_on:
-                        s = np.int64(stencil[i, j])
+                        s = np.int64(stencil[iu, ju])
                         if not _compare(s_func, s_ref & s_rmask, s & s_rmask):
-                            _write_stencil(stencil, i, j, st[4], s, s_ref, s_wmask)
+                            _write_stencil(stencil, iu, ju, s_sfail, s, s_ref, s_wmask)
                             continue
-                    if depth_test and not _compare(depth_func, zf, depth[i, j]):
+                    if depth_test and not _compare(depth_func, zf, depth[iu, ju]):
                         if stencil_on:
-                            _write_stencil(stencil, i, j, st[5], s, s_ref, s_wmask)
+                            _write_stencil(stencil, iu, ju, s_dpfail, s, s_ref, s_wmask)
                         continue
                     if stencil_on:
-                        _write_stencil(stencil, i, j, st[6], s, s_ref, s_wmask)
+                        _write_stencil(stencil, iu, ju, s_dppass, s, s_ref, s_wmask)
                     if depth_test and depth_write:
-                        depth[i, j] = zf
+                        depth[iu, ju] = zf
                     count += 1
                     if write_vis:
-                        _write_vis(rec, rsrc[t], rcl[t], cbary, px, py, zf, vis_tri, vis_bary, vis_depth, i, j)
+                        _write_vis(rec, rsrc[t], rcl[t], cbary, px, py, zf, vis_tri, vis_bary, vis_depth, iu, ju)
         passed[k] = count
     return passed.sum()
 

@@ -92,11 +92,12 @@ def build_emitters(lights, area_samples: int = 16) -> Emitters:
 
 
 @nb.njit(cache=True, parallel=True)
-def _direct(pos, nrm, eye, albedo, spec, expo, e_light, e_kind, e_pos, e_power, e_axis, e_cone, out):
+def _direct(pos, nrm, eye, mat, albedo, spec, expo, e_light, e_kind, e_pos, e_power, e_axis, e_cone, out):
     """Per-light direct radiance towards the eye.
 
     pos, nrm: (K, 3) world position and unit shading normal; eye: (3,) camera origin;
-    albedo, spec: (K, 3); expo: (K,). out: (K, L, 3) float32, zeroed by the caller."""
+    mat: (K,) material row of each point in albedo, spec (O, 3) and expo (O,).
+    out: (K, L, 3) float32, zeroed by the caller."""
     k = pos.shape[0]
     inv_pi = 1.0 / math.pi
     for p in nb.prange(k):
@@ -108,7 +109,9 @@ def _direct(pos, nrm, eye, albedo, spec, expo, e_light, e_kind, e_pos, e_power, 
         vx, vy, vz = vx / vl, vy / vl, vz / vl
         if nx * vx + ny * vy + nz * vz <= 0.0:
             continue  # seen from below the shading surface: one-sided BSDF
-        norm_spec = (expo[p] + 8.0) / (8.0 * math.pi)
+        m = mat[p]
+        norm_spec = (expo[m] + 8.0) / (8.0 * math.pi)
+        has_spec = spec[m, 0] > 0.0 or spec[m, 1] > 0.0 or spec[m, 2] > 0.0
         for e in range(e_kind.shape[0]):
             kind = e_kind[e]
             # Direction to the light and irradiance scale along it.
@@ -139,27 +142,32 @@ def _direct(pos, nrm, eye, albedo, spec, expo, e_light, e_kind, e_pos, e_power, 
             cos_i = nx * lx + ny * ly + nz * lz
             if cos_i <= 0.0:
                 continue
-            # Normalized Blinn-Phong half vector.
-            hx, hy, hz = lx + vx, ly + vy, lz + vz
-            hl = math.sqrt(hx * hx + hy * hy + hz * hz)
-            cos_h = max(0.0, (nx * hx + ny * hy + nz * hz) / hl) if hl > 0.0 else 0.0
-            lobe = norm_spec * cos_h ** expo[p]
+            # Normalized Blinn-Phong half vector (skipped for purely diffuse surfaces).
+            lobe = 0.0
+            if has_spec:
+                hx, hy, hz = lx + vx, ly + vy, lz + vz
+                hl = math.sqrt(hx * hx + hy * hy + hz * hz)
+                cos_h = max(0.0, (nx * hx + ny * hy + nz * hz) / hl) if hl > 0.0 else 0.0
+                lobe = norm_spec * cos_h ** expo[m]
             li = e_light[e]
             for c in range(3):
-                f = albedo[p, c] * inv_pi + spec[p, c] * lobe
+                f = albedo[m, c] * inv_pi + spec[m, c] * lobe
                 out[p, li, c] += np.float32(f * e_power[e, c] * scale * cos_i)
 
 
-def direct_radiance(pos, nrm, eye, albedo, spec, expo, emitters: Emitters) -> np.ndarray:
+def direct_radiance(pos, nrm, eye, mat, albedo, spec, expo, emitters: Emitters) -> np.ndarray:
     """(K, L, 3) float32 direct radiance from each scene light (unshadowed).
 
-    pos, nrm: (K, 3) world-space position and unit normal; albedo, spec: (K, 3); expo (K,)."""
+    pos, nrm: (K, 3) world-space position and unit normal; mat: (K,) int row of each
+    point in the material tables albedo, spec (O, 3) and expo (O,)."""
     out = np.zeros((pos.shape[0], emitters.n_lights, 3), np.float32)
     if pos.shape[0] and emitters.kind.shape[0]:
         _direct(
-            np.ascontiguousarray(pos, np.float64), np.ascontiguousarray(nrm, np.float64),
-            np.asarray(eye, np.float64), np.ascontiguousarray(albedo, np.float64),
-            np.ascontiguousarray(spec, np.float64), np.ascontiguousarray(expo, np.float64),
+            np.ascontiguousarray(pos), np.ascontiguousarray(nrm),
+            np.asarray(eye, np.float64), np.ascontiguousarray(mat, np.int32),
+            np.ascontiguousarray(albedo, np.float64).reshape(-1, 3),
+            np.ascontiguousarray(spec, np.float64).reshape(-1, 3),
+            np.ascontiguousarray(expo, np.float64).reshape(-1),
             emitters.light, emitters.kind, emitters.pos, emitters.power, emitters.axis, emitters.cone, out,
         )
     return out

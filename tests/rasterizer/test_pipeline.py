@@ -390,3 +390,50 @@ def test_same_image_with_one_and_two_threads():
     one, two = frames
     for name in ("color", "depth", "object_id", "position", "normal"):
         assert np.array_equal(getattr(one, name), getattr(two, name)), name
+
+
+# --- blending and colour mask ------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "mode, expected",
+    [
+        ("OFF", [0.5, 0.25, 1.0, 0.5]),
+        ("ADD", [0.7, 0.65, 1.6, 1.5]),
+        ("ALPHA", [0.5 * 0.5 + 0.2 * 0.5, 0.25 * 0.5 + 0.4 * 0.5, 1.0 * 0.5 + 0.6 * 0.5, 0.5 * 0.5 + 1.0 * 0.5]),
+        ("MULTIPLY", [0.1, 0.1, 0.6, 0.5]),
+    ],
+)
+def test_blend_modes(mode, expected):
+    from rasterizer.pipeline import blend
+    from rasterizer.state import Blend
+
+    fb = Framebuffer.create(4, 4)
+    fb.clear(color=(0.2, 0.4, 0.6, 1.0))
+    pos, tris = quad()
+    state = PipelineState(depth=NO_DEPTH, blend=Blend[mode])
+    vis = draw(fb, pos, tris, np.eye(4), state)
+    blend(fb, vis, np.tile([0.5, 0.25, 1.0, 0.5], (16, 1)).astype(np.float32), state)
+    np.testing.assert_allclose(fb.color.reshape(-1, 4), np.tile(expected, (16, 1)), rtol=1e-6)
+
+
+def test_color_mask_protects_masked_channels_and_uncovered_pixels():
+    from rasterizer.pipeline import blend
+
+    fb = Framebuffer.create(W, H)
+    fb.clear(color=(0.1, 0.2, 0.3, 0.4))
+    pos, tris = two_facings()
+    state = PipelineState(depth=NO_DEPTH, cull=Cull.NONE, color_mask=(True, False, True, False))
+    vis = draw(fb, pos, tris, np.eye(4), state)
+    blend(fb, vis, np.ones((int(vis.mask.sum()), 3), np.float32), state)
+    covered = fb.color[vis.mask]
+    np.testing.assert_allclose(covered, np.tile([1.0, 0.2, 1.0, 0.4], (len(covered), 1)), rtol=1e-6)
+    np.testing.assert_allclose(fb.color[~vis.mask], np.tile([0.1, 0.2, 0.3, 0.4], ((~vis.mask).sum(), 1)), rtol=1e-6)
+
+
+def test_no_colour_writes_gives_no_visibility_but_counts_fragments():
+    fb = Framebuffer.create(8, 8)
+    pos, tris = quad()
+    vis = draw(fb, pos, tris, np.eye(4), PipelineState(color_mask=(False,) * 4))
+    assert vis.fragments == 64 and not vis.mask.any()
+    assert np.all(fb.depth == np.float32(0.5))
