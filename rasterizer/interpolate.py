@@ -35,14 +35,37 @@ def _interpolate(tri, bary, triangles, attr, unit, out):
 
 
 @nb.njit(cache=True, parallel=True)
-def _compact(tri_img, bary_img, pixels, tri, bary):
-    """Gather the covered pixels' triangle ids and barycentrics (flat arrays)."""
-    for p in nb.prange(pixels.shape[0]):
-        p = np.uint64(p)
-        q = np.uint64(pixels[p])
-        tri[p] = tri_img[q]
-        bary[p, 0] = bary_img[q, 0]
-        bary[p, 1] = bary_img[q, 1]
+def _compact(tri_img, bary_img):
+    """Covered pixels of a visibility buffer in row-major order: two parallel passes over
+    the rows (count, then fill at the prefix-summed offsets).
+
+    tri_img (H, W) int32, bary_img (H, W, 2) float32 → pixels (K,) int64 flat indices,
+    tri (K,) int32, bary (K, 2) float32."""
+    h, w = tri_img.shape
+    counts = np.zeros(h + 1, np.int64)
+    for i in nb.prange(h):
+        n = 0
+        for j in range(w):
+            n += tri_img[np.uint64(i), np.uint64(j)] >= 0
+        counts[i + 1] = n
+    offsets = np.cumsum(counts)
+    k = offsets[h]
+    pixels = np.empty(k, np.int64)
+    tri = np.empty(k, np.int32)
+    bary = np.empty((k, 2), np.float32)
+    for i in nb.prange(h):
+        o = np.uint64(offsets[i])
+        iu = np.uint64(i)
+        for j in range(w):
+            ju = np.uint64(j)
+            t = tri_img[iu, ju]
+            if t >= 0:
+                pixels[o] = i * w + j
+                tri[o] = t
+                bary[o, 0] = bary_img[iu, ju, 0]
+                bary[o, 1] = bary_img[iu, ju, 1]
+                o += np.uint64(1)
+    return pixels, tri, bary
 
 
 @nb.njit(cache=True, parallel=True)
@@ -60,11 +83,7 @@ class Fragments:
 
     def __init__(self, vis: VisBuffer):
         self.shape = vis.tri.shape
-        flat_tri = vis.tri.reshape(-1)
-        self.pixels = np.flatnonzero(flat_tri >= 0)
-        self.tri = np.empty(len(self.pixels), np.int32)
-        self.bary = np.empty((len(self.pixels), 2), np.float32)
-        _compact(flat_tri, vis.bary.reshape(-1, 2), self.pixels, self.tri, self.bary)
+        self.pixels, self.tri, self.bary = _compact(np.ascontiguousarray(vis.tri), np.ascontiguousarray(vis.bary))
 
     def __len__(self) -> int:
         return int(self.pixels.shape[0])

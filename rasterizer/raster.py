@@ -390,8 +390,8 @@ def _write_vis(rec, src, c, cbary, px, py, zf, vis_tri, vis_bary, vis_depth, i, 
     q0 = (1.0 - s1 - s2) * rec[R_INVW]
     q1 = s1 * rec[R_INVW + 1]
     q2 = s2 * rec[R_INVW + 2]
-    q_sum = q0 + q1 + q2
-    q0, q1, q2 = q0 / q_sum, q1 / q_sum, q2 / q_sum
+    inv_sum = 1.0 / (q0 + q1 + q2)
+    q0, q1, q2 = q0 * inv_sum, q1 * inv_sum, q2 * inv_sum
     if rec[R_SWAP] > 0.0:
         q1, q2 = q2, q1
     if c >= 0:

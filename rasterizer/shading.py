@@ -29,7 +29,7 @@ from scenes.model import DirectionalLight, PointLight, RectLight, SphereLight, S
 @dataclass(frozen=True, eq=False)
 class Emitters:
     """E emitters: light (E,) int32 owning scene light; kind (E,) int32; pos (E, 3)
-    position or (directional) travel direction; power (E, 3) intensity or irradiance;
+    position, or for a directional light the unit direction towards it; power (E, 3) intensity or irradiance;
     axis (E, 3) spot axis / patch normal; cone (E, 3) cos_cutoff, cutoff, 1/(cutoff − beam)
     (radians); cos_beam in cone[:, 2] is implied by those."""
 
@@ -65,7 +65,8 @@ def build_emitters(lights, area_samples: int = 16) -> Emitters:
             inv = 1.0 / (cut - beam) if cut > beam else 0.0
             rows.append((index, 1, light.position, light.intensity, light.direction, (math.cos(cut), cut, inv)))
         elif isinstance(light, DirectionalLight):
-            rows.append((index, 2, light.direction, light.irradiance, zero, zero))
+            d = np.asarray(light.direction, float)
+            rows.append((index, 2, tuple(-d / np.linalg.norm(d)), light.irradiance, zero, zero))
         elif isinstance(light, SphereLight):
             power = tuple(np.asarray(light.radiance) * math.pi * light.radius**2)
             rows.append((index, 0, light.position, power, zero, zero))
@@ -101,6 +102,7 @@ def _direct(pos, nrm, eye, mat, albedo, spec, expo, e_light, e_kind, e_pos, e_po
     k = pos.shape[0]
     inv_pi = 1.0 / math.pi
     for p in nb.prange(k):
+        p = np.uint64(p)  # unsigned indices: no wraparound code
         nx, ny, nz = nrm[p, 0], nrm[p, 1], nrm[p, 2]
         vx, vy, vz = eye[0] - pos[p, 0], eye[1] - pos[p, 1], eye[2] - pos[p, 2]
         vl = math.sqrt(vx * vx + vy * vy + vz * vz)
@@ -109,16 +111,14 @@ def _direct(pos, nrm, eye, mat, albedo, spec, expo, e_light, e_kind, e_pos, e_po
         vx, vy, vz = vx / vl, vy / vl, vz / vl
         if nx * vx + ny * vy + nz * vz <= 0.0:
             continue  # seen from below the shading surface: one-sided BSDF
-        m = mat[p]
+        m = np.uint64(mat[p])
         norm_spec = (expo[m] + 8.0) / (8.0 * math.pi)
         has_spec = spec[m, 0] > 0.0 or spec[m, 1] > 0.0 or spec[m, 2] > 0.0
         for e in range(e_kind.shape[0]):
             kind = e_kind[e]
             # Direction to the light and irradiance scale along it.
             if kind == 2:
-                lx, ly, lz = -e_pos[e, 0], -e_pos[e, 1], -e_pos[e, 2]
-                ll = math.sqrt(lx * lx + ly * ly + lz * lz)
-                lx, ly, lz = lx / ll, ly / ll, lz / ll
+                lx, ly, lz = e_pos[e, 0], e_pos[e, 1], e_pos[e, 2]  # unit, towards the light
                 scale = 1.0
             else:
                 lx, ly, lz = e_pos[e, 0] - pos[p, 0], e_pos[e, 1] - pos[p, 1], e_pos[e, 2] - pos[p, 2]
@@ -149,7 +149,7 @@ def _direct(pos, nrm, eye, mat, albedo, spec, expo, e_light, e_kind, e_pos, e_po
                 hl = math.sqrt(hx * hx + hy * hy + hz * hz)
                 cos_h = max(0.0, (nx * hx + ny * hy + nz * hz) / hl) if hl > 0.0 else 0.0
                 lobe = norm_spec * cos_h ** expo[m]
-            li = e_light[e]
+            li = np.uint64(e_light[e])
             for c in range(3):
                 f = albedo[m, c] * inv_pi + spec[m, c] * lobe
                 out[p, li, c] += np.float32(f * e_power[e, c] * scale * cos_i)
