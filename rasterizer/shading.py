@@ -180,9 +180,3 @@ def combine(ambient: np.ndarray, direct: np.ndarray, shadow: np.ndarray | None =
     if shadow is None:
         return (ambient + direct.sum(axis=1)).astype(np.float32)
     return (ambient + np.einsum("kl,klc->kc", shadow, direct)).astype(np.float32)
-
-
-def normalize(v: np.ndarray) -> np.ndarray:
-    """Unit vectors along the last axis (zero vectors stay zero)."""
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return np.divide(v, n, out=np.zeros_like(v), where=n > 0)

@@ -375,6 +375,9 @@ def test_polygon_offset_factor_scales_the_depth_slope():
 def test_same_image_with_one_and_two_threads():
     import numba
 
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("numba was started with one thread")
+
     from rasterizer import render
     from scenes import load
 
@@ -437,3 +440,27 @@ def test_no_colour_writes_gives_no_visibility_but_counts_fragments():
     vis = draw(fb, pos, tris, np.eye(4), PipelineState(color_mask=(False,) * 4))
     assert vis.fragments == 64 and not vis.mask.any()
     assert np.all(fb.depth == np.float32(0.5))
+
+
+# --- hostile geometry --------------------------------------------------------------
+
+
+def test_nan_and_degenerate_triangles_draw_nothing():
+    fb = Framebuffer.create(16, 16)
+    pos = np.array([[np.nan, 0, 0], [1, 0, 0], [0, 1, 0],  # NaN vertex
+                    [0.1, 0.1, 0], [0.1, 0.1, 0], [0.5, 0.5, 0],  # duplicate vertices
+                    [-1, -1, 0], [0, 0, 0], [1, 1, 0]])  # collinear
+    tris = np.arange(9, dtype=np.int32).reshape(3, 3)
+    vis = draw(fb, pos, tris, np.eye(4), PipelineState(cull=Cull.NONE))
+    assert vis.fragments == 0 and not vis.mask.any()
+
+
+def test_huge_triangles_through_the_guard_band_stay_watertight():
+    # Two triangles sharing a diagonal, with vertices a million units away.
+    view, proj, *_ = camera()
+    e = 1e6
+    pos = np.array([[-e, -e, -5.0], [e, -e, -5.0], [e, e, -5.0], [-e, e, -5.0]])
+    fb = Framebuffer.create(W, H)
+    draw(fb, pos, np.array([[0, 1, 2], [0, 2, 3]]), proj @ view,
+         PipelineState(depth=NO_DEPTH, cull=Cull.NONE, stencil=COUNT))
+    assert np.all(fb.stencil == 1)
