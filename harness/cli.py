@@ -118,7 +118,7 @@ def _check_size(args) -> None:
         if value is not None and not 1 <= value <= 8192:
             raise UserError(f"--{key} {value}: must be between 1 and 8192")
     # 2.0**exposure overflows (a traceback) past ~1024 stops; nan/inf make no image
-    if not -64.0 <= args.exposure <= 64.0:
+    if hasattr(args, "exposure") and not -64.0 <= args.exposure <= 64.0:
         raise UserError(f"--exposure {args.exposure:g}: must be a number of stops between -64 and 64")
 
 
@@ -146,6 +146,136 @@ def cmd_bench(args) -> int:
     if args.json:
         print(json.dumps(rows, indent=2))
     return 0
+
+
+def _mitsuba():
+    """Choose the Mitsuba variant (PENUMBRA_VARIANT overrides) and activate it; must run
+    before anything imports mitsuba or drjit. Returns (mitsuba module, VariantChoice)."""
+    from .variant import activate, choose_variant
+
+    try:
+        choice = choose_variant()
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    return activate(choice), choice
+
+
+def cmd_doctor(args) -> int:
+    from .variant import doctor_info
+
+    _, choice = _mitsuba()
+    info = doctor_info(choice)
+    if args.json:
+        print(json.dumps(info, indent=2))
+    else:
+        for key, value in info.items():
+            print(f"{key:<16} {value}")
+    return 0
+
+
+def _settings(args):
+    from .reference import ReferenceSettings
+
+    for key in ("spp", "seeds", "area_samples"):
+        value = getattr(args, key, None)
+        if value is not None and not 1 <= value <= 1 << 20:
+            raise UserError(f"--{key.replace('_', '-')} {value}: must be between 1 and {1 << 20}")
+    if args.seeds < 2:
+        raise UserError(f"--seeds {args.seeds}: need at least 2 independent renders for the noise estimate")
+    return ReferenceSettings(spp=max(args.spp, args.seeds), seeds=args.seeds, area_samples=args.area_samples)
+
+
+def _cache():
+    from .cache import ReferenceCache
+
+    return ReferenceCache()
+
+
+def cmd_reference(args) -> int:
+    from .reference import reference
+
+    _check_size(args)
+    scene = _load_scene(args.scene, args.width, args.height)
+    settings = _settings(args)
+    mi, _ = _mitsuba()
+    ref = reference(mi, scene, settings, _cache())
+    result = {
+        "path": str(ref.path / "mean.exr"), "variance_path": str(ref.path / "variance.exr"),
+        "cached": ref.cached, "time_s": ref.meta["time_s"], "variant": ref.meta["variant"],
+        "spp": ref.meta["spp"], "noise_floor": ref.meta["noise_floor"],
+    }
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        state = "cached" if ref.cached else f"rendered in {ref.meta['time_s']:.2f} s"
+        print(f"{result['path']} ({state}; {ref.meta['variant']}, {ref.meta['spp']} spp, "
+              f"noise floor relMSE {ref.meta['noise_floor']:.2e})")
+    return 0
+
+
+def cmd_compare(args) -> int:
+    from rasterizer import TechniqueError
+
+    from .compare import compare
+
+    _check_size(args)
+    scene = _load_scene(args.scene, args.width, args.height)
+    settings = _settings(args)
+    params = _parse_params(args.param)
+    from rasterizer.techniques import get
+
+    try:
+        get(args.technique).resolve(params)  # a bad technique or parameter fails before Mitsuba starts
+    except TechniqueError as exc:
+        raise UserError(f"{args.scene}: {exc}") from None
+    mi, _ = _mitsuba()
+    record, *_ = compare(mi, scene, args.scene, args.technique, params, args.shading, settings, _cache())
+    if args.json:
+        print(json.dumps(record, indent=2, allow_nan=False))
+    else:
+        _print_record(record)
+    return 0
+
+
+def _print_record(record: dict) -> None:
+    ref = record["reference"]
+    print(f"{record['scene']} · {record['technique']} {record['params']} · {record['shading']} shading")
+    print(f"reference: {ref['variant']}, {ref['spp']} spp ({'cached' if ref['cached'] else 'rendered'}), "
+          f"noise floor {ref['noise_floor']:.2e}")
+    flags = record["metrics"].get("within_noise", {})
+    for name, value in record["metrics"].items():
+        if name == "within_noise":
+            continue
+        shown = "n/a" if value is None else f"{value:.4g}"
+        print(f"  {name:<16} {shown}{'  (within noise)' if flags.get(name) else ''}")
+    print(f"time: {record['time_s']['total'] * 1e3:.1f} ms")
+    for p in record["passes"]:
+        if p["status"] != "ran":
+            print(f"  {p['status']:<8} {p['name']}: {p['reason']}")
+
+
+def cmd_cache(args) -> int:
+    cache = _cache()
+    if args.action == "info":
+        result = cache.info()
+        result["root"] = str(result["root"])
+    else:
+        result = {"root": str(cache.root), "removed": cache.clear()}
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(", ".join(f"{k}: {v}" for k, v in result.items()))
+    return 0
+
+
+def _ground_truth_args(p) -> None:
+    p.add_argument("--width", type=int)
+    p.add_argument("--height", type=int)
+    p.add_argument("--spp", type=int, default=256, help="path-traced samples per pixel (default 256)")
+    p.add_argument("--seeds", type=int, default=4, help="independent renders for the noise estimate (default 4)")
+    p.add_argument("--area-samples", type=int, default=256, dest="area_samples",
+                   help="stratified light samples per pixel for the area-light oracle (default 256)")
+    p.add_argument("--json", action="store_true")
 
 
 # --- parser ------------------------------------------------------------------------
@@ -179,6 +309,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--case", action="append", help="only this case (repeatable)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("doctor", help="Mitsuba variant, LLVM, threads, and why")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_doctor)
+
+    p = sub.add_parser("reference", help="the Mitsuba path-traced reference of a scene (cached)")
+    p.add_argument("scene", help="library scene name or path to a scene .toml")
+    _ground_truth_args(p)
+    p.set_defaults(func=cmd_reference)
+
+    p = sub.add_parser("compare", help="one record: a technique against the ground truth")
+    p.add_argument("scene", help="library scene name or path to a scene .toml")
+    p.add_argument("--technique", default="forward")
+    p.add_argument("--param", action="append", default=[], metavar="K=V", help="technique parameter (repeatable)")
+    p.add_argument("--shading", default="phong", choices=["flat", "gouraud", "phong"])
+    _ground_truth_args(p)
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("cache", help="the reference cache: info | clear")
+    p.add_argument("action", choices=["info", "clear"])
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_cache)
     return parser
 
 

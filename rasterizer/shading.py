@@ -105,15 +105,14 @@ def _direct(pos, nrm, eye, mat, albedo, spec, expo, e_light, e_kind, e_pos, e_po
         p = np.uint64(p)  # unsigned indices: no wraparound code
         nx, ny, nz = nrm[p, 0], nrm[p, 1], nrm[p, 2]
         vx, vy, vz = eye[0] - pos[p, 0], eye[1] - pos[p, 1], eye[2] - pos[p, 2]
-        vl = math.sqrt(vx * vx + vy * vy + vz * vz)
-        if vl == 0.0:
-            continue
-        vx, vy, vz = vx / vl, vy / vl, vz / vl
         if nx * vx + ny * vy + nz * vz <= 0.0:
             continue  # seen from below the shading surface: one-sided BSDF
         m = np.uint64(mat[p])
         norm_spec = (expo[m] + 8.0) / (8.0 * math.pi)
         has_spec = spec[m, 0] > 0.0 or spec[m, 1] > 0.0 or spec[m, 2] > 0.0
+        if has_spec:  # the unit view vector is only needed for the half vector
+            inv_vl = 1.0 / math.sqrt(vx * vx + vy * vy + vz * vz)
+            vx, vy, vz = vx * inv_vl, vy * inv_vl, vz * inv_vl
         for e in range(e_kind.shape[0]):
             kind = e_kind[e]
             # Direction to the light and irradiance scale along it.
@@ -125,9 +124,9 @@ def _direct(pos, nrm, eye, mat, albedo, spec, expo, e_light, e_kind, e_pos, e_po
                 r2 = lx * lx + ly * ly + lz * lz
                 if r2 == 0.0:
                     continue
-                ll = math.sqrt(r2)
-                lx, ly, lz = lx / ll, ly / ll, lz / ll
-                scale = 1.0 / r2
+                inv_l = 1.0 / math.sqrt(r2)
+                lx, ly, lz = lx * inv_l, ly * inv_l, lz * inv_l
+                scale = inv_l * inv_l
                 if kind == 1:
                     cos_t = -(lx * e_axis[e, 0] + ly * e_axis[e, 1] + lz * e_axis[e, 2])
                     if cos_t <= e_cone[e, 0]:

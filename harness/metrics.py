@@ -1,0 +1,510 @@
+"""Error metrics: a rasterizer technique against Mitsuba ground truth.
+
+The names and definitions are those of DESIGN.md, section "Metrics". Every metric
+function is pure and returns a `Metric`: the value (NaN when no pixel qualifies;
+empty sets never raise or warn), a float32 (H, W) map of each pixel's contribution
+(0 where the pixel is not counted) and the number of pixels counted.
+
+Conventions:
+
+- Images are (H, W) or (H, W, 3) float arrays, row 0 at the top; colour is linear
+  Rec.709 RGB. Masks are (H, W) arrays read as bool (nonzero = True).
+- Distances are Euclidean between pixel centres, in pixels: pixel (i, j) is within
+  d of pixel (k, l) when (i - k)^2 + (j - l)^2 <= d^2. The image border is not a
+  change of anything.
+- A shadow factor is in [0, 1], 1 = lit; a technique "lights" a pixel when its
+  shadow factor is >= 0.5 and "darkens" it otherwise.
+- Argument order is always (test, reference, ...).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import flip_evaluator
+import numpy as np
+
+import colour
+
+# relMSE regularizer: (t - r)^2 / (r^2 + RELMSE_EPS), so near-black pixels do not dominate.
+RELMSE_EPS = 1e-2
+# Soft-shadow classes by area-light visibility fraction V.
+UMBRA_MAX_V = 0.02  # umbra: V <= 0.02
+LIT_MIN_V = 0.98  # fully lit: V >= 0.98; penumbra: 0.02 < V < 0.98
+HARD_SHADOW_NAMES = ("acne_rate", "leak_rate", "edge_error")
+SOFT_SHADOW_NAMES = ("penumbra_mae", "penumbra_rmse", "umbra_error", "lit_error")
+ENV_NAMES = ("env_rmse", "env_relmse", "env_de2000_mean", "env_de2000_p95", "env_flip")
+
+_REC709_LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+# flip-evaluator exits the process when the reference's peak luminance is below
+# float32 epsilon (its start exposure exceeds its stop exposure); below this peak we
+# choose the exposure range ourselves (see `flip`).
+_FLIP_MIN_PEAK = 1e-6
+
+
+@dataclass(frozen=True, eq=False)
+class Metric:
+    """One metric's result.
+
+    value: the metric (NaN when no pixel qualifies).
+    error_map: float32 (H, W), each pixel's contribution, 0 where not counted.
+    count: the number of pixels the metric was computed over.
+    """
+
+    value: float
+    error_map: np.ndarray
+    count: int
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def _mask(m, shape: tuple[int, int], name: str) -> np.ndarray:
+    """`m` as an (H, W) bool array, or all True when None."""
+    if m is None:
+        return np.ones(shape, bool)
+    m = np.asarray(m)
+    if m.shape != shape:
+        raise ValueError(f"{name} has shape {m.shape}, expected {shape}")
+    return m.astype(bool)
+
+
+def _field(x, name: str) -> np.ndarray:
+    """`x` as a float64 (H, W) array."""
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim != 2:
+        raise ValueError(f"{name} must be (H, W), got shape {x.shape}")
+    return x
+
+
+def _image_pair(test, reference) -> tuple[np.ndarray, np.ndarray]:
+    """Two float64 images of the same (H, W) or (H, W, 3) shape."""
+    t = np.asarray(test, dtype=np.float64)
+    r = np.asarray(reference, dtype=np.float64)
+    if t.shape != r.shape:
+        raise ValueError(f"test has shape {t.shape}, reference has shape {r.shape}")
+    if not (t.ndim == 2 or (t.ndim == 3 and t.shape[2] == 3)):
+        raise ValueError(f"images must be (H, W) or (H, W, 3), got shape {t.shape}")
+    return t, r
+
+
+def _per_pixel(x: np.ndarray) -> np.ndarray:
+    """(H, W, 3) → (H, W) mean over channels; (H, W) unchanged."""
+    return x.mean(axis=2) if x.ndim == 3 else x
+
+
+def _mean_metric(per_pixel: np.ndarray, counted: np.ndarray, root: bool = False) -> Metric:
+    """Mean of `per_pixel` (H, W) over `counted` (sqrt of it when `root`)."""
+    count = int(counted.sum())
+    error_map = np.where(counted, per_pixel, 0.0).astype(np.float32)
+    if count == 0:
+        return Metric(math.nan, error_map, 0)
+    value = float(per_pixel[counted].mean())
+    return Metric(math.sqrt(value) if root else value, error_map, count)
+
+
+def _offsets(radius: float) -> list[tuple[int, int]]:
+    """Nonzero integer offsets (dy, dx) with dy^2 + dx^2 <= radius^2."""
+    if not (math.isfinite(radius) and radius >= 0):
+        raise ValueError(f"distance must be finite and >= 0, got {radius}")
+    r = int(math.floor(radius))
+    r2 = radius * radius
+    return [(dy, dx) for dy in range(-r, r + 1) for dx in range(-r, r + 1)
+            if (dy or dx) and dy * dy + dx * dx <= r2]
+
+
+def _near_change(labels: np.ndarray, radius: float, consider: np.ndarray | None = None) -> np.ndarray:
+    """(H, W) bool: pixels p with a pixel q, |p - q| <= radius, where labels differ.
+
+    With `consider`, both p and q must be considered. Cost O(radius^2 * H * W)."""
+    h, w = labels.shape
+    ok = np.ones((h, w), bool) if consider is None else consider
+    out = np.zeros((h, w), bool)
+    for dy, dx in _offsets(radius):
+        if abs(dy) >= h or abs(dx) >= w:
+            continue
+        p = (slice(max(0, -dy), h - max(0, dy)), slice(max(0, -dx), w - max(0, dx)))
+        q = (slice(max(0, dy), h + min(0, dy)), slice(max(0, dx), w + min(0, dx)))
+        out[p] |= (labels[p] != labels[q]) & ok[p] & ok[q]
+    return out
+
+
+# ----------------------------------------------------------------------------- masks
+
+
+def valid_mask(raster_object_id, oracle_object_id, facing=None, edge_px: int = 1) -> np.ndarray:
+    """Valid pixels: (H, W) bool.
+
+    raster_object_id, oracle_object_id: (H, W) int, the object seen at each pixel
+    centre by the rasterizer and by the Mitsuba oracle (< 0: nothing).
+    facing: optional (H, W) bool, the surface faces the light.
+    A pixel is valid when both ids agree and are >= 0, it faces the light (where
+    `facing` is given), and no pixel within `edge_px` (Euclidean) has a different
+    object id in either id image (a geometric edge). edge_px=0 keeps edges.
+    """
+    rid = np.asarray(raster_object_id)
+    oid = np.asarray(oracle_object_id)
+    if rid.ndim != 2 or rid.shape != oid.shape:
+        raise ValueError(f"object id images must be (H, W) of one shape, got {rid.shape} and {oid.shape}")
+    valid = (rid == oid) & (rid >= 0) & _mask(facing, rid.shape, "facing")
+    edge = _near_change(rid, edge_px) | _near_change(oid, edge_px)
+    return valid & ~edge
+
+
+def boundary_band(reference_lit, band_px: float = 2.0, valid=None) -> np.ndarray:
+    """Boundary band: (H, W) bool.
+
+    reference_lit: (H, W) bool reference visibility. A pixel is in the band when a
+    pixel with the other visibility lies within `band_px` (Euclidean, pixel centres).
+    With `valid` ((H, W) bool), only changes between two valid pixels count, so
+    the band holds valid pixels only. A vertical boundary with band_px=2 gives two
+    columns on each side.
+    """
+    lit = np.asarray(reference_lit).astype(bool)
+    if lit.ndim != 2:
+        raise ValueError(f"reference_lit must be (H, W), got shape {lit.shape}")
+    consider = None if valid is None else _mask(valid, lit.shape, "valid")
+    return _near_change(lit, band_px, consider)
+
+
+# ----------------------------------------------------------------------------- hard shadows
+
+
+def _misclassified(shadow: np.ndarray, lit: np.ndarray) -> np.ndarray:
+    """(H, W) bool: technique's class (shadow >= 0.5 = lit) differs from the reference.
+
+    A non-finite shadow factor is always misclassified."""
+    with np.errstate(invalid="ignore"):
+        return ((shadow >= 0.5) != lit) | ~np.isfinite(shadow)
+
+
+def _hard_inputs(shadow, reference_lit, valid, band_px):
+    s = _field(shadow, "shadow")
+    lit = _mask(reference_lit, s.shape, "reference_lit")
+    ok = _mask(valid, s.shape, "valid")
+    band = boundary_band(lit, band_px, ok)
+    return _misclassified(s, lit), lit, ok, band
+
+
+def _rate(wrong: np.ndarray, counted: np.ndarray) -> Metric:
+    return _mean_metric(wrong.astype(np.float64), counted)
+
+
+def acne_rate(shadow, reference_lit, valid=None, band_px: float = 2.0) -> Metric:
+    """`acne_rate`: share of reference-lit valid pixels outside the band that the
+    technique darkens (shadow < 0.5).
+
+    shadow: (H, W) float technique shadow factor; reference_lit: (H, W) bool exact
+    oracle visibility; valid: (H, W) bool (None: every pixel). Error map: 1 where acne.
+    """
+    wrong, lit, ok, band = _hard_inputs(shadow, reference_lit, valid, band_px)
+    return _rate(wrong, ok & ~band & lit)
+
+
+def leak_rate(shadow, reference_lit, valid=None, band_px: float = 2.0) -> Metric:
+    """`leak_rate`: share of reference-shadowed valid pixels outside the band that the
+    technique lights (shadow >= 0.5). Arguments as `acne_rate`."""
+    wrong, lit, ok, band = _hard_inputs(shadow, reference_lit, valid, band_px)
+    return _rate(wrong, ok & ~band & ~lit)
+
+
+def edge_error(shadow, reference_lit, valid=None, band_px: float = 2.0) -> Metric:
+    """`edge_error`: share of valid pixels inside the band whose class (shadow >= 0.5
+    = lit) differs from the reference. Arguments as `acne_rate`."""
+    wrong, _, ok, band = _hard_inputs(shadow, reference_lit, valid, band_px)
+    return _rate(wrong, ok & band)
+
+
+def hard_shadow_metrics(shadow, reference_lit, valid=None, band_px: float = 2.0) -> dict[str, Metric]:
+    """`acne_rate`, `leak_rate`, `edge_error` with one band computation."""
+    wrong, lit, ok, band = _hard_inputs(shadow, reference_lit, valid, band_px)
+    return {
+        "acne_rate": _rate(wrong, ok & ~band & lit),
+        "leak_rate": _rate(wrong, ok & ~band & ~lit),
+        "edge_error": _rate(wrong, ok & band),
+    }
+
+
+# ----------------------------------------------------------------------------- soft shadows
+
+
+def _soft_inputs(shadow, visibility, valid):
+    s = _field(shadow, "shadow")
+    v = _field(visibility, "visibility")
+    if v.shape != s.shape:
+        raise ValueError(f"shadow has shape {s.shape}, visibility has shape {v.shape}")
+    return s, v, _mask(valid, s.shape, "valid")
+
+
+def _penumbra(v: np.ndarray) -> np.ndarray:
+    return (v > UMBRA_MAX_V) & (v < LIT_MIN_V)
+
+
+def penumbra_mae(shadow, visibility, valid=None) -> Metric:
+    """`penumbra_mae`: mean |s - V| over valid pixels with 0.02 < V < 0.98.
+
+    shadow: (H, W) float technique shadow factor; visibility: (H, W) float area-light
+    visibility fraction V in [0, 1]; valid: (H, W) bool (None: every pixel).
+    Error map: |s - V|. A NaN input in a counted pixel makes the value NaN.
+    """
+    s, v, ok = _soft_inputs(shadow, visibility, valid)
+    return _mean_metric(np.abs(s - v), ok & _penumbra(v))
+
+
+def penumbra_rmse(shadow, visibility, valid=None) -> Metric:
+    """`penumbra_rmse`: sqrt of mean (s - V)^2 over valid 0.02 < V < 0.98.
+    Error map: (s - V)^2 (the value is the sqrt of its mean)."""
+    s, v, ok = _soft_inputs(shadow, visibility, valid)
+    return _mean_metric((s - v) ** 2, ok & _penumbra(v), root=True)
+
+
+def umbra_error(shadow, visibility, valid=None) -> Metric:
+    """`umbra_error`: mean |s - V| over valid pixels with V <= 0.02."""
+    s, v, ok = _soft_inputs(shadow, visibility, valid)
+    return _mean_metric(np.abs(s - v), ok & (v <= UMBRA_MAX_V))
+
+
+def lit_error(shadow, visibility, valid=None) -> Metric:
+    """`lit_error`: mean |s - V| over valid pixels with V >= 0.98."""
+    s, v, ok = _soft_inputs(shadow, visibility, valid)
+    return _mean_metric(np.abs(s - v), ok & (v >= LIT_MIN_V))
+
+
+def soft_shadow_metrics(shadow, visibility, valid=None) -> dict[str, Metric]:
+    """`penumbra_mae`, `penumbra_rmse`, `umbra_error`, `lit_error`."""
+    return {name: fn(shadow, visibility, valid) for name, fn in
+            zip(SOFT_SHADOW_NAMES, (penumbra_mae, penumbra_rmse, umbra_error, lit_error))}
+
+
+# ----------------------------------------------------------------------------- colour, FLIP
+
+
+def _as_rgb(x: np.ndarray) -> np.ndarray:
+    """(H, W) → (H, W, 3) grey; (H, W, 3) unchanged."""
+    return np.repeat(x[:, :, None], 3, axis=2) if x.ndim == 2 else x
+
+
+def lab_from_linear(rgb) -> np.ndarray:
+    """CIELab (..., 3) of linear Rec.709 RGB (..., 3), via colour-science.
+
+    Negative values are clipped to 0. White point D65 (the Rec.709 white); RGB is
+    taken as relative colorimetry, so luminance Y = 1.0 maps to L* = 100 (HDR
+    values above 1 give L* > 100). No chromatic adaptation.
+    """
+    cs = colour.RGB_COLOURSPACES["ITU-R BT.709"]
+    rgb = np.clip(np.asarray(rgb, dtype=np.float64), 0.0, None)
+    with colour.domain_range_scale("reference"):
+        xyz = colour.RGB_to_XYZ(rgb, cs, apply_cctf_decoding=False)
+        return colour.XYZ_to_Lab(xyz, cs.whitepoint)
+
+
+def _de2000_map(test: np.ndarray, reference: np.ndarray, counted: np.ndarray) -> np.ndarray:
+    """(H, W) CIEDE2000 (colour.difference.delta_E_CIE2000) at counted pixels, 0 elsewhere."""
+    out = np.zeros(counted.shape)
+    if counted.any():
+        t, r = _as_rgb(test)[counted], _as_rgb(reference)[counted]
+        out[counted] = colour.difference.delta_E_CIE2000(lab_from_linear(t), lab_from_linear(r))
+    return out
+
+
+def _flip_input(x: np.ndarray, mode: str, name: str) -> np.ndarray:
+    """A contiguous float32 (H, W, 3) array flip-evaluator accepts (it exits the
+    process on bad input): finite, clipped to >= 0 (HDR) or to [0, 1] (LDR)."""
+    x = _as_rgb(x).astype(np.float32)
+    if x.shape[0] < 1 or x.shape[1] < 1:
+        raise ValueError(f"FLIP needs a non-empty image, {name} has shape {x.shape}")
+    if not np.isfinite(x).all():
+        raise ValueError(f"FLIP needs finite values; {name} has NaN or inf (or exceeds float32)")
+    return np.ascontiguousarray(np.clip(x, 0.0, 1.0 if mode == "LDR" else None))
+
+
+def _peak_luminance(x: np.ndarray) -> float:
+    return float((x @ _REC709_LUMINANCE).max())
+
+
+def _hdr_exposures(test: np.ndarray, reference: np.ndarray) -> dict | None:
+    """FLIP parameters for HDR: {} (FLIP's own exposures from the reference) unless the
+    reference is black (peak luminance < 1e-6), then the exposures FLIP picks for the
+    test image; None when both are black (their FLIP error is taken as 0)."""
+    if _peak_luminance(reference) >= _FLIP_MIN_PEAK:
+        return {}
+    if _peak_luminance(test) < _FLIP_MIN_PEAK:
+        return None
+    _, _, params = flip_evaluator.evaluate(test, test, "HDR", applyMagma=False,
+                                           computeMeanError=False, parameters={})
+    return {k: params[k] for k in ("startExposure", "stopExposure", "numExposures")}
+
+
+def flip_map(test, reference, mode: str = "HDR") -> np.ndarray:
+    """Per-pixel FLIP error, float32 (H, W), of (H, W[, 3]) images via flip-evaluator.
+
+    mode "HDR": linear RGB, clipped to >= 0; FLIP's default exposure range (from
+    the reference) unless the reference is black, see `_hdr_exposures`.
+    mode "LDR": sRGB-encoded values, clipped to [0, 1].
+    Raises ValueError for mismatched shapes, an unknown mode or non-finite values.
+    """
+    if mode not in ("HDR", "LDR"):
+        raise ValueError(f"FLIP mode must be 'HDR' or 'LDR', got {mode!r}")
+    t, r = _image_pair(test, reference)
+    t, r = _flip_input(t, mode, "test"), _flip_input(r, mode, "reference")
+    params = _hdr_exposures(t, r) if mode == "HDR" else {}
+    if params is None:
+        return np.zeros(t.shape[:2], np.float32)
+    emap, _, _ = flip_evaluator.evaluate(r, t, mode, applyMagma=False,
+                                         computeMeanError=False, parameters=params)
+    return np.asarray(emap, dtype=np.float32).reshape(t.shape[:2])
+
+
+# ----------------------------------------------------------------------------- environment maps
+
+
+def _env_inputs(test, reference, mask):
+    t, r = _image_pair(test, reference)
+    return t, r, _mask(mask, t.shape[:2], "mask")
+
+
+def _relmse_map(t: np.ndarray, r: np.ndarray, eps: float) -> np.ndarray:
+    return _per_pixel((t - r) ** 2 / (r * r + eps))
+
+
+def env_rmse(test, reference, mask=None) -> Metric:
+    """`env_rmse`: RMSE of linear RGB over the reflective pixels and their channels.
+
+    test, reference: (H, W, 3) linear RGB; mask: (H, W) bool reflective pixels.
+    Error map: per-pixel mean over channels of (t - r)^2 (value = sqrt of its mean).
+    """
+    t, r, m = _env_inputs(test, reference, mask)
+    return _mean_metric(_per_pixel((t - r) ** 2), m, root=True)
+
+
+def env_relmse(test, reference, mask=None) -> Metric:
+    """`env_relmse`: mean over reflective pixels and channels of (t - r)^2 / (r^2 + 1e-2)
+    (epsilon = RELMSE_EPS = 1e-2). Error map: per-pixel channel mean of that ratio."""
+    t, r, m = _env_inputs(test, reference, mask)
+    return _mean_metric(_relmse_map(t, r, RELMSE_EPS), m)
+
+
+def env_de2000_mean(test, reference, mask=None) -> Metric:
+    """`env_de2000_mean`: mean CIEDE2000 over reflective pixels (CIELab from linear
+    Rec.709, D65, Y = 1 → L* = 100; see `lab_from_linear`). Error map: ΔE00."""
+    t, r, m = _env_inputs(test, reference, mask)
+    return _mean_metric(_de2000_map(t, r, m), m)
+
+
+def _p95(de: np.ndarray, counted: np.ndarray) -> Metric:
+    count = int(counted.sum())
+    value = float(np.percentile(de[counted], 95)) if count else math.nan
+    return Metric(value, de.astype(np.float32), count)
+
+
+def env_de2000_p95(test, reference, mask=None) -> Metric:
+    """`env_de2000_p95`: 95th percentile (numpy's linear interpolation) of CIEDE2000
+    over reflective pixels. Error map: ΔE00."""
+    t, r, m = _env_inputs(test, reference, mask)
+    return _p95(_de2000_map(t, r, m), m)
+
+
+def env_flip(test, reference, mask=None) -> Metric:
+    """`env_flip`: the HDR-FLIP map of the whole images, averaged over reflective pixels
+    (FLIP is spatial, so unmasked neighbours still shape each pixel's error)."""
+    t, r, m = _env_inputs(test, reference, mask)
+    return _mean_metric(flip_map(t, r, "HDR").astype(np.float64), m)
+
+
+def env_metrics(test, reference, mask=None) -> dict[str, Metric]:
+    """`env_rmse`, `env_relmse`, `env_de2000_mean`, `env_de2000_p95`, `env_flip`."""
+    t, r, m = _env_inputs(test, reference, mask)
+    de = _de2000_map(t, r, m)
+    return {
+        "env_rmse": env_rmse(t, r, m),
+        "env_relmse": env_relmse(t, r, m),
+        "env_de2000_mean": _mean_metric(de, m),
+        "env_de2000_p95": _p95(de, m),
+        "env_flip": env_flip(t, r, m),
+    }
+
+
+# ----------------------------------------------------------------------------- whole image
+
+
+def relmse(test, reference, mask=None, eps: float = RELMSE_EPS) -> Metric:
+    """`relmse`: mean over pixels and channels of (t - r)^2 / (r^2 + eps), eps = 1e-2.
+
+    test, reference: (H, W[, 3]) linear RGB; mask: optional (H, W) bool.
+    Error map: per-pixel channel mean of that ratio.
+    """
+    t, r, m = _env_inputs(test, reference, mask)
+    return _mean_metric(_relmse_map(t, r, eps), m)
+
+
+def psnr(test, reference, mask=None, peak: float | None = None) -> Metric:
+    """`psnr` in dB: 10 log10(peak^2 / MSE), both images clipped to [0, peak].
+
+    peak defaults to the reference's maximum over the counted pixels. MSE over
+    pixels and channels. +inf when the clipped images agree; NaN when no pixel is
+    counted or peak is not > 0. Error map: per-pixel channel mean squared error.
+    """
+    t, r, m = _env_inputs(test, reference, mask)
+    if not m.any():
+        return Metric(math.nan, np.zeros(m.shape, np.float32), 0)
+    peak = float(r[m].max()) if peak is None else float(peak)
+    if not (math.isfinite(peak) and peak > 0):
+        return Metric(math.nan, np.zeros(m.shape, np.float32), int(m.sum()))
+    se = _mean_metric(_per_pixel((np.clip(t, 0, peak) - np.clip(r, 0, peak)) ** 2), m)
+    value = math.inf if se.value == 0 else 10.0 * math.log10(peak * peak / se.value)
+    return Metric(value, se.error_map, se.count)
+
+
+def flip(test, reference, mask=None, mode: str = "HDR") -> Metric:
+    """`flip`: mean FLIP error (flip-evaluator) over the image, or over `mask`.
+
+    test, reference: (H, W[, 3]); mode "HDR" for linear radiance, "LDR" for
+    sRGB-encoded [0, 1] images (see `flip_map`). Error map: the FLIP map.
+    """
+    t, r, m = _env_inputs(test, reference, mask)
+    return _mean_metric(flip_map(t, r, mode).astype(np.float64), m)
+
+
+# ----------------------------------------------------------------------------- noise
+
+
+def noise_floor(mean_image, variance_image, mask=None, eps: float = RELMSE_EPS) -> float:
+    """`noise_floor` of `relmse`: the reference's own expected relMSE.
+
+    mean_image: (H, W[, 3]) the reference (mean of its estimates).
+    variance_image: same shape, the variance *of that mean* per pixel and channel,
+    i.e. already divided by the number of independent estimates (for k seeds:
+    the unbiased sample variance across seeds / k).
+    Returns mean over (masked) pixels and channels of variance / (mean^2 + eps);
+    NaN when the mask is empty.
+    """
+    mean = np.asarray(mean_image, dtype=np.float64)
+    var = np.asarray(variance_image, dtype=np.float64)
+    if var.shape != mean.shape or mean.ndim not in (2, 3):
+        raise ValueError(f"mean_image {mean.shape} and variance_image {var.shape} must be one (H, W[, 3]) shape")
+    m = _mask(mask, mean.shape[:2], "mask")
+    return _mean_metric(_per_pixel(var / (mean * mean + eps)), m).value
+
+
+def within_noise(value, noise_floor: float, factor: float = 2.0) -> bool:
+    """True when an error metric (lower is better) is <= factor × its noise floor.
+
+    False when either number is None or NaN. Not meaningful for `psnr`."""
+    if value is None or noise_floor is None:
+        return False
+    return bool(value <= factor * noise_floor)  # NaN compares False
+
+
+def with_noise_flags(metrics: dict, noise_floors: dict, factor: float = 2.0) -> dict:
+    """A copy of `metrics` (name → number) plus "within_noise": {name: bool} for each
+    name that has a noise floor, e.g. {"relmse": 0.01, "within_noise": {"relmse": True}}."""
+    out = dict(metrics)
+    out["within_noise"] = {name: within_noise(metrics[name], floor, factor)
+                           for name, floor in noise_floors.items() if name in metrics}
+    return out
+
+
+def summarize(metrics: dict[str, Metric]) -> dict[str, float | None]:
+    """name → value for records; a non-finite value (NaN, or psnr's +inf) becomes
+    None so the record is valid JSON."""
+    return {name: (float(m.value) if math.isfinite(m.value) else None) for name, m in metrics.items()}

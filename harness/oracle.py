@@ -1,0 +1,220 @@
+"""Exact ray-traced oracles at the rasterizer's own pixel centres (Mitsuba's
+`ray_intersect` / `ray_test`).
+
+Camera rays are the rasterizer's (rasterizer.geometry.camera_rays): the same origin and
+directions through (j + ½, i + ½), so both renderers answer for the same points.
+All images are (H, W, ...) with row 0 at the top.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rasterizer.geometry import camera_matrices, camera_rays
+from scenes.model import DirectionalLight, PointLight, RectLight, Scene, SphereLight, SpotLight
+
+from .mitsuba_scene import shape_object_ids
+
+HARD_LIGHTS = (PointLight, SpotLight, DirectionalLight)
+AREA_LIGHTS = (RectLight, SphereLight)
+
+
+@dataclass(frozen=True, eq=False)
+class PrimaryHit:
+    """object_id (H, W) int32 (−1: nothing; ids ≥ len(objects) are area-light emitters);
+    position (H, W, 3) float32 world; normal (H, W, 3) float32 geometric unit normal;
+    shading_normal (H, W, 3) float32; depth (H, W) float32 window depth as the
+    rasterizer computes it (1 where nothing is hit); direction (H, W, 3) float64 ray
+    directions; origin (3,) float64."""
+
+    object_id: np.ndarray
+    position: np.ndarray
+    normal: np.ndarray
+    shading_normal: np.ndarray
+    depth: np.ndarray
+    direction: np.ndarray
+    origin: np.ndarray
+
+    @property
+    def hit(self) -> np.ndarray:
+        return self.object_id >= 0
+
+
+def _vec(mi, a: np.ndarray, kind):
+    a = np.ascontiguousarray(a.reshape(-1, 3), np.float32)
+    return kind(a[:, 0], a[:, 1], a[:, 2])
+
+
+def _np3(v, shape) -> np.ndarray:
+    return np.stack([np.asarray(v.x), np.asarray(v.y), np.asarray(v.z)], axis=-1).reshape(shape + (3,))
+
+
+def _intersect(mi, mi_scene, origin: np.ndarray, dirs: np.ndarray):
+    o = np.broadcast_to(origin, dirs.shape)
+    ray = mi.Ray3f(_vec(mi, o, mi.Point3f), _vec(mi, dirs, mi.Vector3f))
+    return mi_scene.ray_intersect(ray)
+
+
+def primary(mi, mi_scene, scene: Scene):
+    """First hits of the camera rays through the pixel centres: (PrimaryHit, the
+    Mitsuba SurfaceInteraction3f the other oracles spawn their rays from)."""
+    import drjit as dr
+
+    cam = scene.camera
+    shape = (cam.height, cam.width)
+    dirs = camera_rays(cam)
+    origin = np.asarray(cam.origin, np.float64)
+    si = _intersect(mi, mi_scene, origin, dirs)
+    valid = np.asarray(si.is_valid()).reshape(shape)
+    table = shape_object_ids(mi, mi_scene, len(scene.objects))
+    reg = np.asarray(dr.reinterpret_array(mi.UInt32, si.shape), np.int64).reshape(shape)
+    obj = np.where(valid, table[np.clip(reg, 0, len(table) - 1)], -1).astype(np.int32)
+    pos = np.where(valid[..., None], _np3(si.p, shape), 0).astype(np.float32)
+    view, proj = camera_matrices(cam)
+    clip = np.concatenate([pos, np.ones(shape + (1,))], axis=-1) @ (proj @ view).T
+    depth = np.where(valid, clip[..., 2] / np.where(valid, clip[..., 3], 1) * 0.5 + 0.5, 1.0)
+    return PrimaryHit(
+        object_id=obj,
+        position=pos,
+        normal=np.where(valid[..., None], _np3(si.n, shape), 0).astype(np.float32),
+        shading_normal=np.where(valid[..., None], _np3(si.sh_frame.n, shape), 0).astype(np.float32),
+        depth=depth.astype(np.float32),
+        direction=dirs,
+        origin=origin,
+    ), si
+
+
+def _to_light(light, pos: np.ndarray) -> np.ndarray:
+    """(…, 3) vectors from surface points to a point-like light (unit for directional)."""
+    if isinstance(light, DirectionalLight):
+        d = -np.asarray(light.direction, float)
+        return np.broadcast_to(d / np.linalg.norm(d), pos.shape)
+    return np.asarray(light.position, float) - pos
+
+
+def facing(scene: Scene, hit: PrimaryHit) -> np.ndarray:
+    """(L, H, W) bool: the geometric surface faces light l (n·l > 0, toward a light's
+    centre for area lights) and faces the camera (the one-sided convention)."""
+    to_eye = hit.origin - hit.position
+    front = np.einsum("hwc,hwc->hw", hit.normal, to_eye) > 0
+    out = []
+    for light in scene.lights:
+        lvec = _to_light(light, hit.position.astype(np.float64))
+        out.append(hit.hit & front & (np.einsum("hwc,hwc->hw", hit.normal, lvec) > 0))
+    return np.array(out, bool).reshape((len(scene.lights),) + hit.object_id.shape)
+
+
+def hard_visibility(mi, mi_scene, scene: Scene, hit: PrimaryHit, si) -> np.ndarray:
+    """(L, H, W) float32: 1 where point/spot/directional light l is unoccluded from the
+    visible surface point, 0 where a shape blocks it; NaN for area lights and where
+    nothing is hit. Exact (one shadow ray per pixel and light)."""
+    shape = hit.object_id.shape
+    out = np.full((len(scene.lights),) + shape, np.nan, np.float32)
+    for index, light in enumerate(scene.lights):
+        if not isinstance(light, HARD_LIGHTS):
+            continue
+        if isinstance(light, DirectionalLight):
+            d = -np.asarray(light.direction, float)
+            ray = si.spawn_ray(_vec(mi, np.broadcast_to(d / np.linalg.norm(d), shape + (3,)), mi.Vector3f))
+        else:
+            ray = si.spawn_ray_to(_vec(mi, np.broadcast_to(np.asarray(light.position, float), shape + (3,)),
+                                       mi.Point3f))
+        blocked = np.asarray(mi_scene.ray_test(ray)).reshape(shape)
+        out[index] = np.where(hit.hit, np.where(blocked, 0.0, 1.0), np.nan)
+    return out
+
+
+def _jitter(n_side: int, k: int, shift: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Sample k of an n×n jittered grid, rotated per pixel by `shift` (2, H, W)
+    (Cranley–Patterson), so neighbouring pixels do not share one pattern: u, v (H, W)."""
+    shape = shift.shape[1:]
+    u = ((k % n_side) + rng.random(shape, np.float32)) / n_side
+    v = ((k // n_side) + rng.random(shape, np.float32)) / n_side
+    return (u + shift[0]) % 1.0, (v + shift[1]) % 1.0
+
+
+def _sphere_cone_targets(light: SphereLight, pos: np.ndarray, u: np.ndarray, v: np.ndarray):
+    """Points on a sphere light along directions drawn uniformly in the cone it subtends
+    from each surface point. pos (H, W, 3); u, v (H, W) → targets (H, W, 3), inside
+    (H, W) bool (points inside the sphere see it whole)."""
+    c = np.asarray(light.position, float)
+    w = c - pos
+    dist = np.linalg.norm(w, axis=-1)
+    inside = dist <= light.radius
+    w = w / np.where(dist > 0, dist, 1)[..., None]
+    cos_max = np.sqrt(np.clip(1 - (light.radius / np.maximum(dist, light.radius)) ** 2, 0, 1))
+    cos_t = 1 - u * (1 - cos_max)
+    sin_t = np.sqrt(np.clip(1 - cos_t**2, 0, 1))
+    phi = 2 * np.pi * v
+    a = np.where(np.abs(w[..., 1:2]) < 0.9, [0.0, 1.0, 0.0], [1.0, 0.0, 0.0])
+    t1 = np.cross(w, a)
+    t1 /= np.linalg.norm(t1, axis=-1, keepdims=True)
+    t2 = np.cross(w, t1)
+    d = (sin_t * np.cos(phi))[..., None] * t1 + (sin_t * np.sin(phi))[..., None] * t2 + cos_t[..., None] * w
+    # Nearest intersection with the sphere along d.
+    b = dist * cos_t
+    t_hit = b - np.sqrt(np.clip(light.radius**2 - dist**2 * (1 - cos_t**2), 0, None))
+    return pos + t_hit[..., None] * d, inside
+
+
+def area_visibility(mi, mi_scene, scene: Scene, hit: PrimaryHit, si, light_index: int,
+                    samples: int = 256, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Visible fraction V (H, W) float32 of area light `light_index` from each visible
+    point, by `samples` stratified samples (rounded to a square): uniform over a rect
+    light's area, uniform in the solid angle a sphere light subtends. Also returns the
+    per-pixel standard error σ = sqrt(V(1 − V)/N) (an upper bound for stratified
+    samples). NaN where nothing is hit."""
+    light = scene.lights[light_index]
+    if not isinstance(light, AREA_LIGHTS):
+        raise ValueError(f"light {light_index} is not an area light")
+    shape = hit.object_id.shape
+    n_side = max(1, int(round(np.sqrt(samples))))
+    rng = np.random.default_rng(seed)
+    shift = rng.random((2,) + shape, np.float32)
+    pos = hit.position.astype(np.float64)
+    visible = np.zeros(shape, np.float64)
+    for k in range(n_side * n_side):
+        u, v = _jitter(n_side, k, shift, rng)
+        if isinstance(light, RectLight):
+            target = (np.asarray(light.position) + (u - 0.5)[..., None] * np.asarray(light.u)
+                      + (v - 0.5)[..., None] * np.asarray(light.v))
+            inside = np.zeros(shape, bool)
+        else:
+            target, inside = _sphere_cone_targets(light, pos, u, v)
+        blocked = np.asarray(mi_scene.ray_test(si.spawn_ray_to(_vec(mi, target, mi.Point3f)))).reshape(shape)
+        visible += ~blocked | inside
+    n = n_side * n_side
+    frac = visible / n
+    sigma = np.sqrt(frac * (1 - frac) / n)
+    return (np.where(hit.hit, frac, np.nan).astype(np.float32),
+            np.where(hit.hit, sigma, np.nan).astype(np.float32))
+
+
+def reflective_mask(scene: Scene, hit: PrimaryHit) -> np.ndarray:
+    """(H, W) bool: the visible surface has a mirror material."""
+    mirror = np.array([scene.material_of(o).is_mirror for o in scene.objects] + [False] * len(scene.lights))
+    return hit.hit & mirror[np.clip(hit.object_id, 0, None)]
+
+
+def environment_reflection(mi, mi_scene, scene: Scene, hit: PrimaryHit) -> np.ndarray:
+    """(H, W, 3) float32 radiance of the distant environment along the exact reflection
+    direction R = I − 2N(N·I) (I the camera ray, N the oracle's shading normal) on
+    reflective pixels, 0 elsewhere; all zeros without an environment. Isolates an
+    environment map's parameterization error from everything else."""
+    import drjit as dr
+
+    shape = hit.object_id.shape
+    mask = reflective_mask(scene, hit)
+    out = np.zeros(shape + (3,), np.float32)
+    env = mi_scene.environment()
+    if env is None or not mask.any():
+        return out
+    i = hit.direction[mask]
+    n = hit.shading_normal[mask].astype(np.float64)
+    r = i - 2 * n * np.einsum("kc,kc->k", n, i)[:, None]
+    si = dr.zeros(mi.SurfaceInteraction3f, len(r))
+    si.wi = _vec(mi, -r, mi.Vector3f)
+    value = env.eval(si)
+    out[mask] = np.stack([np.asarray(value[0]), np.asarray(value[1]), np.asarray(value[2])], axis=-1)
+    return out

@@ -1,0 +1,190 @@
+"""Ground truth: path-traced references and the oracles, rendered once and cached.
+
+A reference is the mean of `seeds` independent Mitsuba renders of spp/seeds samples
+each; the spread between them gives a per-pixel variance of the mean and the
+reference's own expected relMSE (its noise floor). Both are cached under a key made
+of the canonical scene, the settings, the variant and the Mitsuba version, so a second
+run of the same suite renders nothing.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from scenes.model import Scene
+
+from . import oracle
+from .cache import ReferenceCache, cache_key
+from .metrics import noise_floor
+from .mitsuba_scene import integrator_depth, to_mitsuba
+
+ORACLE_VERSION = 1  # bump when an oracle's definition changes: old entries stop matching
+REFERENCE_VERSION = 1
+
+
+@dataclass(frozen=True)
+class ReferenceSettings:
+    """spp: samples per pixel in all; seeds: independent renders (≥ 2, for the variance);
+    max_depth: path depth (None: what the scene needs); area_samples: stratified light
+    samples per pixel for the area-light oracle; mirror_recursion: the recursion the
+    path depth must cover for planar mirrors."""
+
+    spp: int = 256
+    seeds: int = 4
+    max_depth: int | None = None
+    area_samples: int = 256
+    mirror_recursion: int = 1
+
+    def depth_for(self, scene: Scene) -> int:
+        return self.max_depth or integrator_depth(scene, self.mirror_recursion)
+
+
+def scene_payload(scene: Scene) -> dict:
+    """The canonical content of a scene (what both renderers draw), for cache keys:
+    camera, lights, materials, every object's world-space arrays and the environment
+    pixels. Names and file paths are left out: only what changes the image counts."""
+    return {
+        "camera": dataclasses.asdict(scene.camera),
+        "lights": [{"type": type(light).__name__, **dataclasses.asdict(light)} for light in scene.lights],
+        "materials": {name: dataclasses.asdict(m) for name, m in sorted(scene.materials.items())},
+        "objects": [
+            {"material": o.material, "positions": o.mesh.positions, "triangles": o.mesh.triangles,
+             "normals": o.mesh.normals}
+            for o in scene.objects
+        ],
+        "environment": None if scene.environment is None else scene.environment.image,
+    }
+
+
+def _version(mi) -> str:
+    return str(getattr(mi, "__version__", "unknown"))
+
+
+@dataclass(frozen=True, eq=False)
+class Reference:
+    """mean, variance: (H, W, 3) float32 (variance of the mean); meta: the JSON sidecar."""
+
+    mean: np.ndarray
+    variance: np.ndarray
+    meta: dict
+    path: Path
+    cached: bool
+
+
+def _render_reference(mi, scene: Scene, settings: ReferenceSettings, work_dir: Path):
+    """Independent renders → (arrays, meta)."""
+    depth = settings.depth_for(scene)
+    per_seed = max(1, settings.spp // settings.seeds)
+    start = time.perf_counter()
+    mi_scene = to_mitsuba(mi, scene, work_dir, max_depth=depth, spp=per_seed)
+    images = np.stack([np.asarray(mi.render(mi_scene, spp=per_seed, seed=s), np.float32)
+                       for s in range(settings.seeds)])
+    seconds = time.perf_counter() - start
+    mean = images.mean(axis=0)
+    variance = images.var(axis=0, ddof=1) / settings.seeds
+    total = per_seed * settings.seeds
+    h, w = mean.shape[:2]
+    meta = {
+        "kind": "reference", "spp": total, "seeds": list(range(settings.seeds)), "spp_per_seed": per_seed,
+        "variant": mi.variant(), "mitsuba_version": _version(mi),
+        "integrator": {"type": "path", "max_depth": depth}, "time_s": seconds,
+        "samples_per_s": total * h * w / seconds, "noise_floor": noise_floor(mean, variance),
+        "width": w, "height": h,
+    }
+    return {"mean": mean, "variance": variance.astype(np.float32)}, meta
+
+
+def reference(mi, scene: Scene, settings: ReferenceSettings, cache: ReferenceCache) -> Reference:
+    """The path-traced reference of `scene` (from the cache when it is there)."""
+    key = cache_key({
+        "kind": "reference", "version": REFERENCE_VERSION, "scene": scene_payload(scene),
+        "spp": settings.spp, "seeds": settings.seeds, "max_depth": settings.depth_for(scene),
+        "variant": mi.variant(), "mitsuba": _version(mi),
+    })
+    entry, created = cache.get_or_create(key, lambda: _render_reference(mi, scene, settings, cache.root / "work"))
+    arrays = entry.arrays()
+    return Reference(arrays["mean"], arrays["variance"], dict(entry.meta), Path(entry.path), not created)
+
+
+@dataclass(frozen=True, eq=False)
+class Oracles:
+    """At the rasterizer's pixel centres: the primary hit (object_id (H, W) int32,
+    position, normal (H, W, 3), depth (H, W)); per light l: facing (L, H, W) bool,
+    hard visibility (L, H, W) float32 (point/spot/directional; NaN otherwise), area
+    visibility fraction and its σ (L, H, W) float32 (rect/sphere; NaN otherwise);
+    env_reflection (H, W, 3) float32 and reflective (H, W) bool; meta."""
+
+    object_id: np.ndarray
+    position: np.ndarray
+    normal: np.ndarray
+    depth: np.ndarray
+    facing: np.ndarray
+    hard: np.ndarray
+    area: np.ndarray
+    area_sigma: np.ndarray
+    env_reflection: np.ndarray
+    reflective: np.ndarray
+    meta: dict
+    cached: bool
+
+
+def _render_oracles(mi, scene: Scene, settings: ReferenceSettings, work_dir: Path):
+    times = {}
+    start = time.perf_counter()
+    mi_scene = to_mitsuba(mi, scene, work_dir)
+    hit, si = oracle.primary(mi, mi_scene, scene)
+    times["primary"] = time.perf_counter() - start
+    t = time.perf_counter()
+    hard = oracle.hard_visibility(mi, mi_scene, scene, hit, si)
+    times["hard"] = time.perf_counter() - t
+    t = time.perf_counter()
+    area = np.full_like(hard, np.nan)
+    sigma = np.full_like(hard, np.nan)
+    for index, light in enumerate(scene.lights):
+        if isinstance(light, oracle.AREA_LIGHTS):
+            area[index], sigma[index] = oracle.area_visibility(mi, mi_scene, scene, hit, si, index,
+                                                               settings.area_samples, seed=index)
+    times["area"] = time.perf_counter() - t
+    t = time.perf_counter()
+    env = oracle.environment_reflection(mi, mi_scene, scene, hit)
+    times["environment"] = time.perf_counter() - t
+    arrays = {
+        "object_id": hit.object_id.astype(np.float32), "position": hit.position, "normal": hit.normal,
+        "depth": hit.depth, "env_reflection": env, "reflective": oracle.reflective_mask(scene, hit).astype(np.float32),
+    }
+    per_light = {"facing": oracle.facing(scene, hit).astype(np.float32), "hard": hard, "area": area,
+                 "area_sigma": sigma}
+    for name, stack in per_light.items():  # the cache stores (H, W) planes: one per light
+        for index, plane in enumerate(stack):
+            arrays[f"{name}.{index}"] = plane
+    meta = {"kind": "oracles", "variant": mi.variant(), "mitsuba_version": _version(mi),
+            "area_samples": int(round(np.sqrt(settings.area_samples))) ** 2,
+            "area_sigma_mean": float(np.nanmean(sigma)) if np.isfinite(sigma).any() else None,
+            "time_s": times}
+    return arrays, meta
+
+
+def oracles(mi, scene: Scene, settings: ReferenceSettings, cache: ReferenceCache) -> Oracles:
+    """The oracles of `scene` (from the cache when they are there)."""
+    key = cache_key({
+        "kind": "oracles", "version": ORACLE_VERSION, "scene": scene_payload(scene),
+        "area_samples": settings.area_samples, "variant": mi.variant(), "mitsuba": _version(mi),
+    })
+    entry, created = cache.get_or_create(key, lambda: _render_oracles(mi, scene, settings, cache.root / "work"))
+    a = entry.arrays()
+    shape = a["depth"].shape
+
+    def stack(name):
+        planes = [a[f"{name}.{i}"] for i in range(len(scene.lights))]
+        return np.array(planes, np.float32).reshape((len(planes),) + shape)
+
+    return Oracles(
+        object_id=np.rint(a["object_id"]).astype(np.int32), position=a["position"], normal=a["normal"],
+        depth=a["depth"], facing=stack("facing") > 0.5, hard=stack("hard"), area=stack("area"),
+        area_sigma=stack("area_sigma"), env_reflection=a["env_reflection"], reflective=a["reflective"] > 0.5,
+        meta=dict(entry.meta), cached=not created,
+    )

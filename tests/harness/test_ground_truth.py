@@ -1,0 +1,194 @@
+"""Mitsuba ground truth against the rasterizer: registration, units, BSDF, env mapping,
+cache. These compare against Mitsuba itself (marker `mitsuba`)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from harness import metrics
+from harness.cache import ReferenceCache
+from harness.mitsuba_scene import to_mitsuba
+from harness.oracle import environment_reflection, hard_visibility, primary
+from harness.reference import ReferenceSettings, oracles, reference
+from rasterizer import render
+from rasterizer.textures import sample_equirect
+from scenes import shapes
+from scenes.model import Camera, Environment, Material, Object, PointLight, Scene
+
+pytestmark = pytest.mark.mitsuba
+
+
+@pytest.fixture(scope="module")
+def mi():
+    from harness.variant import activate, choose_variant
+
+    return activate(choose_variant())
+
+
+def place(name, mesh, material, translate=(0, 0, 0), rotate=(0, 0, 0), scale=(1, 1, 1)):
+    m = shapes.compose_transform(translate, rotate, scale)
+    return Object(name, "mesh", {}, m, material, shapes.transform_mesh(mesh, m))
+
+
+def asymmetric_scene(size=(96, 72)):
+    """Off-centre camera, objects in one corner and across the frame, nothing symmetric."""
+    cam = Camera((1.3, 2.1, 5.2), (0.6, 0.3, -0.4), (0.05, 1, 0), 41.0, 0.1, 50.0, *size)
+    mats = {"a": Material("a", (0.7, 0.6, 0.5)), "b": Material("b", (0.2, 0.5, 0.8))}
+    objects = (
+        place("floor", shapes.plane((9.0, 7.0)), "a", (0.4, 0, -0.6)),
+        place("box", shapes.box((0.8, 1.2, 0.5)), "b", (-1.2, 0.6, 0.3), (0, 23, 0)),
+        place("ball", shapes.icosphere(0.55, 3), "b", (1.5, 0.55, -0.9)),
+        place("ring", shapes.torus(0.6, 0.18, 32, 16), "a", (0.2, 1.4, -1.6), (60, 10, 0)),
+    )
+    return Scene("asym", "test", (), cam, (PointLight((2.0, 4.0, 1.5), (30.0, 30.0, 30.0)),), mats, objects)
+
+
+def test_registration_object_ids_agree_at_pixel_centres(mi, tmp_path):
+    scene = asymmetric_scene()
+    ms = to_mitsuba(mi, scene, tmp_path)
+    hit, _ = primary(mi, ms, scene)
+    frame = render(scene)
+    agree = frame.object_id == hit.object_id
+    assert agree.mean() >= 0.999
+    # Any mismatch sits where an edge passes: next to a change of object id.
+    edges = ~metrics.valid_mask(frame.object_id, frame.object_id, edge_px=1) | (frame.object_id < 0)
+    assert np.all(edges[~agree])
+    both = agree & hit.hit
+    np.testing.assert_allclose(frame.depth[both], hit.depth[both], atol=1e-6)
+    np.testing.assert_allclose(frame.position[both], hit.position[both], atol=1e-4)
+
+
+def plane_scene(size=48):
+    cam = Camera((0.4, 3.0, 2.5), (0.0, 0.0, 0.0), (0, 1, 0), 60.0, 0.1, 50.0, size, size)
+    mats = {"floor": Material("floor", (0.7, 0.5, 0.3))}
+    light = PointLight((1.0, 2.0, -0.5), (30.0, 20.0, 10.0))
+    return Scene("plane", "test", (), cam, (light,), mats, (place("floor", shapes.plane((30.0, 30.0), 2), "floor"),))
+
+
+def closed_form(light, albedo, p):
+    d = np.asarray(light.position) - p
+    r2 = (d**2).sum(-1)
+    cos = d[..., 1] / np.sqrt(r2)
+    return np.asarray(light.intensity) * np.asarray(albedo) * (cos / (math.pi * r2))[..., None]
+
+
+def test_units_diffuse_plane_under_point_light(mi, tmp_path):
+    scene = plane_scene()
+    cache = ReferenceCache(tmp_path / "cache")
+    ref = reference(mi, scene, ReferenceSettings(spp=64, seeds=4), cache)
+    frame = render(scene)
+    # Rasterizer vs the path-traced reference: within 2× the reference's noise floor.
+    floor = metrics.noise_floor(ref.mean, ref.variance)
+    error = metrics.relmse(frame.color, ref.mean).value
+    assert error <= 2 * floor, (error, floor)
+    # Oracle side: the closed form at Mitsuba's own hit points equals the rasterizer.
+    ms = to_mitsuba(mi, scene, tmp_path)
+    hit, _ = primary(mi, ms, scene)
+    expected = closed_form(scene.lights[0], (0.7, 0.5, 0.3), hit.position.astype(np.float64))
+    np.testing.assert_allclose(frame.color[hit.hit], expected[hit.hit], rtol=1e-4)
+
+
+def test_blinn_phong_bsdf_matches_the_rasterizer_within_noise(mi, tmp_path):
+    cam = Camera((0.0, 0.3, 3.2), (0.0, 0.0, 0.0), (0, 1, 0), 40.0, 0.1, 20.0, 64, 64)
+    mats = {"shiny": Material("shiny", (0.4, 0.3, 0.2), (0.5, 0.5, 0.5), 30.0)}
+    light = PointLight((1.5, 2.0, 3.0), (25.0, 25.0, 25.0))
+    scene = Scene("bp", "test", (), cam, (light,), mats, (place("ball", shapes.icosphere(1.0, 5), "shiny"),))
+    ref = reference(mi, scene, ReferenceSettings(spp=256, seeds=4), ReferenceCache(tmp_path / "cache"))
+    frame = render(scene)
+    ms = to_mitsuba(mi, scene, tmp_path)
+    hit, _ = primary(mi, ms, scene)
+    inner = metrics.valid_mask(frame.object_id, hit.object_id, edge_px=1)
+    assert inner.sum() > 1000
+    floor = metrics.noise_floor(ref.mean, ref.variance, inner)
+    error = metrics.relmse(frame.color, ref.mean, inner).value
+    assert error <= 2 * floor, (error, floor)
+    assert frame.color[inner].max() > 3 * np.median(frame.color[inner])  # a real highlight is compared
+
+
+def one_hot_env_scene(size=64):
+    h, w = 32, 64
+    img = np.full((h, w, 3), 0.05, np.float32)
+    img[11, 40] = 400.0  # one bright texel, off the axes
+    cam = Camera((0.0, 0.0, 4.0), (0.0, 0.0, 0.0), (0, 1, 0), 35.0, 0.1, 20.0, size, size)
+    mats = {"mirror": Material("mirror", (0.0, 0.0, 0.0), mirror=(1.0, 1.0, 1.0))}
+    env = Environment("file", img)
+    return Scene("onehot", "test", (), cam, (), mats, (place("ball", shapes.icosphere(1.0, 6), "mirror"),), env)
+
+
+def test_one_hot_environment_lands_on_the_same_pixel_everywhere(mi, tmp_path):
+    scene = one_hot_env_scene()
+    ms = to_mitsuba(mi, scene, tmp_path)
+    hit, _ = primary(mi, ms, scene)
+    oracle_img = environment_reflection(mi, ms, scene, hit)
+    ref = reference(mi, scene, ReferenceSettings(spp=64, seeds=2), ReferenceCache(tmp_path / "cache"))
+    frame = render(scene)
+    # The rasterizer's own equirect lookup along its reflection vectors.
+    i = -(np.asarray(scene.camera.origin) - frame.position.astype(np.float64))
+    i /= np.linalg.norm(i, axis=-1, keepdims=True)
+    n = frame.normal.astype(np.float64)
+    r = i - 2 * n * np.einsum("hwc,hwc->hw", n, i)[..., None]
+    raster_img = np.where((frame.object_id == 0)[..., None], sample_equirect(scene.environment.image, r), 0)
+
+    def peak(img):
+        lum = img.sum(axis=-1) * (hit.object_id == 0)
+        return np.unravel_index(np.argmax(lum), lum.shape)
+
+    p_oracle, p_ref, p_raster = peak(oracle_img), peak(ref.mean), peak(raster_img)
+    assert oracle_img.sum(-1)[p_oracle] > 10  # the bright texel is seen
+    assert max(abs(a - b) for a, b in zip(p_oracle, p_ref)) <= 1
+    assert max(abs(a - b) for a, b in zip(p_oracle, p_raster)) <= 1
+
+
+def test_hard_visibility_oracle_is_exact_on_a_box_shadow(mi, tmp_path):
+    # A box over a plane, light straight above: the shadow is the box's footprint.
+    cam = Camera((0.0, 6.0, 0.01), (0.0, 0.0, 0.0), (0, 0, -1), 50.0, 0.1, 50.0, 64, 64)
+    mats = {"w": Material("w", (0.5, 0.5, 0.5))}
+    scene = Scene("shadow", "test", (), cam, (PointLight((0.0, 1e4, 0.0), (1e8,) * 3),), mats,
+                  (place("floor", shapes.plane((8.0, 8.0)), "w"), place("box", shapes.box((1.0, 0.2, 1.0)), "w", (0, 1, 0))))
+    ms = to_mitsuba(mi, scene, tmp_path)
+    hit, si = primary(mi, ms, scene)
+    vis = hard_visibility(mi, ms, scene, hit, si)[0]
+    floor = hit.object_id == 0
+    p = hit.position
+    under = (np.abs(p[..., 0]) < 0.5 - 1e-3) & (np.abs(p[..., 2]) < 0.5 - 1e-3)
+    outside = (np.abs(p[..., 0]) > 0.5 + 1e-3) | (np.abs(p[..., 2]) > 0.5 + 1e-3)
+    assert np.all(vis[floor & under] == 0) and np.all(vis[floor & outside] == 1)
+    assert np.all(vis[hit.object_id == 1] == 1)  # the box top sees the light
+
+
+def test_second_call_is_cached_and_a_failed_render_leaves_no_entry(mi, tmp_path):
+    scene = plane_scene(32)
+    cache = ReferenceCache(tmp_path / "cache")
+    settings = ReferenceSettings(spp=8, seeds=2)
+    first = reference(mi, scene, settings, cache)
+    second = reference(mi, scene, settings, cache)
+    assert not first.cached and second.cached
+    np.testing.assert_array_equal(first.mean, second.mean)
+    # A changed setting is another entry; a render that dies leaves nothing readable.
+    import harness.reference as module
+
+    def boom(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    original = module._render_reference
+    module._render_reference = boom
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            reference(mi, scene, ReferenceSettings(spp=16, seeds=2), cache)
+    finally:
+        module._render_reference = original
+    assert cache.info()["entries"] == 1
+    assert not reference(mi, scene, ReferenceSettings(spp=16, seeds=2), cache).cached
+
+
+def test_oracles_are_cached_with_per_light_planes(mi, tmp_path):
+    scene = asymmetric_scene((40, 30))
+    cache = ReferenceCache(tmp_path / "cache")
+    a = oracles(mi, scene, ReferenceSettings(area_samples=4), cache)
+    b = oracles(mi, scene, ReferenceSettings(area_samples=4), cache)
+    assert not a.cached and b.cached
+    assert a.hard.shape == (1, 30, 40) and a.facing.dtype == bool
+    np.testing.assert_array_equal(a.hard, b.hard)
+    np.testing.assert_array_equal(a.object_id, b.object_id)
