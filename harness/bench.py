@@ -99,3 +99,51 @@ def bench_raster(res: int = 1024, repeats: int = 10, cases=CASES, modes=MODES, p
             if progress:
                 progress(rows[-1])
     return rows
+
+
+def bench_ground_truth(mi, res: int = 512, spp: int = 64, area_samples: int = 256, repeats: int = 3,
+                       progress=None) -> list[dict]:
+    """Seconds for a path-traced reference (`box_on_plane`, spp, one seed per repeat),
+    the hard-visibility oracle (primary hit + one shadow ray per pixel, `box_on_plane`)
+    and the area-light oracle (`area_light`, area_samples stratified rays per pixel),
+    all at res², with the active Mitsuba variant. Each is run once to warm the JIT,
+    then `repeats` times; medians are reported."""
+    import tempfile
+
+    from scenes import load
+
+    from . import oracle
+    from .mitsuba_scene import to_mitsuba
+
+    rows = []
+    with tempfile.TemporaryDirectory() as work:
+        hard_scene = load("box_on_plane", width=res, height=res)
+        area_scene = load("area_light", width=res, height=res)
+        hard_mi = to_mitsuba(mi, hard_scene, work, spp=spp)
+        area_mi = to_mitsuba(mi, area_scene, work)
+
+        def reference():
+            np.asarray(mi.render(hard_mi, spp=spp))
+
+        def hard():
+            hit = oracle.primary(mi, hard_mi, hard_scene)
+            oracle.hard_visibility(mi, hard_mi, hard_scene, hit)
+
+        def area():
+            hit = oracle.primary(mi, area_mi, area_scene)
+            oracle.area_visibility(mi, area_mi, area_scene, hit, 0, area_samples)
+
+        for case, fn, samples in (("reference", reference, spp), ("hard_oracle", hard, 1),
+                                  ("area_oracle", area, area_samples)):
+            fn()
+            times = []
+            for _ in range(repeats):
+                start = time.perf_counter()
+                fn()
+                times.append(time.perf_counter() - start)
+            median = statistics.median(times)
+            rows.append({"case": case, "variant": mi.variant(), "res": res, "samples_per_pixel": samples,
+                         "s_median": median, "samples_per_s": samples * res * res / median, "repeats": repeats})
+            if progress:
+                progress(rows[-1])
+    return rows

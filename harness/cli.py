@@ -125,8 +125,10 @@ def _check_size(args) -> None:
 def cmd_bench(args) -> int:
     from .bench import CASES, MODES, bench_raster
 
+    if args.what == "ground-truth":
+        return _bench_ground_truth(args)
     if args.what != "raster":
-        raise UserError(f"bench: unknown benchmark '{args.what}' (known: raster)")
+        raise UserError(f"bench: unknown benchmark '{args.what}' (known: raster, ground-truth)")
     if not 16 <= args.res <= 8192:
         raise UserError(f"--res {args.res}: must be between 16 and 8192")
     if args.repeats < 1:
@@ -143,6 +145,26 @@ def cmd_bench(args) -> int:
                   f"{row['threads']} threads, median of {row['repeats']})", flush=True)
 
     rows = bench_raster(args.res, args.repeats, cases, MODES, progress=show)
+    if args.json:
+        print(json.dumps(rows, indent=2))
+    return 0
+
+
+def _bench_ground_truth(args) -> int:
+    from .bench import bench_ground_truth
+
+    if not 16 <= args.res <= 4096:
+        raise UserError(f"--res {args.res}: must be between 16 and 4096")
+    res = 512 if args.res == 1024 else args.res  # the ground-truth bench is specified at 512²
+    mi, _ = _mitsuba()
+
+    def show(row):
+        if not args.json:
+            print(f"{row['case']:<12} {row['variant']:<12} {row['res']}²  {row['s_median']:8.3f} s  "
+                  f"{row['samples_per_s'] / 1e6:8.2f} M samples/s  ({row['samples_per_pixel']} per pixel, "
+                  f"median of {row['repeats']})", flush=True)
+
+    rows = bench_ground_truth(mi, res, repeats=min(args.repeats, 5), progress=show)
     if args.json:
         print(json.dumps(rows, indent=2))
     return 0
@@ -302,8 +324,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_render)
 
-    p = sub.add_parser("bench", help="benchmarks (raster)")
-    p.add_argument("what", help="raster")
+    p = sub.add_parser("bench", help="benchmarks (raster | ground-truth)")
+    p.add_argument("what", help="raster: rasterizer throughput; ground-truth: Mitsuba reference and oracles")
     p.add_argument("--res", type=int, default=1024)
     p.add_argument("--repeats", type=int, default=10)
     p.add_argument("--case", action="append", help="only this case (repeatable)")

@@ -151,9 +151,10 @@ def _mesh(mi, name: str, positions, triangles, normals, bsdf: dict):
     props["bsdf"] = mi.load_dict(bsdf)
     mesh = mi.Mesh(name, len(positions), len(triangles), props=props, has_vertex_normals=True)
     params = mi.traverse(mesh)
-    params["vertex_positions"] = mi.Float(np.ascontiguousarray(positions, np.float32).ravel())
-    params["faces"] = mi.UInt32(np.ascontiguousarray(triangles, np.uint32).ravel())
-    params["vertex_normals"] = mi.Float(np.ascontiguousarray(normals, np.float32).ravel())
+    # The buffers' own types: JIT arrays in llvm/cuda variants, dynamic arrays in scalar ones.
+    for key, values, dtype in (("vertex_positions", positions, np.float32), ("faces", triangles, np.uint32),
+                               ("vertex_normals", normals, np.float32)):
+        params[key] = type(params[key])(np.ascontiguousarray(values, dtype).ravel())
     params.update()
     return mesh
 
@@ -247,9 +248,14 @@ def shape_object_ids(mi, mi_scene, n_objects: int) -> np.ndarray:
     reg = np.asarray(dr.reinterpret_array(mi.UInt32, mi_scene.shapes_dr()), np.int64)
     table = np.full(int(reg.max(initial=0)) + 1, -1, np.int32)
     for r, shape in zip(reg, mi_scene.shapes()):
-        name = shape.id()
-        if name.startswith("obj"):
-            table[r] = int(name[3:])
-        elif name.startswith("light"):
-            table[r] = n_objects + int(name[5:])
+        table[r] = object_id(shape.id(), n_objects)
     return table
+
+
+def object_id(shape_name: str, n_objects: int) -> int:
+    """The rasterizer's object id of a Mitsuba shape named by to_mitsuba (−1: unknown)."""
+    if shape_name.startswith("obj"):
+        return int(shape_name[3:])
+    if shape_name.startswith("light"):
+        return n_objects + int(shape_name[5:])
+    return -1

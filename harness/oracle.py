@@ -14,7 +14,7 @@ import numpy as np
 from rasterizer.geometry import camera_matrices, camera_rays
 from scenes.model import DirectionalLight, PointLight, RectLight, Scene, SphereLight, SpotLight
 
-from .mitsuba_scene import shape_object_ids
+from .mitsuba_scene import object_id, shape_object_ids
 
 HARD_LIGHTS = (PointLight, SpotLight, DirectionalLight)
 AREA_LIGHTS = (RectLight, SphereLight)
@@ -41,48 +41,95 @@ class PrimaryHit:
         return self.object_id >= 0
 
 
+# Mitsuba's own ray offsets (include/mitsuba/core/math.h: RayEpsilon = 1500·2⁻²⁴ for
+# float, ShadowEpsilon = 10·RayEpsilon; Interaction::spawn_ray offsets the origin by
+# (1 + max|p|)·RayEpsilon along the normal, to the side the ray leaves from).
+RAY_EPSILON = 1500 * 2.0**-24
+SHADOW_EPSILON = 10 * RAY_EPSILON
+
+
+def _scalar(mi) -> bool:
+    return mi.variant().startswith("scalar")
+
+
 def _vec(mi, a: np.ndarray, kind):
-    a = np.ascontiguousarray(a.reshape(-1, 3), np.float32)
+    a = np.ascontiguousarray(np.asarray(a).reshape(-1, 3), np.float32)
     return kind(a[:, 0], a[:, 1], a[:, 2])
 
 
-def _np3(v, shape) -> np.ndarray:
-    return np.stack([np.asarray(v.x), np.asarray(v.y), np.asarray(v.z)], axis=-1).reshape(shape + (3,))
+def _xyz(v) -> np.ndarray:
+    return np.stack([np.asarray(v.x), np.asarray(v.y), np.asarray(v.z)], axis=-1).reshape(-1, 3)
 
 
-def _intersect(mi, mi_scene, origin: np.ndarray, dirs: np.ndarray):
-    o = np.broadcast_to(origin, dirs.shape)
-    ray = mi.Ray3f(_vec(mi, o, mi.Point3f), _vec(mi, dirs, mi.Vector3f))
-    return mi_scene.ray_intersect(ray)
-
-
-def primary(mi, mi_scene, scene: Scene):
-    """First hits of the camera rays through the pixel centres: (PrimaryHit, the
-    Mitsuba SurfaceInteraction3f the other oracles spawn their rays from)."""
+def _cast(mi, mi_scene, origins: np.ndarray, dirs: np.ndarray, n_objects: int):
+    """First hits of K rays: object id (K,) int32 (−1: none), position, geometric normal,
+    shading normal (K, 3) float64. Vectorized in JIT variants, one ray at a time in scalar
+    ones (Mitsuba's scalar variants trace single rays)."""
+    k = len(dirs)
+    if _scalar(mi):
+        obj = np.full(k, -1, np.int32)
+        p, n, sh = (np.zeros((k, 3)) for _ in range(3))
+        for i in range(k):
+            si = mi_scene.ray_intersect(mi.Ray3f(mi.Point3f(*origins[i]), mi.Vector3f(*dirs[i])))
+            if si.is_valid():
+                obj[i] = object_id(si.shape.id(), n_objects)
+                p[i], n[i], sh[i] = list(si.p), list(si.n), list(si.sh_frame.n)
+        return obj, p, n, sh
     import drjit as dr
 
+    si = mi_scene.ray_intersect(mi.Ray3f(_vec(mi, origins, mi.Point3f), _vec(mi, dirs, mi.Vector3f)))
+    valid = np.asarray(si.is_valid())
+    table = shape_object_ids(mi, mi_scene, n_objects)
+    reg = np.asarray(dr.reinterpret_array(mi.UInt32, si.shape), np.int64)
+    obj = np.where(valid, table[np.clip(reg, 0, len(table) - 1)], -1).astype(np.int32)
+    return obj, _xyz(si.p), _xyz(si.n), _xyz(si.sh_frame.n)
+
+
+def _blocked(mi, mi_scene, origins: np.ndarray, dirs: np.ndarray, maxt: np.ndarray) -> np.ndarray:
+    """(K,) bool: a shape lies on each ray before maxt (Mitsuba's ray_test)."""
+    if _scalar(mi):
+        return np.array([bool(mi_scene.ray_test(mi.Ray3f(mi.Point3f(*o), mi.Vector3f(*d), float(t))))
+                         for o, d, t in zip(origins, dirs, maxt)], bool)
+    ray = mi.Ray3f(_vec(mi, origins, mi.Point3f), _vec(mi, dirs, mi.Vector3f), mi.Float(np.asarray(maxt, np.float32)))
+    return np.asarray(mi_scene.ray_test(ray)).reshape(-1)
+
+
+def _shadow_rays(p: np.ndarray, n: np.ndarray, target: np.ndarray | None = None, direction: np.ndarray | None = None):
+    """Rays leaving surface points p (K, 3) with geometric normals n towards target
+    points (stopping just short of them) or along directions (to infinity), with
+    Mitsuba's offsets. Returns origins, unit directions (K, 3), maxt (K,)."""
+    d = (target - p) if target is not None else np.broadcast_to(direction, p.shape)
+    side = np.sign(np.einsum("kc,kc->k", n, d))[:, None]
+    origins = p + n * side * ((1 + np.abs(p).max(axis=1)) * RAY_EPSILON)[:, None]
+    if target is None:
+        return origins, d / np.linalg.norm(d, axis=1, keepdims=True), np.full(len(p), np.inf)
+    d = target - origins
+    length = np.linalg.norm(d, axis=1)
+    return origins, d / np.where(length > 0, length, 1)[:, None], length * (1 - SHADOW_EPSILON)
+
+
+def primary(mi, mi_scene, scene: Scene) -> PrimaryHit:
+    """First hits of the camera rays through the pixel centres."""
     cam = scene.camera
     shape = (cam.height, cam.width)
     dirs = camera_rays(cam)
     origin = np.asarray(cam.origin, np.float64)
-    si = _intersect(mi, mi_scene, origin, dirs)
-    valid = np.asarray(si.is_valid()).reshape(shape)
-    table = shape_object_ids(mi, mi_scene, len(scene.objects))
-    reg = np.asarray(dr.reinterpret_array(mi.UInt32, si.shape), np.int64).reshape(shape)
-    obj = np.where(valid, table[np.clip(reg, 0, len(table) - 1)], -1).astype(np.int32)
-    pos = np.where(valid[..., None], _np3(si.p, shape), 0).astype(np.float32)
+    obj, p, n, sh = _cast(mi, mi_scene, np.broadcast_to(origin, (dirs.size // 3, 3)), dirs.reshape(-1, 3),
+                          len(scene.objects))
+    valid = (obj >= 0).reshape(shape)
+    pos = np.where(valid[..., None], p.reshape(shape + (3,)), 0.0)
     view, proj = camera_matrices(cam)
     clip = np.concatenate([pos, np.ones(shape + (1,))], axis=-1) @ (proj @ view).T
     depth = np.where(valid, clip[..., 2] / np.where(valid, clip[..., 3], 1) * 0.5 + 0.5, 1.0)
     return PrimaryHit(
-        object_id=obj,
-        position=pos,
-        normal=np.where(valid[..., None], _np3(si.n, shape), 0).astype(np.float32),
-        shading_normal=np.where(valid[..., None], _np3(si.sh_frame.n, shape), 0).astype(np.float32),
+        object_id=obj.reshape(shape),
+        position=pos.astype(np.float32),
+        normal=np.where(valid[..., None], n.reshape(shape + (3,)), 0).astype(np.float32),
+        shading_normal=np.where(valid[..., None], sh.reshape(shape + (3,)), 0).astype(np.float32),
         depth=depth.astype(np.float32),
         direction=dirs,
         origin=origin,
-    ), si
+    )
 
 
 def _to_light(light, pos: np.ndarray) -> np.ndarray:
@@ -105,23 +152,23 @@ def facing(scene: Scene, hit: PrimaryHit) -> np.ndarray:
     return np.array(out, bool).reshape((len(scene.lights),) + hit.object_id.shape)
 
 
-def hard_visibility(mi, mi_scene, scene: Scene, hit: PrimaryHit, si) -> np.ndarray:
+def hard_visibility(mi, mi_scene, scene: Scene, hit: PrimaryHit) -> np.ndarray:
     """(L, H, W) float32: 1 where point/spot/directional light l is unoccluded from the
     visible surface point, 0 where a shape blocks it; NaN for area lights and where
     nothing is hit. Exact (one shadow ray per pixel and light)."""
     shape = hit.object_id.shape
     out = np.full((len(scene.lights),) + shape, np.nan, np.float32)
+    mask = hit.hit
+    p = hit.position[mask].astype(np.float64)
+    n = hit.normal[mask].astype(np.float64)
     for index, light in enumerate(scene.lights):
         if not isinstance(light, HARD_LIGHTS):
             continue
         if isinstance(light, DirectionalLight):
-            d = -np.asarray(light.direction, float)
-            ray = si.spawn_ray(_vec(mi, np.broadcast_to(d / np.linalg.norm(d), shape + (3,)), mi.Vector3f))
+            rays = _shadow_rays(p, n, direction=-np.asarray(light.direction, float))
         else:
-            ray = si.spawn_ray_to(_vec(mi, np.broadcast_to(np.asarray(light.position, float), shape + (3,)),
-                                       mi.Point3f))
-        blocked = np.asarray(mi_scene.ray_test(ray)).reshape(shape)
-        out[index] = np.where(hit.hit, np.where(blocked, 0.0, 1.0), np.nan)
+            rays = _shadow_rays(p, n, target=np.broadcast_to(np.asarray(light.position, float), p.shape))
+        out[index][mask] = np.where(_blocked(mi, mi_scene, *rays), 0.0, 1.0)
     return out
 
 
@@ -158,7 +205,7 @@ def _sphere_cone_targets(light: SphereLight, pos: np.ndarray, u: np.ndarray, v: 
     return pos + t_hit[..., None] * d, inside
 
 
-def area_visibility(mi, mi_scene, scene: Scene, hit: PrimaryHit, si, light_index: int,
+def area_visibility(mi, mi_scene, scene: Scene, hit: PrimaryHit, light_index: int,
                     samples: int = 256, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Visible fraction V (H, W) float32 of area light `light_index` from each visible
     point, by `samples` stratified samples (rounded to a square): uniform over a rect
@@ -173,6 +220,8 @@ def area_visibility(mi, mi_scene, scene: Scene, hit: PrimaryHit, si, light_index
     rng = np.random.default_rng(seed)
     shift = rng.random((2,) + shape, np.float32)
     pos = hit.position.astype(np.float64)
+    mask = hit.hit
+    p, n = pos[mask], hit.normal[mask].astype(np.float64)
     visible = np.zeros(shape, np.float64)
     for k in range(n_side * n_side):
         u, v = _jitter(n_side, k, shift, rng)
@@ -182,7 +231,8 @@ def area_visibility(mi, mi_scene, scene: Scene, hit: PrimaryHit, si, light_index
             inside = np.zeros(shape, bool)
         else:
             target, inside = _sphere_cone_targets(light, pos, u, v)
-        blocked = np.asarray(mi_scene.ray_test(si.spawn_ray_to(_vec(mi, target, mi.Point3f)))).reshape(shape)
+        blocked = np.zeros(shape, bool)
+        blocked[mask] = _blocked(mi, mi_scene, *_shadow_rays(p, n, target=target[mask]))
         visible += ~blocked | inside
     n = n_side * n_side
     frac = visible / n
@@ -213,6 +263,14 @@ def environment_reflection(mi, mi_scene, scene: Scene, hit: PrimaryHit) -> np.nd
     i = hit.direction[mask]
     n = hit.shading_normal[mask].astype(np.float64)
     r = i - 2 * n * np.einsum("kc,kc->k", n, i)[:, None]
+    if _scalar(mi):
+        values = []
+        for d in r:
+            si = mi.SurfaceInteraction3f()
+            si.wi = mi.Vector3f(*(-d))
+            values.append(list(env.eval(si)))
+        out[mask] = np.array(values, np.float32)
+        return out
     si = dr.zeros(mi.SurfaceInteraction3f, len(r))
     si.wi = _vec(mi, -r, mi.Vector3f)
     value = env.eval(si)

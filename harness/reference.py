@@ -136,17 +136,17 @@ def _render_oracles(mi, scene: Scene, settings: ReferenceSettings, work_dir: Pat
     times = {}
     start = time.perf_counter()
     mi_scene = to_mitsuba(mi, scene, work_dir)
-    hit, si = oracle.primary(mi, mi_scene, scene)
+    hit = oracle.primary(mi, mi_scene, scene)
     times["primary"] = time.perf_counter() - start
     t = time.perf_counter()
-    hard = oracle.hard_visibility(mi, mi_scene, scene, hit, si)
+    hard = oracle.hard_visibility(mi, mi_scene, scene, hit)
     times["hard"] = time.perf_counter() - t
     t = time.perf_counter()
     area = np.full_like(hard, np.nan)
     sigma = np.full_like(hard, np.nan)
     for index, light in enumerate(scene.lights):
         if isinstance(light, oracle.AREA_LIGHTS):
-            area[index], sigma[index] = oracle.area_visibility(mi, mi_scene, scene, hit, si, index,
+            area[index], sigma[index] = oracle.area_visibility(mi, mi_scene, scene, hit, index,
                                                                settings.area_samples, seed=index)
     times["area"] = time.perf_counter() - t
     t = time.perf_counter()

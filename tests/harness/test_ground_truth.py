@@ -48,7 +48,7 @@ def asymmetric_scene(size=(96, 72)):
 def test_registration_object_ids_agree_at_pixel_centres(mi, tmp_path):
     scene = asymmetric_scene()
     ms = to_mitsuba(mi, scene, tmp_path)
-    hit, _ = primary(mi, ms, scene)
+    hit = primary(mi, ms, scene)
     frame = render(scene)
     agree = frame.object_id == hit.object_id
     assert agree.mean() >= 0.999
@@ -85,7 +85,7 @@ def test_units_diffuse_plane_under_point_light(mi, tmp_path):
     assert error <= 2 * floor, (error, floor)
     # Oracle side: the closed form at Mitsuba's own hit points equals the rasterizer.
     ms = to_mitsuba(mi, scene, tmp_path)
-    hit, _ = primary(mi, ms, scene)
+    hit = primary(mi, ms, scene)
     expected = closed_form(scene.lights[0], (0.7, 0.5, 0.3), hit.position.astype(np.float64))
     np.testing.assert_allclose(frame.color[hit.hit], expected[hit.hit], rtol=1e-4)
 
@@ -98,7 +98,7 @@ def test_blinn_phong_bsdf_matches_the_rasterizer_within_noise(mi, tmp_path):
     ref = reference(mi, scene, ReferenceSettings(spp=256, seeds=4), ReferenceCache(tmp_path / "cache"))
     frame = render(scene)
     ms = to_mitsuba(mi, scene, tmp_path)
-    hit, _ = primary(mi, ms, scene)
+    hit = primary(mi, ms, scene)
     inner = metrics.valid_mask(frame.object_id, hit.object_id, edge_px=1)
     assert inner.sum() > 1000
     floor = metrics.noise_floor(ref.mean, ref.variance, inner)
@@ -120,7 +120,7 @@ def one_hot_env_scene(size=64):
 def test_one_hot_environment_lands_on_the_same_pixel_everywhere(mi, tmp_path):
     scene = one_hot_env_scene()
     ms = to_mitsuba(mi, scene, tmp_path)
-    hit, _ = primary(mi, ms, scene)
+    hit = primary(mi, ms, scene)
     oracle_img = environment_reflection(mi, ms, scene, hit)
     ref = reference(mi, scene, ReferenceSettings(spp=64, seeds=2), ReferenceCache(tmp_path / "cache"))
     frame = render(scene)
@@ -148,8 +148,8 @@ def test_hard_visibility_oracle_is_exact_on_a_box_shadow(mi, tmp_path):
     scene = Scene("shadow", "test", (), cam, (PointLight((0.0, 1e4, 0.0), (1e8,) * 3),), mats,
                   (place("floor", shapes.plane((8.0, 8.0)), "w"), place("box", shapes.box((1.0, 0.2, 1.0)), "w", (0, 1, 0))))
     ms = to_mitsuba(mi, scene, tmp_path)
-    hit, si = primary(mi, ms, scene)
-    vis = hard_visibility(mi, ms, scene, hit, si)[0]
+    hit = primary(mi, ms, scene)
+    vis = hard_visibility(mi, ms, scene, hit)[0]
     floor = hit.object_id == 0
     p = hit.position
     under = (np.abs(p[..., 0]) < 0.5 - 1e-3) & (np.abs(p[..., 2]) < 0.5 - 1e-3)
