@@ -88,9 +88,14 @@ def _cast(mi, mi_scene, origins: np.ndarray, dirs: np.ndarray, n_objects: int):
 def _blocked(mi, mi_scene, origins: np.ndarray, dirs: np.ndarray, maxt: np.ndarray) -> np.ndarray:
     """(K,) bool: a shape lies on each ray before maxt (Mitsuba's ray_test)."""
     if _scalar(mi):
-        return np.array([bool(mi_scene.ray_test(mi.Ray3f(mi.Point3f(*o), mi.Vector3f(*d), float(t))))
-                         for o, d, t in zip(origins, dirs, maxt)], bool)
-    ray = mi.Ray3f(_vec(mi, origins, mi.Point3f), _vec(mi, dirs, mi.Vector3f), mi.Float(np.asarray(maxt, np.float32)))
+        out = np.zeros(len(dirs), bool)
+        for i, (o, d, t) in enumerate(zip(origins, dirs, maxt)):
+            ray = mi.Ray3f(mi.Point3f(*o), mi.Vector3f(*d))
+            ray.maxt = float(t)
+            out[i] = bool(mi_scene.ray_test(ray))
+        return out
+    ray = mi.Ray3f(_vec(mi, origins, mi.Point3f), _vec(mi, dirs, mi.Vector3f))
+    ray.maxt = mi.Float(np.asarray(maxt, np.float32))  # (the constructor's 3rd argument is time)
     return np.asarray(mi_scene.ray_test(ray)).reshape(-1)
 
 

@@ -15,9 +15,11 @@ from harness.reference import ReferenceSettings, oracles, reference
 from rasterizer import render
 from rasterizer.textures import sample_equirect
 from scenes import shapes
-from scenes.model import Camera, Environment, Material, Object, PointLight, Scene
+from scenes.model import Camera, DirectionalLight, Environment, Material, Object, PointLight, RectLight, Scene, SpotLight
 
 pytestmark = pytest.mark.mitsuba
+
+FLOAT32_RELMSE = (4 * 2.0**-24) ** 2  # relMSE of a 4-ulp relative difference in float32
 
 
 @pytest.fixture(scope="module")
@@ -192,3 +194,50 @@ def test_oracles_are_cached_with_per_light_planes(mi, tmp_path):
     assert a.hard.shape == (1, 30, 40) and a.facing.dtype == bool
     np.testing.assert_array_equal(a.hard, b.hard)
     np.testing.assert_array_equal(a.object_id, b.object_id)
+
+
+@pytest.mark.parametrize("light", [
+    SpotLight((0.3, 2.5, 0.2), tuple(np.array([-0.2, -1.0, -0.1]) / np.linalg.norm([-0.2, -1.0, -0.1])),
+              (20.0, 20.0, 20.0), 35.0, 15.0),
+    DirectionalLight(tuple(np.array([0.4, -1.0, 0.3]) / np.linalg.norm([0.4, -1.0, 0.3])), (2.0, 1.5, 1.0)),
+], ids=["spot", "directional"])
+def test_units_spot_and_directional_lights_match_mitsuba(mi, tmp_path, light):
+    """The rasterizer's spot falloff is Mitsuba's (linear in angle) and the directional
+    light's irradiance is Mitsuba's: a diffuse plane agrees within the reference noise."""
+    base = plane_scene(48)
+    scene = Scene("lit", "test", (), base.camera, (light,), base.materials, base.objects)
+    ref = reference(mi, scene, ReferenceSettings(spp=64, seeds=4), ReferenceCache(tmp_path / "cache"))
+    frame = render(scene)
+    floor = metrics.noise_floor(ref.mean, ref.variance)
+    error = metrics.relmse(frame.color, ref.mean).value
+    # A uniformly lit plane has no noise at all: then float32 resolution (4 ulp) is the bound.
+    assert error <= 2 * floor + FLOAT32_RELMSE, (error, floor)
+    assert frame.color.max() > 0.05  # the light reaches the plane
+
+
+def test_area_light_visibility_is_the_analytic_ramp_behind_a_half_plane(mi, tmp_path):
+    """A 2×2 rect light at y = 4 over a floor; a half-plane occluder at y = 2 covers x < 0.
+    From a floor point at x0 the light is blocked where x < −x0: V = (1 + x0)/2 for
+    |x0| ≤ 1 (the occluder sits exactly half way)."""
+    from harness.oracle import area_visibility
+
+    cam = Camera((0.0, 1.5, 0.0), (0.0, 0.0, 0.0), (0, 0, -1), 90.0, 0.05, 50.0, 48, 48)
+    mats = {"w": Material("w", (0.5, 0.5, 0.5))}
+    light = RectLight((0.0, 4.0, 0.0), (2.0, 0.0, 0.0), (0.0, 0.0, 2.0), (1.0, 1.0, 1.0))
+    assert light.normal[1] < 0
+    plate = place("plate", shapes.plane((10.0, 40.0)), "w", (-5.0, 2.0, 0.0), (180, 0, 0))
+    scene = Scene("ramp", "test", (), cam, (light,), mats, (place("floor", shapes.plane((40.0, 40.0)), "w"), plate))
+    ms = to_mitsuba(mi, scene, tmp_path)
+    hit = primary(mi, ms, scene)
+    v, sigma = area_visibility(mi, ms, scene, hit, 0, samples=256, seed=3)
+    floor = hit.object_id == 0
+    x0 = hit.position[..., 0].astype(np.float64)
+    inside = floor & (np.abs(x0) < 0.9)
+    expected = (1 + x0) / 2
+    assert inside.sum() > 200
+    # Stratified: far better than the binomial σ, which bounds it.
+    np.testing.assert_allclose(v[inside], expected[inside], atol=2.0 / 16)
+    assert np.abs(v[inside] - expected[inside]).mean() < 0.02
+    assert np.all(sigma[inside] <= 0.5 / 16 + 1e-6)
+    far = floor & (x0 > 1.1)
+    assert far.any() and np.all(v[far] == 1.0)
