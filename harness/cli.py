@@ -290,6 +290,13 @@ def cmd_cache(args) -> int:
     return 0
 
 
+def _technique_args(p) -> None:
+    p.add_argument("scene", help="library scene name or path to a scene .toml")
+    p.add_argument("--technique", default="forward")
+    p.add_argument("--param", action="append", default=[], metavar="K=V", help="technique parameter (repeatable)")
+    p.add_argument("--shading", default="phong", choices=["flat", "gouraud", "phong"])
+
+
 def _ground_truth_args(p) -> None:
     p.add_argument("--width", type=int)
     p.add_argument("--height", type=int)
@@ -313,10 +320,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_scenes)
 
     p = sub.add_parser("render", help="render one scene with the rasterizer")
-    p.add_argument("scene", help="library scene name or path to a scene .toml")
-    p.add_argument("--technique", default="forward")
-    p.add_argument("--param", action="append", default=[], metavar="K=V", help="technique parameter (repeatable)")
-    p.add_argument("--shading", default="phong", choices=["flat", "gouraud", "phong"])
+    _technique_args(p)
     p.add_argument("--width", type=int)
     p.add_argument("--height", type=int)
     p.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops (default 0)")
@@ -342,10 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_reference)
 
     p = sub.add_parser("compare", help="one record: a technique against the ground truth")
-    p.add_argument("scene", help="library scene name or path to a scene .toml")
-    p.add_argument("--technique", default="forward")
-    p.add_argument("--param", action="append", default=[], metavar="K=V", help="technique parameter (repeatable)")
-    p.add_argument("--shading", default="phong", choices=["flat", "gouraud", "phong"])
+    _technique_args(p)
     _ground_truth_args(p)
     p.set_defaults(func=cmd_compare)
 
