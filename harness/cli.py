@@ -127,8 +127,10 @@ def cmd_bench(args) -> int:
 
     if args.what == "ground-truth":
         return _bench_ground_truth(args)
+    if args.what == "techniques":
+        return _bench_techniques(args)
     if args.what != "raster":
-        raise UserError(f"bench: unknown benchmark '{args.what}' (known: raster, ground-truth)")
+        raise UserError(f"bench: unknown benchmark '{args.what}' (known: raster, techniques, ground-truth)")
     if not 16 <= args.res <= 8192:
         raise UserError(f"--res {args.res}: must be between 16 and 8192")
     if args.repeats < 1:
@@ -145,6 +147,24 @@ def cmd_bench(args) -> int:
                   f"{row['threads']} threads, median of {row['repeats']})", flush=True)
 
     rows = bench_raster(args.res, args.repeats, cases, MODES, progress=show)
+    if args.json:
+        print(json.dumps(rows, indent=2))
+    return 0
+
+
+def _bench_techniques(args) -> int:
+    from .bench import bench_techniques
+
+    if not 16 <= args.res <= 4096:
+        raise UserError(f"--res {args.res}: must be between 16 and 4096")
+    res = 512 if args.res == 1024 else args.res  # specified at 512²
+
+    def show(row):
+        if not args.json:
+            extra = f"  ({row['ratio']:.2f}× one render of {row['single_render_ms']:.1f} ms)" if "ratio" in row else ""
+            print(f"{row['case']:<26} {row['scene']:<18} {row['res']}²  {row['ms_median']:8.1f} ms{extra}", flush=True)
+
+    rows = bench_techniques(res, repeats=min(args.repeats, 10), progress=show)
     if args.json:
         print(json.dumps(rows, indent=2))
     return 0
@@ -328,8 +348,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_render)
 
-    p = sub.add_parser("bench", help="benchmarks (raster | ground-truth)")
-    p.add_argument("what", help="raster: rasterizer throughput; ground-truth: Mitsuba reference and oracles")
+    p = sub.add_parser("bench", help="benchmarks (raster | techniques | ground-truth)")
+    p.add_argument("what", help="raster: rasterizer throughput; techniques: 512² render per technique and a "
+                                "shadow-map bias sweep; ground-truth: Mitsuba reference and oracles")
     p.add_argument("--res", type=int, default=1024)
     p.add_argument("--repeats", type=int, default=10)
     p.add_argument("--case", action="append", help="only this case (repeatable)")

@@ -77,10 +77,14 @@ class Technique:
 
 def registry() -> dict[str, Technique]:
     """name → Technique for every registered technique."""
-    from . import forward
+    from . import forward, planar, shadow_map, shadow_texture, shadow_volume
 
     modules = (
         forward,
+        planar,
+        shadow_map,
+        shadow_texture,
+        shadow_volume,
     )
     return {m.TECHNIQUE.name: m.TECHNIQUE for m in modules}
 

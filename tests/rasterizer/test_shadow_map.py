@@ -1,0 +1,340 @@
+"""`shadow_map`: frusta, cube-face table and seams, bias, PCF, depth formats, reuse of the
+light's depth for sweeps — and acne / leak / edge rates against the exact oracle."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import scenes
+from rasterizer import render
+from rasterizer import transforms
+from rasterizer.frame import PassLog
+from rasterizer.geometry import scene_geometry
+from rasterizer.passes import camera_pass, prepare, surface
+from rasterizer.techniques import TechniqueError, get
+from rasterizer.techniques import shadow_map as smod
+from scenes import shapes
+from scenes.model import Camera, Material, Object, PointLight, Scene, SpotLight
+
+SIZE = 128
+
+
+def sized(name: str, n: int = SIZE) -> Scene:
+    scene = scenes.load(name)
+    return dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=n, height=n))
+
+
+def place(name, mesh, material="m", translate=(0, 0, 0)):
+    m = shapes.compose_transform(translate, (0, 0, 0), (1, 1, 1))
+    return Object(name, "mesh", {}, m, material, shapes.transform_mesh(mesh, m))
+
+
+def floor_scene(light, objects=(), n=64) -> Scene:
+    cam = Camera((0.0, 9.0, 9.0), (0.0, 0.0, 0.0), (0, 1, 0), 70.0, 0.1, 100.0, n, n)
+    floor = place("floor", shapes.plane((30.0, 30.0), 4))
+    return Scene("floor", "test", (), cam, (light,), {"m": Material("m")}, (floor, *objects))
+
+
+# ----------------------------------------------------------------------------- cube faces
+
+
+def test_cube_faces_follow_the_gl_table():
+    """Each face's matrix maps a direction in that face to NDC (sc/|ma|, tc/|ma|) of
+    GL's table, and matches the usual look_at orientation of cube-map faces."""
+    origin = np.array([0.3, -1.2, 2.0])
+    views = smod.cube_views(origin)
+    ups = [(0, -1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1), (0, -1, 0), (0, -1, 0)]
+    for f in range(6):
+        np.testing.assert_allclose(views[f], transforms.look_at(origin, origin + smod.FACE_MA[f], ups[f]), atol=1e-12)
+    proj = transforms.perspective(90.0, 1.0, 0.1, 10.0)
+    rng = np.random.default_rng(3)
+    d = rng.normal(size=(2000, 3))
+    for v in d:
+        f = int(np.argmax(np.abs(v))) * 2 + int(v[np.argmax(np.abs(v))] < 0)
+        ma = smod.FACE_MA[f] @ v
+        assert ma == pytest.approx(np.abs(v).max())
+        clip = proj @ views[f] @ np.append(origin + v, 1.0)
+        ndc = clip[:2] / clip[3]
+        np.testing.assert_allclose(ndc, [smod.FACE_SC[f] @ v / ma, smod.FACE_TC[f] @ v / ma], atol=1e-12)
+        assert np.all(np.abs(ndc) <= 1 + 1e-12)
+
+
+def test_cube_map_has_no_seams_on_a_plane_with_no_occluder():
+    """A floor under a point light, nothing above it: with the slope bias a k×k kernel
+    needs ((k + 1)/2 polygon-offset slopes), every point is fully lit — also the
+    thousands of points within 1% of a face edge, where kernels cross into the next face."""
+    light = PointLight((0.3, 2.0, -0.2), (10.0, 10.0, 10.0))
+    scene = floor_scene(light)
+    geo = scene_geometry(scene)
+    rng = np.random.default_rng(1)
+    xz = rng.uniform(-10, 10, (200_000, 2))
+    pts = np.stack([xz[:, 0], np.zeros(len(xz)), xz[:, 1]], 1)
+    a = np.sort(np.abs(pts - light.position), axis=1)
+    seam = a[:, 2] - a[:, 1] < 0.01 * a[:, 2]
+    assert seam.sum() > 1000
+    up = np.tile([0.0, 1.0, 0.0], (len(pts), 1))
+    for res in (256, 1024):
+        for pcf in (1, 3, 5, 7):
+            sm = smod.render_depth(geo, scene, 0, res, slope_bias=(pcf + 1) / 2 + 0.5)
+            assert sm.kind == smod.KIND_CUBE and sm.depth.shape == (6, res, res)
+            lit = smod.lookup(sm, pts, up, pcf=pcf)
+            assert lit.min() == 1.0, (res, pcf, float(lit[seam].min()))
+            poisson = smod.lookup(sm, pts, up, pcf=pcf, pcf_poisson=True)
+            assert poisson.min() == 1.0
+    # And through the whole technique: the camera's floor is lit everywhere.
+    frame = render(scene, "shadow_map", {"slope_bias": 3.0, "pcf": 3})
+    assert np.all(frame.shadow[0] == 1.0)
+    # Without bias the same floor is covered in acne: the test above is not vacuous.
+    sm = smod.render_depth(geo, scene, 0, 256)
+    assert (smod.lookup(sm, pts, up) < 0.5).mean() > 0.3
+
+
+def test_cube_map_shadow_of_a_box_is_found_in_every_face():
+    """A box 1.5 from a point light along each face axis in turn: a point behind it is
+    shadowed, a point along another axis is lit."""
+    light_pos = np.array([0.0, 3.0, 0.0])
+    for f in range(6):
+        axis = smod.FACE_MA[f]
+        blocker = place("b", shapes.box((0.5, 0.5, 0.5)), translate=tuple(light_pos + 1.5 * axis))
+        scene = floor_scene(PointLight(tuple(light_pos), (1.0, 1.0, 1.0)), (blocker,))
+        sm = smod.render_depth(scene_geometry(scene), scene, 0, 256, slope_bias=2.0)
+        behind = light_pos + 2.5 * axis + np.array([0.05, -0.03, 0.02])
+        beside = light_pos + 2.5 * np.roll(axis, 1)  # another face's axis, above the floor
+        np.testing.assert_array_equal(smod.lookup(sm, np.array([behind, beside])), [0.0, 1.0])
+
+
+# ----------------------------------------------------------------------------- frusta
+
+
+def test_directional_fit_covers_exactly_the_visible_points():
+    scene = sized("grazing_light", 64)
+    log = PassLog()
+    v = prepare(scene, log)
+    fb, vis = camera_pass(v, log)
+    s = surface(v, vis, "phong", log)
+    sm = smod.render_depth(v.geo, scene, 0, 512, receivers=s.position)
+    assert sm.kind == smod.KIND_ORTHO and "camera-visible points" in sm.fit
+    clip = np.c_[s.position, np.ones(len(s.position))] @ sm.view_proj[0].T
+    ndc = clip[:, :3] / clip[:, 3:]
+    # Every visible point is inside, the bounds are tight up to the 8-texel padding.
+    assert np.all(np.abs(ndc) < 1.0)
+    inner = 1.0 - 2.0 * smod.ORTHO_PAD_TEXELS / 512
+    for axis in (0, 1):
+        assert ndc[:, axis].min() == pytest.approx(-inner, abs=1e-6)
+        assert ndc[:, axis].max() == pytest.approx(inner, abs=1e-6)
+    # Casters in front of the receivers are inside the depth range (not near-clipped).
+    assert ndc[:, 2].max() < 1.0 and sm.depth.min() > 0.0
+
+
+def test_spot_frustum_and_points_outside_it_are_lit():
+    spot = SpotLight((0.0, 4.0, 0.0), (0.0, -1.0, 0.0), (10.0, 10.0, 10.0), 30.0, 20.0)
+    blocker = place("b", shapes.box((1.0, 0.2, 1.0)), translate=(0.0, 2.0, 0.0))
+    scene = floor_scene(spot, (blocker,))
+    sm = smod.render_depth(scene_geometry(scene), scene, 0, 256, slope_bias=2.0)
+    assert sm.kind == smod.KIND_PERSPECTIVE and "fov 60°" in sm.fit
+    pts = np.array([[0.0, 0.0, 0.0],  # under the blocker
+                    [2.0, 0.0, 0.0],  # in the cone, beside the blocker's shadow
+                    [9.0, 0.0, 0.0],  # outside the frustum
+                    [0.0, 6.0, 0.0]])  # behind the light
+    np.testing.assert_array_equal(smod.lookup(sm, pts), [0.0, 1.0, 1.0, 1.0])
+    wide = dataclasses.replace(scene, lights=(dataclasses.replace(spot, cutoff_angle=80.0),))
+    assert smod.render_depth(scene_geometry(wide), wide, 0, 64).kind == smod.KIND_CUBE
+
+
+def test_area_lights_are_points_at_their_centre_without_their_emitter():
+    for name in ("area_light", "mesh_sphere_light"):
+        frame = render(sized(name, 48), "shadow_map", {"slope_bias": 2.0, "resolution": 256})
+        depth = [p for p in frame.passes if p["name"] == "shadow_depth"]
+        assert depth and "treated as a point at its centre" in depth[0]["reason"]
+        assert "its own emitter not drawn" in depth[0]["reason"]
+        # Not everything in shadow (the emitter itself would shadow all of it).
+        assert (frame.shadow[0][frame.object_id >= 0] == 1.0).mean() > 0.5
+
+
+# ----------------------------------------------------------------------------- bias, formats, PCF
+
+
+def test_quantize_formats():
+    z = np.linspace(0.0, 1.0, 10007)
+    q16 = smod.quantize(z, "unorm16")
+    np.testing.assert_allclose(q16 * 65535.0, np.rint(q16 * 65535.0), atol=1e-3)
+    assert np.abs(q16 - z).max() <= 0.5 / 65535 + 1e-7
+    q24 = smod.quantize(z, "unorm24")
+    assert np.abs(q24 - z).max() <= 0.5 / (2**24 - 1) + 6e-8
+    assert np.array_equal(smod.quantize(z, "float32"), z.astype(np.float32))
+
+
+def test_normal_offset_and_slope_bias_each_remove_acne_on_a_floor():
+    light = PointLight((1.0, 3.0, 0.5), (1.0, 1.0, 1.0))
+    scene = floor_scene(light)
+    geo = scene_geometry(scene)
+    rng = np.random.default_rng(5)
+    xz = rng.uniform(-6, 6, (50_000, 2))
+    pts = np.stack([xz[:, 0], np.zeros(len(xz)), xz[:, 1]], 1)
+    up = np.tile([0.0, 1.0, 0.0], (len(pts), 1))
+    plain = smod.render_depth(geo, scene, 0, 512)
+    acne = (smod.lookup(plain, pts, up) < 0.5).mean()
+    assert acne > 0.2
+    assert (smod.lookup(plain, pts, up, normal_offset=1.5) < 0.5).mean() == 0.0
+    assert (smod.lookup(plain, pts, -up, normal_offset=1.5) < 0.5).mean() == 0.0  # flipped to face the light
+    offset = smod.render_depth(geo, scene, 0, 512, slope_bias=1.0)
+    assert (smod.lookup(offset, pts, up) < 0.5).mean() == 0.0
+    # PCF gives fractional factors, in steps of 1/9 for a 3×3 kernel.
+    f3 = smod.lookup(plain, pts, up, pcf=3)
+    np.testing.assert_allclose(f3 * 9, np.rint(f3 * 9), atol=1e-4)
+    assert 0.0 < f3.mean() < 1.0 and np.unique(f3).size > 3
+    fp = smod.lookup(plain, pts, up, pcf=5, pcf_poisson=True)
+    np.testing.assert_allclose(fp * 16, np.rint(fp * 16), atol=1e-4)
+    assert 0.0 < fp.mean() < 1.0
+
+
+def test_parameters_are_checked():
+    tech = get("shadow_map")
+    assert tech.resolve({})["bias"] == 0.0 and tech.resolve({})["slope_bias"] == 0.0
+    assert tech.resolve({})["normal_offset"] == 0.0 and tech.resolve({})["resolution"] == 1024
+    with pytest.raises(TechniqueError, match="odd"):
+        render(sized("box_on_plane", 16), "shadow_map", {"pcf": 4})
+    with pytest.raises(TechniqueError, match="depth_format"):
+        tech.resolve({"depth_format": "unorm8"})
+    with pytest.raises(TechniqueError, match="unknown parameter"):
+        tech.resolve({"bais": 0.1})
+
+
+# ----------------------------------------------------------------------------- sweep reuse
+
+
+def test_sweep_reuses_the_depth_map_and_matches_render():
+    scene = sized("stairs", 64)
+    grid = [{"slope_bias": 1.0, "bias": b} for b in (0.0, 1e-4, 1e-3)] + [{"slope_bias": 1.0, "pcf": 3}]
+    sw = smod.sweep(scene, grid)
+    assert len(sw.maps) == 1  # one depth pass for all four sets
+    for i, params in enumerate(grid):
+        frame = render(scene, "shadow_map", params)
+        np.testing.assert_array_equal(sw.frame(i).shadow, frame.shadow)
+        np.testing.assert_array_equal(sw.frame(i).color, frame.color)
+    statuses = {(p["name"], p["status"]) for p in sw.logs[1].passes}
+    assert ("shadow_depth", "reused") in statuses and ("raster", "reused") in statuses
+    assert ("shadow_depth", "ran") not in statuses
+
+
+def test_a_32_value_bias_sweep_renders_the_light_depth_once():
+    """32 bias values: one camera pass, one light-depth pass, one batched lookup; every
+    later set reuses them (the timing is in `penumbra bench techniques`, not a test)."""
+    scene = sized("grazing_light", 64)
+    params = {"slope_bias": 1.0, "pcf": 3}
+    grid = [{**params, "bias": float(b)} for b in np.linspace(0.0, 2e-3, 32)]
+    sw = smod.sweep(scene, grid)
+    assert len(sw.shadows) == 32 and len(sw.maps) == 1
+    ran = [p["name"] for log in sw.logs for p in log.passes if p["status"] == "ran"]
+    assert ran.count("shadow_depth") == 1 and ran.count("raster") == 1 and ran.count("shadow_lookup") == 1
+    for log in sw.logs[1:]:
+        assert {p["name"]: p["status"] for p in log.passes}["shadow_depth"] == "reused"
+
+
+# ----------------------------------------------------------------------------- against the oracle
+
+
+@pytest.fixture(scope="module")
+def mi():
+    from harness.variant import activate, choose_variant
+
+    return activate(choose_variant())
+
+
+@pytest.fixture(scope="module")
+def truth(mi, tmp_path_factory):
+    """scene name → (scene, oracles) at SIZE², from a cache private to this module."""
+    from harness.cache import ReferenceCache
+    from harness.reference import ReferenceSettings, oracles
+
+    cache = ReferenceCache(tmp_path_factory.mktemp("shadow_map") / "cache")
+    found = {}
+
+    def get_truth(name):
+        if name not in found:
+            scene = sized(name)
+            found[name] = (scene, oracles(mi, scene, ReferenceSettings(area_samples=4), cache))
+        return found[name]
+
+    return get_truth
+
+
+def rates(truth, name, variations):
+    """[{acne_rate, leak_rate, edge_error}] for each parameter set (one sweep)."""
+    from harness.compare import hard_metrics
+
+    scene, orc = truth(name)
+    sw = smod.sweep(scene, variations)
+    return [{k: m.value for k, m in hard_metrics(scene, sw.frame(i), orc, 2.0).items()} for i in range(len(variations))]
+
+
+TUNING = [{"slope_bias": sb, "bias": b} for sb in (0.0, 0.5, 1.0, 2.0) for b in (0.0, 1e-4, 1e-3)] + [
+    {"normal_offset": k} for k in (0.5, 1.0, 2.0)]
+
+
+def tuned(found):
+    """The first candidate of TUNING (least bias first within each family) with < 0.5% acne."""
+    ok = [i for i, r in enumerate(found) if r["acne_rate"] < 0.005]
+    assert ok, found
+    return ok[0]
+
+
+@pytest.mark.mitsuba
+def test_grazing_light_acne_without_bias_and_none_with_a_tuned_bias(truth):
+    found = rates(truth, "grazing_light", [{}] + TUNING)
+    assert found[0]["acne_rate"] > 0.05, found[0]
+    best = tuned(found[1:])
+    assert TUNING[best] != {"slope_bias": 0.0, "bias": 0.0}
+    assert found[1 + best]["acne_rate"] < 0.005
+    assert found[1 + best]["leak_rate"] < 0.01
+    assert found[1 + best]["edge_error"] < 0.05
+
+
+@pytest.mark.mitsuba
+def test_raising_the_bias_peter_pans(truth):
+    """leak_rate grows (monotone up to a pixel or two) as the constant bias grows past the
+    tuned one; acne stays gone."""
+    biases = (0.0, 3e-3, 0.01, 0.03, 0.1)
+    found = rates(truth, "grazing_light", [{"slope_bias": 1.0, "bias": b} for b in biases])
+    leak = [r["leak_rate"] for r in found]
+    assert leak[0] < 0.01 and leak[-1] > 0.5, leak
+    assert all(b >= a - 0.02 for a, b in zip(leak, leak[1:])), leak
+    assert all(r["acne_rate"] < 0.005 for r in found)
+    edge = [r["edge_error"] for r in found]
+    assert edge[-1] > edge[0]
+
+
+@pytest.mark.mitsuba
+@pytest.mark.parametrize("name,kind", [("box_on_plane", smod.KIND_CUBE), ("stairs", smod.KIND_PERSPECTIVE)])
+def test_point_and_spot_lights_with_a_sensible_bias(truth, name, kind):
+    scene, _ = truth(name)
+    assert smod.render_depth(scene_geometry(scene), scene, 0, 16).kind == kind
+    found = rates(truth, name, [{}] + TUNING + [{"slope_bias": 2.0, "pcf": 3}])
+    assert found[0]["acne_rate"] > 0.05  # no bias: acne here too
+    best = found[1 + tuned(found[1:])]
+    assert best["acne_rate"] < 0.005 and best["leak_rate"] < 0.01 and best["edge_error"] < 0.05, best
+    pcf = found[-1]
+    assert pcf["acne_rate"] < 0.005 and pcf["leak_rate"] < 0.01 and pcf["edge_error"] < 0.05, pcf
+
+
+@pytest.mark.mitsuba
+def test_unorm16_shows_more_acne_than_float32_at_the_same_bias(truth):
+    """At the least slope bias that clears float32's acne, unorm16 — receiver depth
+    compared in float32, as GL's D_ref is — still shows acne: its stored depths round down
+    by up to half a step. With the receiver rounded to unorm16 as well, rounding is
+    monotone and equal codes compare lit, so at bias 0 unorm16 can never show *more* acne
+    than float32 (stated here so the study reads it right). unorm24 matches float32."""
+    slopes = (0.25, 0.5, 0.75, 1.0)
+    grid = [{"slope_bias": sb, "depth_format": fmt, "quantize_receiver": q}
+            for fmt, q in (("float32", True), ("unorm16", False), ("unorm24", False), ("unorm16", True))
+            for sb in slopes]
+    found = np.array([r["acne_rate"] for r in rates(truth, "grazing_light", grid)]).reshape(4, len(slopes))
+    f32, u16, u24, u16q = found
+    i = int(np.argmax(f32 < 0.005))
+    assert f32[i] < 0.005
+    assert u16[i] > 2.0 * f32[i] + 0.001, found
+    assert np.all(u16[i:] >= f32[i:]), found  # from the tuned bias on (below it both are full of acne)
+    np.testing.assert_allclose(u24, f32, atol=2e-4)
+    assert np.all(u16q <= f32 + 1e-12), found

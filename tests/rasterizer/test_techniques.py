@@ -1,0 +1,40 @@
+"""Every registered technique on every library scene: finite output, timings, and a
+reason for whatever it skipped."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rasterizer import registry, render
+from scenes import library, load
+
+SIZE = 40
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    return {name: load(path, width=SIZE, height=SIZE) for name, path in library()}
+
+
+@pytest.mark.parametrize("technique", sorted(registry()))
+def test_runs_on_every_library_scene_without_nan(technique, scenes):
+    for name, scene in scenes.items():
+        frame = render(scene, technique)
+        assert frame.color.shape == (SIZE, SIZE, 3), name
+        assert np.isfinite(frame.color).all(), (technique, name)
+        assert frame.shadow.shape == (len(scene.lights), SIZE, SIZE), name
+        assert np.isfinite(frame.shadow).all() and np.all((frame.shadow >= 0) & (frame.shadow <= 1)), name
+        assert frame.time_s["total"] > 0 and set(frame.time_s) >= {"raster", "total"}, name
+        for p in frame.passes:
+            assert p["status"] in ("ran", "reused", "skipped"), (name, p)
+            if p["status"] != "ran":
+                assert p["reason"], (technique, name, p)
+
+
+def test_every_technique_rejects_unknown_parameters():
+    from rasterizer import TechniqueError
+
+    scene = load("box_on_plane", width=16, height=16)
+    for technique in registry():
+        with pytest.raises(TechniqueError, match="unknown parameter 'no_such_param'"):
+            render(scene, technique, {"no_such_param": 1})
