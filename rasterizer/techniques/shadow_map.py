@@ -55,14 +55,14 @@ displaced within the primary face; its face is chosen again by its own major axi
 the receiver's depth *in that face* is compared there, so a kernel that crosses a seam
 does in the next face what it does within one (no lit/shadow discontinuity at seams).
 
-Depth formats (`depth_format`): the stored light depth and the compared receiver depth
-are both quantized — float32 as is, unorm_n to round(z·(2ⁿ − 1))/(2ⁿ − 1). (The
-rasterizer computes depth in float64 and stores float32; unorm24 is quantized from that
-float32, like hardware converting its internal depth.) Rounding both sides is monotone
-and equal codes compare lit, so with bias 0 unorm_n can only show *less* acne than
-float32; `quantize_receiver=false` compares the float32 receiver depth with the
-quantized map, as GL does (D_ref is only clamped, GL 4.6 §8.23.1), where a stored depth
-rounded down by up to half a step does show as extra acne at a just-sufficient bias.
+Depth formats (`depth_format`): the stored light depth is quantized — float32 as is,
+unorm_n to round(z·(2ⁿ − 1))/(2ⁿ − 1). (The rasterizer computes depth in float64 and
+stores float32; unorm24 is quantized from that float32, like hardware converting its
+internal depth.) By default the receiver's depth is compared unrounded, as GL does (D_ref
+is only clamped, GL 4.6 §8.23.1): a stored depth rounded down by up to half a step then
+shows as extra acne at a just-sufficient bias. `quantize_receiver=true` rounds both
+sides; that is monotone and equal codes compare lit, so with bias 0 unorm_n can then only
+show *less* acne than float32.
 
 Reuse for sweeps: `render_depth` returns an immutable `ShadowMap` that depends only on
 (light, resolution, slope_bias, depth_format, cull) and, for directional lights, the
@@ -493,7 +493,7 @@ def pcf_offsets(pcf: int, poisson: bool = False) -> np.ndarray:
 
 def lookup(sm: ShadowMap, position: np.ndarray, normal: np.ndarray | None = None, bias=0.0,
            normal_offset: float = 0.0, pcf: int = 1, pcf_poisson: bool = False,
-           quantize_receiver: bool = True) -> np.ndarray:
+           quantize_receiver: bool = False) -> np.ndarray:
     """Shadow factors (1 = lit) of world points `position` (K, 3): (K,) float32 for a
     scalar `bias`, (B, K) float32 for a 1-D array of B biases (one pass: the projection
     and texel fetches are shared, only the compares repeat).
@@ -697,8 +697,8 @@ TECHNIQUE = Technique(
         "pcf": Param(1, "percentage-closer filter kernel size (odd; 1 = one plain compare)", minimum=1, maximum=31),
         "pcf_poisson": Param(False, "16 Poisson-disc PCF samples of radius pcf/2 texels instead of the grid"),
         "depth_format": Param("float32", "stored (and compared) depth precision", choices=tuple(DEPTH_FORMATS)),
-        "quantize_receiver": Param(True, "compare the receiver's depth rounded to depth_format too (false: float32, "
-                                   "GL's D_ref)"),
+        "quantize_receiver": Param(False, "also round the receiver's depth to depth_format (default false: "
+                                   "it stays float, as GL's D_ref does)"),
         "cull": Param("none", "depth pass culling: none, or front (draw only faces looking away from the light)",
                       choices=("none", "front")),
         "area_samples": Param(16, "point samples per rect area light for the unshadowed shading (shadows use its centre)",

@@ -241,3 +241,20 @@ def test_area_light_visibility_is_the_analytic_ramp_behind_a_half_plane(mi, tmp_
     assert np.all(sigma[inside] <= 0.5 / 16 + 1e-6)
     far = floor & (x0 > 1.1)
     assert far.any() and np.all(v[far] == 1.0)
+
+
+def test_library_torus_really_shadows_itself(mi, tmp_path):
+    """The self-shadowing scene must show it: many torus pixels face the light yet are
+    blocked by the torus itself (and the floor gets a shadow too)."""
+    from scenes import load
+
+    scene = load("torus_self_shadow", width=96, height=96)
+    ms = to_mitsuba(mi, scene, tmp_path)
+    hit = primary(mi, ms, scene)
+    vis = hard_visibility(mi, ms, scene, hit)[0]
+    from harness.oracle import facing
+
+    lit_side = facing(scene, hit)[0]
+    torus = hit.object_id == 1
+    assert (torus & lit_side & (vis == 0)).sum() > 0.1 * torus.sum()
+    assert ((hit.object_id == 0) & (vis == 0)).sum() > 100
