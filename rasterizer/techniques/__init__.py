@@ -77,11 +77,14 @@ class Technique:
 
 def registry() -> dict[str, Technique]:
     """name → Technique for every registered technique."""
-    from . import forward, planar, shadow_map, shadow_texture, shadow_volume
+    from . import forward, multi_light, pcss, planar, plateaus, shadow_map, shadow_texture, shadow_volume
 
     modules = (
         forward,
+        multi_light,
+        pcss,
         planar,
+        plateaus,
         shadow_map,
         shadow_texture,
         shadow_volume,
