@@ -153,6 +153,7 @@ def bench_ground_truth(mi, res: int = 512, spp: int = 64, area_samples: int = 25
 TECHNIQUE_SCENES = {
     "forward": "box_on_plane", "planar": "box_on_plane", "shadow_texture": "stairs",
     "shadow_volume": "torus_self_shadow", "shadow_map": "grazing_light",
+    "multi_light": "area_light", "plateaus": "area_light", "pcss": "area_light",
 }
 
 
