@@ -255,12 +255,16 @@ def reflective_mask(scene: Scene, hit: PrimaryHit) -> np.ndarray:
 def environment_reflection(mi, mi_scene, scene: Scene, hit: PrimaryHit) -> np.ndarray:
     """(H, W, 3) float32 radiance of the distant environment along the exact reflection
     direction R = I − 2N(N·I) (I the camera ray, N the oracle's shading normal) on
-    reflective pixels, 0 elsewhere; all zeros without an environment. Isolates an
+    reflective pixels whose shading normal faces the camera, 0 elsewhere; all zeros
+    without an environment. Isolates an
     environment map's parameterization error from everything else."""
     import drjit as dr
 
     shape = hit.object_id.shape
-    mask = reflective_mask(scene, hit)
+    # One-sided, as Mitsuba's conductor: nothing is reflected where the shading normal
+    # faces away from the camera (silhouette pixels of smooth meshes).
+    toward_eye = np.einsum("hwc,hwc->hw", hit.shading_normal.astype(np.float64), -hit.direction) > 0
+    mask = reflective_mask(scene, hit) & toward_eye
     out = np.zeros(shape + (3,), np.float32)
     env = mi_scene.environment()
     if env is None or not mask.any():

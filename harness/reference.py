@@ -22,7 +22,7 @@ from .cache import ReferenceCache, cache_key
 from .metrics import noise_floor
 from .mitsuba_scene import integrator_depth, to_mitsuba
 
-ORACLE_VERSION = 1  # bump when an oracle's definition changes: old entries stop matching
+ORACLE_VERSION = 2  # bump when an oracle's definition changes: old entries stop matching
 REFERENCE_VERSION = 1
 
 

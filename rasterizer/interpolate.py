@@ -91,14 +91,14 @@ class Fragments:
     def interpolate(self, triangles: np.ndarray, attr: np.ndarray, dtype=np.float32, unit: bool = False) -> np.ndarray:
         """attr: (N, C...) per-vertex values → (K, C...) interpolated values of `dtype`;
         `unit` renormalises each interpolated vector (normals)."""
-        attr2 = np.ascontiguousarray(attr.reshape(attr.shape[0], -1))
+        attr2 = np.ascontiguousarray(attr.reshape(attr.shape[0], int(np.prod(attr.shape[1:]))))  # also for N = 0
         out = np.empty((len(self), attr2.shape[1]), dtype)
         _interpolate(self.tri, self.bary, np.ascontiguousarray(triangles, np.int32), attr2, unit, out)
         return out.reshape((len(self),) + attr.shape[1:])
 
     def per_triangle(self, values: np.ndarray) -> np.ndarray:
         """values: (M, C) per-triangle values → (K, C) (flat attributes)."""
-        v2 = np.ascontiguousarray(values.reshape(values.shape[0], -1))
+        v2 = np.ascontiguousarray(values.reshape(values.shape[0], int(np.prod(values.shape[1:]))))
         out = np.empty((len(self), v2.shape[1]), v2.dtype)
         _gather(self.tri, v2, out)
         return out.reshape((len(self),) + values.shape[1:])

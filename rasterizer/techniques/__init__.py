@@ -77,9 +77,13 @@ class Technique:
 
 def registry() -> dict[str, Technique]:
     """name → Technique for every registered technique."""
-    from . import forward, multi_light, pcss, planar, plateaus, shadow_map, shadow_texture, shadow_volume
+    from . import cubemap, equirect, forward, mirror, multi_light, pcss, planar, plateaus, shadow_map, shadow_texture, shadow_volume, spheremap
 
     modules = (
+        cubemap,
+        equirect,
+        mirror,
+        spheremap,
         forward,
         multi_light,
         pcss,

@@ -38,3 +38,14 @@ def test_every_technique_rejects_unknown_parameters():
     for technique in registry():
         with pytest.raises(TechniqueError, match="unknown parameter 'no_such_param'"):
             render(scene, technique, {"no_such_param": 1})
+
+
+@pytest.mark.parametrize("technique", sorted(registry()))
+def test_a_scene_with_nothing_but_the_sky_renders(technique):
+    import dataclasses
+
+    scene = load("env_mirrors", width=16, height=16)
+    empty = dataclasses.replace(scene, objects=())
+    frame = render(empty, technique)
+    assert np.isfinite(frame.color).all() and (frame.object_id == -1).all()
+    np.testing.assert_array_equal(frame.color, render(empty, "forward").color)  # the sky itself

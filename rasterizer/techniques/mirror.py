@@ -1,0 +1,230 @@
+"""`mirror`: planar mirrors with the stencil buffer, recursive to `depth` levels.
+
+The lecture's steps (镜像, 多个镜子), as in Kilgard's "Improving Shadows and
+Reflections via the Stencil Buffer" (NVIDIA, 1999) and McReynolds & Blythe, "Advanced
+Graphics Programming Using OpenGL" §17.1 (planar reflections, recursion with stencil
+levels):
+
+1. Draw the scene without mirror reflections: the camera pass of all geometry (the
+   mirrors' own pixels come from drawing them; mirror materials have albedo 0).
+2. For each planar mirror (mirror reflectance > 0 and Mesh.plane() not None) at level
+   k (stencil ref k − 1 marks the pixels of the parent level):
+   a. mark its visible pixels: draw the mirror, stencil EQUAL k − 1 → INCR (= k),
+      depth LEQUAL (its own depth from the level's scene draw), back faces culled;
+   b. clear depth where stencil == k (a far-depth clear restricted to the stencil
+      test; done on the depth plane with the stencil mask, as glClear under a
+      stencil-tested full-screen far quad would);
+   c. draw the reflected world with model M' = M·R (R = transforms.reflection of the
+      mirror's plane, M the parent's reflection so far), stencil EQUAL k, the winding
+      flipped at every reflection (front_ccw = even number of reflections) and a
+      world-space clip plane at the mirror that keeps only what lies behind it;
+   d. shade the reflected draw: positions and normals of the *real* world point
+      (interpolated from the untransformed vertices), lit by the real lights and seen
+      from the virtual eye M'⁻¹·eye — the same as shading the reflected geometry with
+      the reflected lights R·l from the real eye; add it, weighted by the product of
+      the reflectances along the chain, into the reflected-radiance accumulation
+      (Blend.ADD);
+   e. recurse into the mirrors of the reflected world (level k + 1);
+   f. restore: draw the mirror again with depth ALWAYS writing its depth and stencil
+      EQUAL k → DECR, so siblings see their parent's depth and stencil again.
+   A mirror whose plane faces away from the (virtual) eye, or is seen edge-on, draws
+   nothing (logged as a skipped pass).
+3. Merge: colour = Phong terms of the camera surface + mirror reflectance × reflected
+   radiance on mirror pixels (reflect.shade_with_reflection).
+
+Frame.reflected is the radiance arriving at the first-level mirror pixels from the
+reflected world (unmultiplied by their reflectance; 0 elsewhere). No shadows are drawn
+(shadow = 1): the path-traced reference has them, so compare over mirror pixels of a
+scene whose reflected shadows are small, or accept that error.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..frame import PassLog
+from ..geometry import camera_rays
+from ..interpolate import Fragments
+from ..passes import View, assemble, background, camera_pass, prepare, surface
+from ..pipeline import blend, draw
+from ..reflect import mirror_fragments, reflected_image, shade_with_reflection
+from ..shading import direct_radiance
+from ..state import (Blend, Cull, DepthState, Func, PipelineState, StencilFace, StencilOp, StencilState)
+from ..textures import sample_equirect
+from .. import transforms
+from . import Param, Technique
+
+_NO_COLOR = (False, False, False, False)
+_ACCUMULATE = PipelineState(blend=Blend.ADD)
+
+
+def planar_mirrors(scene) -> list[tuple[int, np.ndarray]]:
+    """(object id, plane (4,) unit normal towards the reflecting side) of every planar
+    mirror of the scene."""
+    out = []
+    for o_id, obj in enumerate(scene.objects):
+        if scene.material_of(obj).is_mirror:
+            plane = obj.mesh.plane()
+            if plane is not None:
+                out.append((o_id, plane))
+    return out
+
+
+def reflected_shading(v: View, frags: Fragments, eye: np.ndarray, shading: str) -> np.ndarray:
+    """(K, 3) float32 unshadowed radiance of the real-world points of a reflected draw's
+    fragments towards the virtual eye `eye` (3,) (world): ambient + emission + Σ direct,
+    with the flat / Gouraud / Phong evaluation of passes.surface."""
+    g = v.geo
+    pos = frags.interpolate(g.triangles, g.positions, np.float64)
+    obj = g.tri_object[frags.tri]
+    if shading == "phong":
+        nrm = frags.interpolate(g.triangles, g.normals, np.float64, unit=True)
+        direct = direct_radiance(pos, nrm, eye, obj, g.albedo, g.specular, g.exponent, v.emitters)
+    elif shading == "gouraud":
+        per_vertex = direct_radiance(g.positions, g.normals, eye, g.vertex_object, g.albedo, g.specular,
+                                     g.exponent, v.emitters)
+        direct = frags.interpolate(g.triangles, per_vertex)
+    else:
+        centroids = g.positions[g.triangles].mean(axis=1)
+        per_face = direct_radiance(centroids, g.face_normals, eye, g.tri_object, g.albedo, g.specular,
+                                   g.exponent, v.emitters)
+        direct = frags.per_triangle(per_face)
+    ambient = np.asarray(v.scene.ambient) * g.albedo[obj]
+    facing = np.einsum("kc,kc->k", g.face_normals[frags.tri], eye - pos) > 0
+    emission = g.emission[obj] * facing[:, None]
+    return (ambient + emission + direct.sum(axis=1)).astype(np.float32)
+
+
+class _Recursion:
+    """One render's recursion state (local to the call): the framebuffer whose depth and
+    stencil the levels share, the reflected-radiance accumulation in fb.color, and the
+    levels reached (stencil values used)."""
+
+    def __init__(self, v: View, fb, shading: str, depth: int, log: PassLog):
+        self.v, self.fb, self.shading, self.depth, self.log = v, fb, shading, depth, log
+        self.mirrors = planar_mirrors(v.scene)
+        self.mirror_tris = {o: v.geo.object_triangles([o]) for o, _ in self.mirrors}
+        self.rays = camera_rays(v.scene.camera).reshape(-1, 3)
+        self.levels = np.zeros(fb.stencil.shape, np.uint8)  # deepest level reached per pixel
+        self.draws = []  # (level, object id, drawn fragments) of every reflected-world draw
+
+    def run(self):
+        self._level(1, np.eye(4), None, np.ones((self.fb.height * self.fb.width, 3)), True)
+
+    def _level(self, k: int, model: np.ndarray, parent_clip, weight: np.ndarray, first: bool):
+        """The mirrors of the world drawn with `model` (world-from-real) inside stencil
+        level k − 1; weight (H·W, 3) reflectance product of the chain so far, relative to
+        the first mirror (whose reflectance the merge applies)."""
+        v, fb, g = self.v, self.fb, self.v.geo
+        eye = v.eye
+        inv = np.linalg.inv(model)
+        virtual_eye = (inv @ np.r_[eye, 1.0])[:3]
+        front_ccw = bool(np.linalg.det(model[:3, :3]) > 0)  # each reflection flips the winding
+        clip = () if parent_clip is None else (tuple(parent_clip),)
+        for o_id, plane in self.mirrors:
+            name = v.scene.objects[o_id].name
+            side = float(plane[:3] @ virtual_eye + plane[3])
+            if side <= 1e-9 * max(1.0, float(np.abs(virtual_eye).max())):
+                self.log.skip("mirror", f"{name} at level {k}: its plane faces away from the "
+                                        f"{'' if k == 1 else 'virtual '}eye (seen from behind or edge-on)")
+                continue
+            tris = self.mirror_tris[o_id]
+            w = weight if first else weight * g.mirror[o_id]  # reflectances of levels 2..k
+            # a. mark the mirror's visible pixels: stencil k − 1 → k.
+            with self.log.run("stencil"):
+                mark = PipelineState(
+                    depth=DepthState(True, Func.LEQUAL, False),
+                    stencil=StencilState.both(StencilFace(Func.EQUAL, k - 1, dppass=StencilOp.INCR)),
+                    cull=Cull.BACK, front_ccw=front_ccw, color_mask=_NO_COLOR, clip_planes=clip)
+                marked = draw(fb, g.positions, tris, v.view_proj, mark, model=model)
+            if marked.fragments == 0:
+                self.log.skip("mirror", f"{name} at level {k}: no visible pixel")
+                continue
+            region = fb.stencil.reshape(-1) == k
+            # b. far depth where stencil == k.
+            fb.depth.reshape(-1)[region] = 1.0
+            # c. the reflected world, behind the mirror, only where stencil == k.
+            refl = transforms.reflection(plane)
+            child = model @ refl  # real → virtual world of this mirror, then the parent's
+            drawn_plane = plane @ inv  # the mirror's plane in the drawn (parent) space
+            keep_behind = -drawn_plane
+            others = g.triangles[g.tri_object != o_id]
+            with self.log.run("reflect"):
+                state = PipelineState(
+                    stencil=StencilState.both(StencilFace(Func.EQUAL, k)),
+                    cull=Cull.NONE, front_ccw=not front_ccw, clip_planes=(tuple(keep_behind),))
+                vis = draw(fb, g.positions, others, v.view_proj, state, model=child)
+            self.draws.append((k, o_id, vis.fragments))
+            self.levels.reshape(-1)[region] = k
+            # d. shade from the virtual eye; accumulate weight × radiance.
+            child_eye = (np.linalg.inv(child) @ np.r_[eye, 1.0])[:3]
+            with self.log.run("reflect_shade"):
+                frags = Fragments(vis)
+                # `others` indexes the full vertex arrays: map fragments back to g.triangles.
+                tri_ids = np.flatnonzero(g.tri_object != o_id)
+                frags.tri = tri_ids[frags.tri].astype(np.int32)
+                radiance = reflected_shading(v, frags, child_eye, self.shading)
+                blend(fb, vis, (w[frags.pixels] * radiance).astype(np.float32), _ACCUMULATE,
+                      pixels=frags.pixels)
+                if v.scene.environment is not None:
+                    missed = region.copy()
+                    missed[frags.pixels] = False
+                    dirs = self.rays[missed] @ np.linalg.inv(child)[:3, :3].T  # drawn → real directions
+                    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+                    env = sample_equirect(v.scene.environment.image, dirs)
+                    fb.color.reshape(-1, 4)[missed, :3] += (w[missed] * env).astype(np.float32)
+            # e. mirrors seen in this mirror.
+            if k < self.depth:
+                self._level(k + 1, child, keep_behind, w, False)
+            # f. restore the mirror's depth and the parent's stencil level.
+            with self.log.run("stencil"):
+                restore = PipelineState(
+                    depth=DepthState(True, Func.ALWAYS, True),
+                    stencil=StencilState.both(StencilFace(Func.EQUAL, k, dppass=StencilOp.DECR)),
+                    cull=Cull.BACK, front_ccw=front_ccw, color_mask=_NO_COLOR, clip_planes=clip)
+                draw(fb, g.positions, tris, v.view_proj, restore, model=model)
+
+
+def _render(scene, params: dict, shading: str):
+    log = PassLog()
+    v = prepare(scene, log, params["area_samples"])
+    fb, vis = camera_pass(v, log)
+    camera_depth = fb.depth.copy()
+    s = surface(v, vis, shading, log)
+    shadow = np.ones((len(s.frags), v.emitters.n_lights), np.float32)
+    log.skip("shadow", "mirror draws no shadows (the reflected worlds are lit by every light)")
+    rec = _Recursion(v, fb, shading, params["depth"], log)
+    if not rec.mirrors:
+        log.skip("mirror", "scene has no planar mirror")
+    else:
+        rec.run()
+    with log.run("merge"):
+        mask = mirror_fragments(v, s)
+        arriving = fb.rgb.reshape(-1, 3)[s.frags.pixels].astype(np.float64)
+        radiance = shade_with_reflection(v, s, shadow, arriving, mask)
+        reflected = reflected_image(s, arriving, mask) if rec.mirrors else None
+    bg = background(v, log)
+    frame = assemble(v, s, radiance, bg, camera_depth, shadow, TECHNIQUE.name, params, shading, log,
+                     reflected=reflected)
+    return frame, rec
+
+
+def render(scene, params: dict, shading: str):
+    return _render(scene, params, shading)[0]
+
+
+def render_levels(scene, params: dict | None = None, shading: str = "phong"):
+    """(Frame, levels (H, W) uint8 deepest stencil level reached per pixel, draws
+    [(level, mirror object id, fragments)]) — for tests and reports."""
+    frame, rec = _render(scene, TECHNIQUE.resolve(params), shading)
+    return frame, rec.levels, rec.draws
+
+
+TECHNIQUE = Technique(
+    name="mirror",
+    summary="planar mirrors: stencil-masked reflected worlds, recursive to `depth` levels",
+    render=render,
+    params={
+        "depth": Param(2, "mirror recursion levels (mirrors seen in mirrors)", minimum=1, maximum=8),
+        "area_samples": Param(16, "point samples per rect area light (rounded to a square)", minimum=1, maximum=4096),
+    },
+)
