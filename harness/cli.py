@@ -296,6 +296,21 @@ def _print_record(record: dict) -> None:
             print(f"  {p['status']:<8} {p['name']}: {p['reason']}")
 
 
+def cmd_check(args) -> int:
+    from .check import CheckError, run_check, format_lines
+
+    try:
+        code, results = run_check(args.results, args.thresholds, args.junit)
+    except CheckError as exc:
+        raise UserError(str(exc)) from None
+    if args.json:
+        print(json.dumps({"exit_code": code, "checks": results}, indent=2, default=str))
+    else:
+        for line in format_lines(results):
+            print(line)
+    return code
+
+
 def cmd_cache(args) -> int:
     cache = _cache()
     if args.action == "info":
@@ -370,6 +385,13 @@ def build_parser() -> argparse.ArgumentParser:
     _technique_args(p)
     _ground_truth_args(p)
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("check", help="CI verdict: results.json against a thresholds TOML (exit 0/1)")
+    p.add_argument("results", help="results.json of a run")
+    p.add_argument("--thresholds", required=True, help="thresholds TOML")
+    p.add_argument("--junit", help="also write JUnit XML here")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_check)
 
     p = sub.add_parser("cache", help="the reference cache: info | clear")
     p.add_argument("action", choices=["info", "clear"])

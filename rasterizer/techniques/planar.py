@@ -57,9 +57,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from scenes.model import DirectionalLight, PointLight, RectLight, SphereLight, SpotLight
-
 from .. import transforms
+from ..lights import homogeneous_position as light_point
+from ..lights import label as light_label
 from ..frame import PassLog
 from ..framebuffer import Framebuffer
 from ..passes import assemble, background, camera_pass, lit, prepare, surface
@@ -70,25 +70,6 @@ from . import Param, Technique
 NO_COLOR = (False, False, False, False)
 #: Clip plane on post-model homogeneous positions keeping w ≥ 0 (see the module doc).
 W_POSITIVE = (0.0, 0.0, 0.0, 1.0)
-
-
-def light_label(light, index: int) -> str:
-    return light.name or f"light{index}"
-
-
-def light_point(light) -> tuple[np.ndarray, str]:
-    """Homogeneous light position l (4,) float64 — (x, y, z, 1) for point-like lights,
-    (direction towards the light, 0) for a directional one — and a note ('' when exact)."""
-    if isinstance(light, (PointLight, SpotLight)):
-        return np.append(np.asarray(light.position, np.float64), 1.0), ""
-    if isinstance(light, DirectionalLight):
-        d = -np.asarray(light.direction, np.float64)
-        return np.append(d / np.linalg.norm(d), 0.0), ""
-    if isinstance(light, (RectLight, SphereLight)):
-        kind = "rect" if isinstance(light, RectLight) else "sphere"
-        return (np.append(np.asarray(light.position, np.float64), 1.0),
-                f"{kind} area light treated as a point light at its centre (hard shadow)")
-    raise TypeError(f"unknown light type {type(light).__name__}")
 
 
 def _lex_greater(a: np.ndarray, b: np.ndarray) -> np.ndarray:

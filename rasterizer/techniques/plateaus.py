@@ -66,7 +66,9 @@ from ..pipeline import draw
 from ..state import Cull, DepthState, Func, PipelineState, PolygonOffset
 from . import Param, Technique
 from . import planar
-from .planar import clip_to_front, light_label, light_point, shadow_geometry, stencil_shadow
+from ..lights import homogeneous_position as light_point
+from ..lights import label as light_label
+from .planar import clip_to_front, shadow_geometry, stencil_shadow
 
 #: The occluders are cut at this fraction of the light's height (see step 2).
 TOP_FRACTION = 1.0 - 1e-3

@@ -51,7 +51,8 @@ from ..passes import assemble, background, camera_pass, lit, prepare, surface
 from ..pipeline import draw
 from ..state import Cull, DepthState, Func, PipelineState
 from . import Param, Technique
-from .planar import light_label, light_point
+from ..lights import homogeneous_position as light_point
+from ..lights import label as light_label
 
 MAX_HALF_ANGLE = 80.0  # degrees: widest half-angle of a point light's shadow frustum
 COVER = PipelineState(depth=DepthState(False, Func.ALWAYS, False), cull=Cull.NONE)

@@ -87,9 +87,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scenes.model import DirectionalLight, PointLight, RectLight, SphereLight, SpotLight
+from scenes.model import RectLight, SphereLight
 
 from .. import transforms
+from ..lights import homogeneous_position
 from ..frame import PassLog
 from ..geometry import SceneGeometry
 from ..passes import View, assemble, background, camera_pass, lit, prepare, surface
@@ -212,16 +213,12 @@ class LightPoint:
 
 
 def light_point(light) -> LightPoint:
-    if isinstance(light, (PointLight, SpotLight)):
-        return LightPoint(np.asarray(light.position, np.float64), None)
-    if isinstance(light, DirectionalLight):
-        d = np.asarray(light.direction, np.float64)
-        return LightPoint(None, d / np.linalg.norm(d))
-    if isinstance(light, (RectLight, SphereLight)):
-        kind = "rect" if isinstance(light, RectLight) else "sphere"
-        return LightPoint(np.asarray(light.position, np.float64), None,
-                          f"{kind} area light treated as a point light at its centre (hard shadow)")
-    raise TypeError(f"unknown light type {type(light).__name__}")
+    """The light as a position (point-like lights, area lights at their centre) or a
+    unit travel direction (directional), from rasterizer.lights."""
+    l, note = homogeneous_position(light)
+    if l[3] == 0.0:
+        return LightPoint(None, -l[:3], note)
+    return LightPoint(l[:3], None, note)
 
 
 def _extruded(positions: np.ndarray, lp: LightPoint, extrusion: float) -> np.ndarray:

@@ -11,6 +11,7 @@ import scenes
 from rasterizer import render, transforms
 from rasterizer.frame import PassLog
 from rasterizer.interpolate import Fragments
+from rasterizer.lights import homogeneous_position
 from rasterizer.passes import camera_pass, prepare
 from rasterizer.state import PolygonOffset
 from rasterizer.techniques import planar
@@ -42,7 +43,7 @@ def test_projected_occluders_lie_on_the_receiver_plane_along_the_light(name):
     scene = load(name)
     g = prepare(scene, PassLog()).geo
     plane = scene.objects[0].mesh.plane()
-    light_h, _ = planar.light_point(scene.lights[0])
+    light_h, _ = homogeneous_position(scene.lights[0])
     tris = g.object_triangles(range(1, len(scene.objects)))
     pos, tris, m, planes = planar.shadow_geometry(g.positions, tris, plane, light_h, True)
     pos = pos[np.unique(tris)]
@@ -92,7 +93,7 @@ def test_stencil_marks_the_receivers_visible_pixels_and_darkens_them_once():
     fb, vis = camera_pass(v, PassLog())
     g = v.geo
     plane = scene.objects[0].mesh.plane()
-    light_h, _ = planar.light_point(scene.lights[0])
+    light_h, _ = homogeneous_position(scene.lights[0])
     # The box's triangles twice over: overlapping shadow triangles.
     tris = np.concatenate([g.object_triangles([1])] * 2)
     pos, tris, m, planes = planar.shadow_geometry(g.positions, tris, plane, light_h, True)
@@ -192,7 +193,7 @@ def test_false_shadow_is_detected_and_clipped(mi, cache):
     fb, _ = camera_pass(v, PassLog())
     g = v.geo
     plane = scene.objects[0].mesh.plane()
-    light_h, _ = planar.light_point(scene.lights[0])
+    light_h, _ = homogeneous_position(scene.lights[0])
     m = transforms.planar_shadow(plane, light_h)
     h = np.c_[g.positions, np.ones(len(g.positions))] @ m.T
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -10,7 +10,7 @@ import pytest
 import scenes
 from rasterizer import render
 from rasterizer.techniques import TechniqueError, get, shadow_texture as st
-from rasterizer.techniques.planar import light_point
+from rasterizer.lights import homogeneous_position as light_point
 
 SIZE = 128
 

@@ -1,0 +1,323 @@
+"""harness.check: thresholds TOML validation, evaluation, JUnit XML, exit codes."""
+from __future__ import annotations
+
+import json
+import math
+import xml.etree.ElementTree as ET
+
+import pytest
+
+from harness.check import (CheckError, Threshold, evaluate, exit_code, format_result, load_results, load_thresholds,
+                           main_check, parse_thresholds, run_check, write_junit)
+
+
+def record(scene="box_on_plane", technique="shadow_map", params=None, noisy=(), shading="blinn_phong", **metrics):
+    metrics = dict(metrics)
+    metrics["within_noise"] = {name: (name in noisy) for name in metrics}
+    return {"scene": scene, "technique": technique, "params": params or {}, "shading": shading,
+            "metrics": metrics, "time_s": {"total": 0.1}, "passes": [], "reference": {"noise_floor": 0.001}}
+
+
+def th(metric="acne_rate", scene="*", technique="*", **kw):
+    limits = {f: kw.pop(f) for f in ("max", "mean", "p95") if f in kw}
+    return Threshold(scene, technique, metric, limits, kw.pop("params", {}), kw.pop("shading", None))
+
+
+def write(tmp_path, name, text):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def results_file(tmp_path, records, name="results.json"):
+    return write(tmp_path, name, json.dumps({"records": records, "environment": {"cpu": "x"}}))
+
+
+GOOD = """
+[[threshold]]
+scene = "box_on_plane"
+technique = "shadow_volume"
+metric = "edge_error"
+max = 0.02
+
+[[threshold]]
+scene = "*"
+technique = "shadow_map"
+params = { slope_bias = 1.0 }
+metric = "acne_rate"
+mean = 0.01
+"""
+
+
+# ----------------------------------------------------------------- parse / validate
+
+
+def test_parse_good_file(tmp_path):
+    ts = load_thresholds(write(tmp_path, "t.toml", GOOD))
+    assert [(t.scene, t.technique, t.metric, t.limits, t.params) for t in ts] == [
+        ("box_on_plane", "shadow_volume", "edge_error", {"max": 0.02}, {}),
+        ("*", "shadow_map", "acne_rate", {"mean": 0.01}, {"slope_bias": 1.0})]
+    assert ts[1].key == "threshold[1]"
+
+
+BAD = [
+    ('[[threshold]]\nscene="a"\ntechnique="b"\nmetric="m"\nmax=1\ncolour="x"\n', "threshold[0].colour", "unknown key"),
+    ('title="x"\n[[threshold]]\nscene="a"\ntechnique="b"\nmetric="m"\nmax=1\n', "title", "unknown key"),
+    ('[[threshold]]\nscene="a"\ntechnique="b"\nmetric="m"\nmax="0.1"\n', "threshold[0].max", "must be a number"),
+    ('[[threshold]]\nscene="a"\ntechnique="b"\nmetric="m"\nmax=true\n', "threshold[0].max", "must be a number"),
+    ('[[threshold]]\nscene="a"\ntechnique="b"\nmetric="m"\nmean=nan\n', "threshold[0].mean", "must be finite"),
+    ('[[threshold]]\nscene="a"\ntechnique="b"\nmetric="m"\np95=inf\n', "threshold[0].p95", "must be finite"),
+    ('[[threshold]]\nscene="a"\ntechnique="b"\nmetric="m"\nmax=-0.1\n', "threshold[0].max", "must be >= 0"),
+    ('[[threshold]]\nscene="a"\ntechnique="b"\nmetric="m"\n', "threshold[0]", "needs a limit"),
+    ('[[threshold]]\nscene="a"\nmetric="m"\nmax=1\n', "threshold[0]", "missing required key 'technique'"),
+    ('[[threshold]]\nscene=3\ntechnique="b"\nmetric="m"\nmax=1\n', "threshold[0].scene", "non-empty string"),
+    ('[[threshold]]\nscene="a"\ntechnique="b"\nmetric="m"\nmax=1\nparams={bias=[1,2]}\n',
+     "threshold[0].params.bias", "number, string or bool"),
+    ('[[threshold]]\nscene="a"\ntechnique="b"\nmetric="m"\nmax=1\nparams={bias=nan}\n',
+     "threshold[0].params.bias", "must be finite"),
+    ('[[threshold]]\nscene="a"\ntechnique="b"\nmetric="m"\nmax=1\nparams=3\n', "threshold[0].params", "must be a table"),
+    ('threshold = 3\n', "threshold", "array of tables"),
+    ('', None, "no [[threshold]] entries"),
+    ('[[threshold]\n', None, "invalid TOML"),
+]
+
+
+@pytest.mark.parametrize("text,key,problem", BAD)
+def test_bad_thresholds_one_line_with_file_and_key(tmp_path, text, key, problem):
+    path = write(tmp_path, "t.toml", text)
+    with pytest.raises(CheckError) as info:
+        load_thresholds(path)
+    msg = str(info.value)
+    assert "\n" not in msg
+    assert msg.startswith(f"{path}: ")
+    if key is not None:
+        assert msg.startswith(f"{path}: {key}: "), msg
+    assert problem in msg
+    assert isinstance(info.value, ValueError)
+
+
+def test_missing_thresholds_file(tmp_path):
+    with pytest.raises(CheckError, match=r"t\.toml: no such thresholds file"):
+        load_thresholds(tmp_path / "t.toml")
+
+
+@pytest.mark.parametrize("text,key,problem", [
+    ("{not json", "", "not valid JSON"),
+    ("[1, 2]", "", "must be a JSON object"),
+    ('{"environment": {}}', "", "missing key 'records'"),
+    ('{"records": 3}', "records", "must be a list"),
+    ('{"records": [3]}', "records[0]", "must be an object"),
+    ('{"records": [{"technique": "t", "metrics": {}}]}', "records[0].scene", "non-empty string"),
+    ('{"records": [{"scene": "s", "technique": "t"}]}', "records[0].metrics", "must be an object"),
+    ('{"records": [{"scene": "s", "technique": "t", "metrics": {"acne_rate": "x"}}]}',
+     "records[0].metrics.acne_rate", "finite number or null"),
+    ('{"records": [{"scene": "s", "technique": "t", "metrics": {"acne_rate": NaN}}]}',
+     "records[0].metrics.acne_rate", "finite number or null"),
+    ('{"records": [{"scene": "s", "technique": "t", "metrics": {"within_noise": {"a": 1}}}]}',
+     "records[0].metrics.within_noise.a", "true or false"),
+    ('{"records": [{"scene": "s", "technique": "t", "params": [], "metrics": {}}]}',
+     "records[0].params", "must be an object"),
+])
+def test_bad_results_one_line(tmp_path, text, key, problem):
+    path = write(tmp_path, "results.json", text)
+    with pytest.raises(CheckError) as info:
+        load_results(path)
+    msg = str(info.value)
+    assert "\n" not in msg
+    assert msg.startswith(f"{path}: {key}: " if key else f"{path}: "), msg
+    assert problem in msg
+
+
+def test_missing_results_file(tmp_path):
+    with pytest.raises(CheckError, match=r"results\.json: no such results file"):
+        load_results(tmp_path / "results.json")
+
+
+def test_unknown_metric_is_an_error(tmp_path):
+    path = write(tmp_path, "t.toml", '[[threshold]]\nscene="*"\ntechnique="*"\nmetric="acne_rat"\nmax=1\n')
+    with pytest.raises(CheckError) as info:
+        evaluate([record(acne_rate=0.1)], load_thresholds(path))
+    assert str(info.value).startswith(f"{path}: threshold[0].metric: unknown metric 'acne_rat'")
+    assert "acne_rate" in str(info.value)
+
+
+def test_threshold_matching_no_record_is_an_error(tmp_path):
+    path = write(tmp_path, "t.toml", '[[threshold]]\nscene="box_on_plane"\ntechnique="shadow_volume"\n'
+                                     'metric="acne_rate"\nmax=1\n')
+    with pytest.raises(CheckError) as info:
+        evaluate([record(acne_rate=0.1)], load_thresholds(path))
+    assert str(info.value).startswith(f"{path}: threshold[0]: matches no record")
+    # matching records exist but none has the metric
+    recs = [record(technique="shadow_volume", relmse=0.1), record(acne_rate=0.1)]
+    with pytest.raises(CheckError, match=r"threshold\[0\]: none of the 1 matching record"):
+        evaluate(recs, load_thresholds(path))
+
+
+# ---------------------------------------------------------------------- evaluation
+
+
+def test_pass_fail_and_margin():
+    recs = [record(acne_rate=0.0123), record(scene="spheres", acne_rate=0.008)]
+    fail, ok = evaluate(recs, [th(max=0.01)])
+    assert fail["status"] == "fail" and fail["scene"] == "box_on_plane" and fail["technique"] == "shadow_map"
+    assert fail["value"] == 0.0123 and fail["limit"] == 0.01 and fail["form"] == "max"
+    assert fail["margin_pct"] == pytest.approx(23.0)
+    assert ok["status"] == "pass" and ok["margin_pct"] == pytest.approx(-20.0)
+    assert format_result(fail) == "FAIL box_on_plane/shadow_map acne_rate = 0.0123 > max 0.0100 (+23.0 %)"
+    assert format_result(ok) == "PASS spheres/shadow_map acne_rate = 0.0080 <= max 0.0100 (-20.0 %)"
+    for r in (fail, ok):
+        assert {"scene", "technique", "metric", "form", "value", "limit", "margin_pct", "status", "detail"} <= set(r)
+
+
+def test_equal_to_limit_passes_and_zero_limit():
+    (r,) = evaluate([record(acne_rate=0.01)], [th(max=0.01)])
+    assert r["status"] == "pass" and r["margin_pct"] == pytest.approx(0.0)
+    (z,) = evaluate([record(acne_rate=0.0)], [th(max=0)])
+    assert z["status"] == "pass" and z["margin_pct"] == 0.0
+    (nz,) = evaluate([record(acne_rate=0.1)], [th(max=0)])
+    assert nz["status"] == "fail" and nz["margin_pct"] is None
+    assert format_result(nz).startswith("FAIL box_on_plane/shadow_map acne_rate = 0.1000 > max 0.0000")
+
+
+def test_not_computed_is_a_failure():
+    (r,) = evaluate([record(acne_rate=None)], [th(max=0.01)])
+    assert r["status"] == "fail" and r["value"] is None and r["margin_pct"] is None
+    assert "not computed" in r["detail"] and "not computed" in format_result(r)
+    (m,) = evaluate([record(acne_rate=None), record(scene="s2", acne_rate=0.0)], [th(mean=1.0)])
+    assert m["status"] == "fail" and "not computed in 1 of 2" in m["detail"]
+
+
+def test_within_noise_cannot_fail():
+    recs = [record(relmse=0.05, noisy=("relmse",)), record(scene="s2", relmse=0.001, noisy=("relmse",))]
+    over, under = evaluate(recs, [th("relmse", max=0.01)])
+    assert over["status"] == "cannot_resolve" and over["margin_pct"] == pytest.approx(400.0)
+    assert format_result(over).startswith("CANNOT RESOLVE box_on_plane/shadow_map relmse = 0.0500 > max 0.0100")
+    assert under["status"] == "pass"  # within noise but holding is a pass
+    assert exit_code(evaluate(recs, [th("relmse", max=0.01)])) == 0
+
+
+def test_mean_and_p95_forms():
+    values = [0.0, 0.01, 0.02, 0.03, 0.1]
+    recs = [record(scene=f"s{i}", acne_rate=v) for i, v in enumerate(values)]
+    mean, p95 = evaluate(recs, [th(mean=0.03, p95=0.05)])
+    assert mean["form"] == "mean" and mean["value"] == pytest.approx(0.032) and mean["records"] == 5
+    assert mean["status"] == "fail" and mean["margin_pct"] == pytest.approx((0.032 - 0.03) / 0.03 * 100)
+    # numpy linear interpolation: rank 0.95*4 = 3.8 -> 0.03 + 0.8*0.07
+    assert p95["form"] == "p95" and p95["value"] == pytest.approx(0.086) and p95["status"] == "fail"
+    assert mean["scene"] == "*" and mean["technique"] == "*"
+    line = format_result(mean)
+    assert line.startswith("FAIL */* acne_rate mean over 5 records = 0.0320 > mean 0.0300 (+6.7 %)"), line
+    ok_mean, ok_p95 = evaluate(recs, [th(mean=0.04, p95=0.09)])
+    assert ok_mean["status"] == ok_p95["status"] == "pass"
+
+
+def test_aggregate_cannot_resolve_versus_fail():
+    # with the noisy value at 0 the mean is 0.005 <= 0.01 -> cannot resolve
+    recs = [record(acne_rate=0.03, noisy=("acne_rate",)), record(scene="s2", acne_rate=0.01)]
+    (r,) = evaluate(recs, [th(mean=0.01)])
+    assert r["status"] == "cannot_resolve" and r["value"] == pytest.approx(0.02)
+    # the non-noisy value alone pushes it over -> a real failure
+    recs = [record(acne_rate=0.03, noisy=("acne_rate",)), record(scene="s2", acne_rate=0.05)]
+    (r,) = evaluate(recs, [th(mean=0.01)])
+    assert r["status"] == "fail"
+
+
+def test_wildcard_and_params_matching():
+    recs = [record(scene="a", technique="shadow_map", params={"slope_bias": 1, "pcf": "3x3"}, acne_rate=0.5),
+            record(scene="b", technique="shadow_map", params={"slope_bias": 1.0}, acne_rate=0.02),
+            record(scene="b", technique="shadow_map", params={"slope_bias": 2.0}, acne_rate=0.9),
+            record(scene="b", technique="shadow_volume", params={"slope_bias": 1.0}, acne_rate=0.9),
+            record(scene="c", technique="shadow_map", params={}, acne_rate=0.9)]
+    (r,) = evaluate(recs, [th(technique="shadow_map", params={"slope_bias": 1.0}, mean=0.3)])
+    assert r["records"] == 2 and r["value"] == pytest.approx(0.26)  # int 1 == 1.0
+    assert r["params"] == {"slope_bias": 1.0}
+    rs = evaluate(recs, [th(scene="b", technique="*", params={"slope_bias": 1.0}, max=1)])
+    assert [(x["scene"], x["technique"]) for x in rs] == [("b", "shadow_map"), ("b", "shadow_volume")]
+    rs = evaluate(recs, [th(scene="b", technique="shadow_map", max=1)])
+    assert [x["params"] for x in rs] == [{"slope_bias": 1.0}, {"slope_bias": 2.0}]
+    (r,) = evaluate(recs, [th(params={"pcf": "3x3"}, max=1)])
+    assert r["scene"] == "a"
+    # a string never equals a number, a bool never equals 1
+    with pytest.raises(CheckError, match="matches no record"):
+        evaluate(recs, [th(params={"slope_bias": "1.0"}, max=1)])
+    with pytest.raises(CheckError, match="matches no record"):
+        evaluate(recs, [th(params={"slope_bias": True}, max=1)])
+    # shading selector
+    with pytest.raises(CheckError, match="matches no record"):
+        evaluate(recs, [th(shading="lambert", max=1)])
+    assert len(evaluate(recs, [th(shading="blinn*", max=1)])) == 5
+
+
+def test_wildcard_skips_records_without_the_metric():
+    recs = [record(scene="hard", acne_rate=0.001), record(scene="soft", penumbra_mae=0.2)]
+    (r,) = evaluate(recs, [th(max=0.01)])
+    assert r["scene"] == "hard" and r["status"] == "pass"
+
+
+# ------------------------------------------------------------------ JUnit and exits
+
+
+def test_junit_counts(tmp_path):
+    recs = [record(acne_rate=0.02), record(scene="s2", acne_rate=0.001),
+            record(scene="s3", acne_rate=0.5, noisy=("acne_rate",)),
+            record(scene="s4", params={"slope_bias": 1.0}, acne_rate=0.003)]
+    results = evaluate(recs, [th(max=0.01), th(mean=1.0)])
+    out = tmp_path / "junit.xml"
+    write_junit(results, out)
+    root = ET.parse(out).getroot()
+    cases = root.findall(".//testcase")
+    assert len(cases) == 5
+    assert len(root.findall(".//testcase/failure")) == 1
+    assert len(root.findall(".//testcase/skipped")) == 1
+    suite = root.find("testsuite")
+    assert (suite.get("tests"), suite.get("failures"), suite.get("skipped")) == ("5", "1", "1")
+    names = [(c.get("classname"), c.get("name")) for c in cases]
+    assert names == [("box_on_plane.shadow_map", "acne_rate"), ("s2.shadow_map", "acne_rate"),
+                     ("s3.shadow_map", "acne_rate"), ("s4.shadow_map", "acne_rate[slope_bias=1.0]"),
+                     ("*.*", "acne_rate.mean")]
+    failure = cases[0].find("failure")
+    assert failure.get("message").startswith("FAIL box_on_plane/shadow_map acne_rate = 0.0200 > max 0.0100")
+    assert not list(tmp_path.glob(".junit.xml.*"))  # no temp file left behind
+
+
+def test_main_check_exit_codes(tmp_path):
+    thresholds = write(tmp_path, "t.toml", GOOD)
+    good = [record(technique="shadow_volume", edge_error=0.01),
+            record(scene="x", params={"slope_bias": 1.0}, acne_rate=0.005),
+            record(scene="y", params={"slope_bias": 1.0}, acne_rate=0.001)]
+    code, lines = main_check(results_file(tmp_path, good), thresholds)
+    assert code == 0
+    assert lines[0].startswith("PASS box_on_plane/shadow_volume edge_error = 0.0100 <= max 0.0200 (-50.0 %)")
+    assert lines[1].startswith("PASS */shadow_map {slope_bias=1.0} acne_rate mean over 2 records = 0.0030")
+    assert lines[-1] == "2 checks: 2 passed, 0 failed, 0 cannot resolve"
+
+    bad = [dict(good[0], metrics={"edge_error": 0.05, "within_noise": {}})] + good[1:]
+    junit = tmp_path / "out.xml"
+    code, lines = main_check(results_file(tmp_path, bad, "bad.json"), thresholds, junit)
+    assert code == 1
+    assert lines[0] == "FAIL box_on_plane/shadow_volume edge_error = 0.0500 > max 0.0200 (+150.0 %)"
+    assert lines[-1] == "2 checks: 1 passed, 1 failed, 0 cannot resolve"
+    assert len(ET.parse(junit).getroot().findall(".//failure")) == 1
+
+    code, results = run_check(results_file(tmp_path, bad, "bad.json"), thresholds)
+    assert code == 1 and [r["status"] for r in results] == ["fail", "pass"]
+
+
+def test_main_check_errors_write_nothing(tmp_path):
+    thresholds = write(tmp_path, "t.toml", GOOD)
+    junit = tmp_path / "out.xml"
+    with pytest.raises(CheckError, match="no such results file"):
+        main_check(tmp_path / "missing.json", thresholds, junit)
+    no_bias_1 = [record(technique="shadow_volume", edge_error=0.01), record(params={"slope_bias": 2.0}, acne_rate=0.0)]
+    with pytest.raises(CheckError, match=r"t\.toml: threshold\[1\]: matches no record"):
+        main_check(results_file(tmp_path, no_bias_1), thresholds, junit)
+    assert not junit.exists()
+    with pytest.raises(CheckError, match="folder does not exist"):
+        main_check(results_file(tmp_path, [record(technique="shadow_volume", edge_error=0.01),
+                                           record(params={"slope_bias": 1.0}, acne_rate=0.0)]),
+                   thresholds, tmp_path / "nope" / "out.xml")
+
+
+def test_nan_in_limits_never_slips_through():
+    with pytest.raises(CheckError, match="must be finite"):
+        parse_thresholds({"threshold": [{"scene": "*", "technique": "*", "metric": "m", "max": math.nan}]}, "f")
