@@ -1,0 +1,236 @@
+"""Viewable images from linear float arrays: sRGB PNGs, false-colour error maps,
+colour bars and shadow-classification maps.
+
+All inputs are numpy arrays; nothing here knows about scenes or renderers.
+Shapes: images (H, W, 3) float (linear Rec.709), scalar fields (H, W) float,
+masks (H, W) bool. Outputs of the colour functions are (H, W, 3) uint8 sRGB.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+#: How PNGs are made from linear values (stated in the report).
+TONE_MAPPING = ("linear Rec.709 RGB clipped to [0, 1], then encoded with the sRGB OETF "
+                "(IEC 61966-2-1); no exposure change and no tone curve; NaN/Inf shown as black")
+
+#: Rec.709 luminance weights (linear RGB).
+LUMINANCE_WEIGHTS = np.array([0.2126, 0.7152, 0.0722], np.float64)
+
+#: false_colour's colour map (matplotlib name) and its colour for NaN pixels.
+COLOUR_MAP = "inferno"
+NAN_COLOUR = (0, 160, 160)
+
+#: shadow_classes palette (uint8 sRGB).
+INVALID = (0, 0, 0)            # not a valid pixel (mask False)
+LIT = (255, 255, 255)          # reference lit, technique lit, outside the band
+SHADOWED = (72, 72, 72)        # reference shadowed, technique shadowed, outside the band
+ACNE = (230, 25, 25)           # reference lit, technique dark (shadow < 0.5), outside the band
+LEAK = (30, 90, 235)           # reference shadowed, technique lit, outside the band
+BAND = (160, 160, 160)         # inside the boundary band, classified correctly
+BAND_WRONG = (255, 170, 0)     # inside the boundary band, misclassified (edge_error)
+
+SHADOW_LEGEND = (("acne (lit in the reference, dark here)", ACNE),
+                 ("leak (shadowed in the reference, lit here)", LEAK),
+                 ("boundary band, correct", BAND),
+                 ("boundary band, wrong (edge error)", BAND_WRONG),
+                 ("lit, correct", LIT),
+                 ("shadowed, correct", SHADOWED),
+                 ("not a valid pixel", INVALID))
+
+
+# ----------------------------------------------------------------------------- sRGB
+
+
+def srgb_encode(linear) -> np.ndarray:
+    """Linear values (any shape) → sRGB-encoded uint8 of the same shape: NaN/Inf → 0,
+    clip to [0, 1], sRGB OETF, round."""
+    x = np.nan_to_num(np.asarray(linear, dtype=np.float64), nan=0.0, posinf=0.0, neginf=0.0)
+    x = np.clip(x, 0.0, 1.0)
+    v = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
+    return np.clip(np.rint(v * 255.0), 0, 255).astype(np.uint8)
+
+
+def _check_image(a: np.ndarray, name: str) -> np.ndarray:
+    if a.ndim == 2:
+        return a
+    if a.ndim == 3 and a.shape[2] in (3, 4):
+        return a
+    raise ValueError(f"{name} must be (H, W), (H, W, 3) or (H, W, 4), got shape {a.shape}")
+
+
+def write_png(path, rgb) -> Path:
+    """Write an already display-encoded uint8 (H, W) / (H, W, 3) / (H, W, 4) array."""
+    a = _check_image(np.asarray(rgb), "rgb")
+    if a.dtype != np.uint8:
+        raise ValueError(f"write_png wants uint8, got {a.dtype}")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(np.ascontiguousarray(a)).save(path, format="PNG")
+    return path
+
+
+def srgb_png(path, linear) -> Path:
+    """Write a linear (H, W, 3) (or (H, W) grey) float image as an sRGB PNG
+    (see TONE_MAPPING). Returns the path."""
+    a = _check_image(np.asarray(linear), "linear")
+    if a.ndim == 3 and a.shape[2] == 4:
+        a = a[..., :3]
+    return write_png(path, srgb_encode(a))
+
+
+def luminance(rgb) -> np.ndarray:
+    """(H, W, 3) linear RGB → (H, W) float64 Rec.709 luminance; (H, W) passes through."""
+    a = np.asarray(rgb, dtype=np.float64)
+    if a.ndim == 2:
+        return a
+    if a.ndim != 3 or a.shape[2] < 3:
+        raise ValueError(f"expected (H, W, 3), got shape {a.shape}")
+    return a[..., :3] @ LUMINANCE_WEIGHTS
+
+
+def abs_error(test, reference) -> np.ndarray:
+    """(H, W) float64: luminance of the per-channel absolute difference |test − ref|."""
+    t = np.asarray(test, dtype=np.float64)
+    r = np.asarray(reference, dtype=np.float64)
+    if t.shape != r.shape:
+        raise ValueError(f"test and reference differ in shape: {t.shape} vs {r.shape}")
+    return luminance(np.abs(t - r))
+
+
+# ----------------------------------------------------------------------------- false colour
+
+
+_LUT_CACHE: dict[str, np.ndarray] = {}
+
+
+def _lut(name: str = COLOUR_MAP) -> np.ndarray:
+    """(256, 3) uint8 colour table of a matplotlib colour map."""
+    if name not in _LUT_CACHE:
+        from matplotlib import colormaps
+        rgba = colormaps[name](np.linspace(0.0, 1.0, 256))
+        _LUT_CACHE[name] = np.clip(np.rint(rgba[:, :3] * 255.0), 0, 255).astype(np.uint8)
+    return _LUT_CACHE[name]
+
+
+def false_colour(err, vmax: float, cmap: str = COLOUR_MAP) -> np.ndarray:
+    """False colour of a non-negative error field: (H, W) (any shape) → (..., 3) uint8.
+
+    0 maps to the first colour of the map, values >= vmax to the last (the map is
+    perceptually uniform, dark → bright, so brighter means larger); values are clipped
+    to [0, vmax]; NaN → NAN_COLOUR; +Inf → the last colour. vmax must be > 0."""
+    if not (isinstance(vmax, (int, float, np.floating, np.integer)) and math.isfinite(vmax) and vmax > 0):
+        raise ValueError(f"vmax must be a finite number > 0, got {vmax!r}")
+    e = np.asarray(err, dtype=np.float64)
+    nan = np.isnan(e)
+    t = np.clip(np.where(nan, 0.0, e) / float(vmax), 0.0, 1.0)
+    idx = np.rint(t * 255.0).astype(np.intp)
+    out = _lut(cmap)[idx]
+    out[nan] = NAN_COLOUR
+    return out
+
+
+def colour_bar(width: int = 256, height: int = 12, cmap: str = COLOUR_MAP) -> np.ndarray:
+    """(height, width, 3) uint8 horizontal colour bar, 0 on the left, vmax on the right."""
+    ramp = np.broadcast_to(np.linspace(0.0, 1.0, width), (height, width))
+    return false_colour(ramp, 1.0, cmap)
+
+
+def error_vmax(errors, percentile: float = 99.0) -> float:
+    """A shared scale for several error maps: the given percentile of their finite
+    values (so a few outliers do not wash the maps out); 1e-6 at least."""
+    finite = [np.asarray(e, np.float64)[np.isfinite(e)] for e in errors]
+    finite = [f for f in finite if f.size]
+    if not finite:
+        return 1.0
+    v = float(np.percentile(np.concatenate(finite), percentile))
+    if not (v > 0):
+        v = float(max(f.max() for f in finite))
+    return v if v > 1e-6 else 1e-6
+
+
+# ----------------------------------------------------------------------------- shadows
+
+
+def _offsets(radius: float) -> list[tuple[int, int]]:
+    if not (math.isfinite(radius) and radius >= 0):
+        raise ValueError(f"band_px must be finite and >= 0, got {radius}")
+    r = int(math.floor(radius))
+    return [(dy, dx) for dy in range(-r, r + 1) for dx in range(-r, r + 1)
+            if (dy or dx) and dy * dy + dx * dx <= radius * radius]
+
+
+def boundary_band(reference_lit, band_px: float = 2.0, valid=None) -> np.ndarray:
+    """(H, W) bool: pixels with a pixel of the other reference visibility within
+    `band_px` (Euclidean distance between pixel centres). With `valid`, only changes
+    between two valid pixels count (so the band holds valid pixels only)."""
+    lit = np.asarray(reference_lit).astype(bool)
+    if lit.ndim != 2:
+        raise ValueError(f"reference visibility must be (H, W), got shape {lit.shape}")
+    ok = np.ones(lit.shape, bool) if valid is None else np.asarray(valid).astype(bool)
+    if ok.shape != lit.shape:
+        raise ValueError(f"valid mask shape {ok.shape} differs from {lit.shape}")
+    h, w = lit.shape
+    out = np.zeros((h, w), bool)
+    for dy, dx in _offsets(band_px):
+        if abs(dy) >= h or abs(dx) >= w:
+            continue
+        p = (slice(max(0, -dy), h - max(0, dy)), slice(max(0, -dx), w - max(0, dx)))
+        q = (slice(max(0, dy), h + min(0, dy)), slice(max(0, dx), w + min(0, dx)))
+        out[p] |= (lit[p] != lit[q]) & ok[p] & ok[q]
+    return out
+
+
+def _field(x, shape, name) -> np.ndarray:
+    a = np.asarray(x, dtype=np.float64)
+    if a.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
+    return a
+
+
+def shadow_classes(shadow, visibility, valid=None, band_px: float = 2.0) -> np.ndarray:
+    """Shadow-classification map, (H, W, 3) uint8.
+
+    shadow: (H, W) float, the technique's shadow factor (>= 0.5 counts as lit; NaN/Inf
+    always misclassified). visibility: (H, W) exact reference visibility, bool or float
+    (> 0.5 counts as lit; NaN as shadowed). valid: (H, W) bool or None (all valid).
+    band_px: the boundary band's radius in pixels (see boundary_band).
+    Colours: ACNE red, LEAK blue, BAND grey (BAND_WRONG orange where misclassified in
+    the band), LIT white, SHADOWED dark grey, INVALID black — the same classes as the
+    acne_rate / leak_rate / edge_error metrics."""
+    s = np.asarray(shadow, dtype=np.float64)
+    if s.ndim != 2:
+        raise ValueError(f"shadow must be (H, W), got shape {s.shape}")
+    vis = _field(visibility, s.shape, "visibility")
+    lit = np.nan_to_num(vis, nan=0.0) > 0.5
+    ok = np.ones(s.shape, bool) if valid is None else np.asarray(valid).astype(bool)
+    if ok.shape != s.shape:
+        raise ValueError(f"valid must have shape {s.shape}, got {ok.shape}")
+    with np.errstate(invalid="ignore"):
+        wrong = ((s >= 0.5) != lit) | ~np.isfinite(s)
+    band = boundary_band(lit, band_px, ok)
+    out = np.empty(s.shape + (3,), np.uint8)
+    out[:] = INVALID
+    inside = ok & band
+    outside = ok & ~band
+    out[outside & lit & ~wrong] = LIT
+    out[outside & ~lit & ~wrong] = SHADOWED
+    out[outside & lit & wrong] = ACNE
+    out[outside & ~lit & wrong] = LEAK
+    out[inside & ~wrong] = BAND
+    out[inside & wrong] = BAND_WRONG
+    return out
+
+
+def shadow_error(shadow, visibility, valid=None) -> np.ndarray:
+    """(H, W) float64 |shadow − visibility| on valid pixels, NaN elsewhere (for soft
+    shadows against the area-light visibility fraction)."""
+    s = np.asarray(shadow, dtype=np.float64)
+    vis = _field(visibility, s.shape, "visibility")
+    err = np.abs(s - vis)
+    if valid is not None:
+        err = np.where(np.asarray(valid).astype(bool), err, np.nan)
+    return err

@@ -1,0 +1,415 @@
+"""reports: pure helpers (Pareto front, false colour, shadow classes, sRGB PNG) and the
+full HTML report on synthetic data."""
+from __future__ import annotations
+
+import ast
+import re
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+import reports
+from reports import (SceneImages, TechniqueImages, false_colour, pareto_front, plot_sweep,
+                     record_key, shadow_classes, srgb_png, write_report)
+from reports import images as im
+from reports.plots import error_vs_time
+
+# ----------------------------------------------------------------------------- layering
+
+
+def test_reports_imports_no_other_penumbra_package():
+    forbidden = {"scenes", "rasterizer", "harness"}
+    for path in Path(reports.__file__).parent.glob("*.py"):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                names = [node.module or ""]
+            else:
+                continue
+            for n in names:
+                assert n.split(".")[0] not in forbidden, f"{path.name} imports {n}"
+
+
+# ----------------------------------------------------------------------------- pareto
+
+
+def test_pareto_front_hand_made():
+    pts = [(1.0, 5.0),   # 0 front (fastest)
+           (2.0, 3.0),   # 1 front
+           (3.0, 4.0),   # 2 dominated by 1
+           (4.0, 1.0),   # 3 front (most accurate)
+           (5.0, 1.0),   # 4 dominated by 3 (equal error, slower)
+           (2.0, 3.0),   # 5 duplicate of 1: kept
+           (None, 0.0),  # 6 no time: never on the front
+           (0.5, float("nan"))]  # 7 NaN error: never on the front
+    assert pareto_front(pts) == [0, 1, 5, 3]
+
+
+def test_pareto_front_edge_cases():
+    assert pareto_front([]) == []
+    assert pareto_front([(3.0, 3.0)]) == [0]
+    # one point dominates all others
+    assert pareto_front([(2, 2), (1, 1), (1, 3), (3, 1)]) == [1]
+    # same time: only the lowest error survives
+    assert pareto_front([(1, 2), (1, 1)]) == [1]
+
+
+# ----------------------------------------------------------------------------- false colour
+
+
+def test_false_colour_endpoints_and_clipping():
+    lut = im._lut()
+    out = false_colour(np.array([[0.0, 2.0, 4.0, 100.0, -1.0, np.inf, np.nan]]), vmax=4.0)
+    assert out.dtype == np.uint8 and out.shape == (1, 7, 3)
+    assert tuple(out[0, 0]) == tuple(lut[0])       # 0 → first colour
+    assert tuple(out[0, 2]) == tuple(lut[-1])      # vmax → last colour
+    assert tuple(out[0, 3]) == tuple(lut[-1])      # above vmax clipped
+    assert tuple(out[0, 4]) == tuple(lut[0])       # negative clipped to 0
+    assert tuple(out[0, 5]) == tuple(lut[-1])      # +inf → last colour
+    assert tuple(out[0, 6]) == im.NAN_COLOUR
+    assert tuple(out[0, 1]) == tuple(lut[128])     # middle of the map
+    # dark at 0, bright at vmax
+    assert out[0, 0].astype(int).sum() < 30 and out[0, 2].astype(int).sum() > 500
+    with pytest.raises(ValueError):
+        false_colour(np.zeros((2, 2)), 0.0)
+    with pytest.raises(ValueError):
+        false_colour(np.zeros((2, 2)), float("nan"))
+
+
+def test_false_colour_monotone_in_luminance():
+    ramp = np.linspace(0.0, 1.0, 1000)
+    rgb = false_colour(ramp, 1.0).astype(np.float64) / 255.0
+    lin = np.where(rgb <= 0.04045, rgb / 12.92, ((rgb + 0.055) / 1.055) ** 2.4)
+    y = lin @ im.LUMINANCE_WEIGHTS
+    assert np.all(np.diff(y) >= -1e-9), "brighter must mean larger error"
+    assert y[-1] > y[0] + 0.5
+
+
+# ----------------------------------------------------------------------------- sRGB
+
+
+def test_srgb_png_roundtrip(tmp_path):
+    lin = np.zeros((2, 3, 3), np.float32)
+    lin[0, 0] = 1.0           # white
+    lin[0, 1] = 0.5           # sRGB(0.5) = 0.7354 → 188
+    lin[0, 2] = 7.0           # clipped
+    lin[1, 0] = -1.0          # clipped to 0
+    lin[1, 1] = np.nan        # → black
+    lin[1, 2] = 0.001         # linear segment: 12.92 * 0.001 * 255 = 3.29 → 3
+    path = srgb_png(tmp_path / "a" / "x.png", lin)
+    back = np.asarray(Image.open(path))
+    assert back.shape == (2, 3, 3) and back.dtype == np.uint8
+    assert back[0, 0].tolist() == [255] * 3
+    assert back[0, 1].tolist() == [188] * 3
+    assert back[0, 2].tolist() == [255] * 3
+    assert back[1, 0].tolist() == [0] * 3
+    assert back[1, 1].tolist() == [0] * 3
+    assert back[1, 2].tolist() == [3] * 3
+
+
+# ----------------------------------------------------------------------------- shadow classes
+
+
+def test_boundary_band_vertical_edge_two_columns_each_side():
+    lit = np.zeros((5, 10), bool)
+    lit[:, 5:] = True
+    band = im.boundary_band(lit, 2.0)
+    assert band[:, 3:7].all()
+    assert not band[:, :3].any() and not band[:, 7:].any()
+
+
+def test_shadow_classes_tiny_case():
+    # reference: left half (cols 0..5) shadowed, right half (6..11) lit; band = cols 4..7
+    h, w = 4, 12
+    vis = np.zeros((h, w), np.float32)
+    vis[:, 6:] = 1.0
+    shadow = vis.copy()
+    shadow[1, 10] = 0.2    # acne: reference lit, technique dark, outside the band
+    shadow[2, 1] = 0.9     # leak: reference shadowed, technique lit, outside the band
+    shadow[0, 5] = 1.0     # misclassified inside the band: edge error, not a leak
+    valid = np.ones((h, w), bool)
+    valid[3, 0] = False
+    out = shadow_classes(shadow, vis, valid, band_px=2.0)
+    assert out.shape == (h, w, 3) and out.dtype == np.uint8
+    colour = lambda i, j: tuple(int(c) for c in out[i, j])
+    assert colour(1, 10) == im.ACNE
+    assert colour(2, 1) == im.LEAK
+    assert colour(0, 5) == im.BAND_WRONG
+    assert colour(3, 0) == im.INVALID
+    for i in range(h):
+        for j in (4, 5, 6, 7):
+            if (i, j) != (0, 5):
+                assert colour(i, j) == im.BAND, (i, j)
+    assert colour(0, 0) == im.SHADOWED and colour(0, 11) == im.LIT
+    counts = {c: int((out.reshape(-1, 3) == c).all(axis=1).sum()) for c in (im.ACNE, im.LEAK)}
+    assert counts == {im.ACNE: 1, im.LEAK: 1}
+    # red is red, blue is blue, band is a neutral grey
+    assert im.ACNE[0] > 200 and max(im.ACNE[1:]) < 60
+    assert im.LEAK[2] > 200 and im.LEAK[0] < 60
+    assert im.BAND[0] == im.BAND[1] == im.BAND[2]
+
+
+def test_shadow_classes_band_ignores_invalid_changes():
+    # the only visibility change is next to an invalid pixel: no band at all
+    vis = np.zeros((3, 3))
+    vis[1, 1] = 1.0
+    valid = np.ones((3, 3), bool)
+    valid[1, 1] = False
+    out = shadow_classes(vis.copy(), vis, valid, band_px=1.5)
+    assert tuple(out[1, 1]) == im.INVALID
+    assert (out.reshape(-1, 3)[[0, 1, 2, 3, 5, 6, 7, 8]] == im.SHADOWED).all()
+    with pytest.raises(ValueError):
+        shadow_classes(np.zeros((2, 2)), np.zeros((3, 3)))
+
+
+# ----------------------------------------------------------------------------- plots
+
+
+def _rec(scene, technique, params, relmse, t, **extra):
+    metrics = {"relmse": relmse, "flip": None if relmse is None else relmse / 2,
+               "within_noise": {"relmse": False}}
+    metrics.update(extra)
+    return {"scene": scene, "technique": technique, "params": params, "shading": "blinn_phong",
+            "metrics": metrics, "time_s": {"shadow": t / 2, "total": t},
+            "passes": [{"name": "shadow", "status": "ran", "reason": ""}],
+            "reference": {"variant": "llvm_ad_rgb", "spp": 64, "noise_floor": 0.001, "cached": True}}
+
+
+def test_plot_sweep_svg_is_inline_and_self_contained():
+    recs = [_rec("s", t, {"bias": b}, None, 0.01 * (i + 1), acne_rate=0.1 / (i + 1), leak_rate=0.01 * i)
+            for t in ("shadow_map", "pcf") for i, b in enumerate((1e-4, 1e-3, 1e-2))]
+    svg = plot_sweep(recs, "bias", ["acne_rate", "leak_rate", "time_ms"])
+    assert svg.startswith("<svg") and svg.rstrip().endswith("</svg>")
+    assert "http" not in svg and "<?xml" not in svg and "DOCTYPE" not in svg
+    assert "acne_rate" in svg and "shadow_map" in svg and "pcf" in svg
+    assert plot_sweep(recs, "no_such_param", ["acne_rate"]) is None
+    # categorical x (cube vs sphere maps by resolution works numerically; map kind is categorical)
+    cat = [_rec("s", "env", {"kind": k}, 0.1, 0.01) for k in ("cube", "sphere")]
+    assert plot_sweep(cat, "kind", "relmse").startswith("<svg")
+    assert error_vs_time([_rec("s", "x", {}, None, 0.1)], "relmse") is None
+
+
+# ----------------------------------------------------------------------------- the report
+
+
+class _Parser(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.imgs, self.hrefs, self.ids, self.tables = [], [], set(), []
+        self.svg = 0
+        self._stack = []      # open tables: {"class", "rows": [[cell texts]], "section"}
+        self._cell = None
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if "id" in a:
+            self.ids.add(a["id"])
+        if tag == "img":
+            self.imgs.append(a.get("src"))
+        if tag == "a" and "href" in a:
+            self.hrefs.append(a["href"])
+        if tag == "svg":
+            self.svg += 1
+        if tag == "table":
+            self._stack.append({"class": a.get("class"), "head": [], "rows": [], "in_head": False})
+        if self._stack:
+            t = self._stack[-1]
+            if tag == "thead":
+                t["in_head"] = True
+            elif tag == "tbody":
+                t["in_head"] = False
+            elif tag == "tr" and not t["in_head"]:
+                t["rows"].append([])
+            elif tag in ("td", "th"):
+                self._cell = {"text": "", "class": a.get("class") or "", "title": a.get("title") or ""}
+
+    def handle_endtag(self, tag):
+        if tag in ("td", "th") and self._stack and self._cell is not None:
+            t = self._stack[-1]
+            if t["in_head"]:
+                t["head"].append(self._cell["text"].strip())
+            elif t["rows"]:
+                t["rows"][-1].append({**self._cell, "text": self._cell["text"].strip()})
+            self._cell = None
+        if tag == "table" and self._stack:
+            self.tables.append(self._stack.pop())
+
+    def handle_data(self, data):
+        if self._cell is not None:
+            self._cell["text"] += data
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    rng = np.random.default_rng(7)
+    h, w = 24, 32
+    scene_a, scene_b = "hard<shadow>&co", "area_light"
+    records = [
+        _rec(scene_a, "shadow_map", {"bias": 0.001, "resolution": 512}, 0.05, 0.012,
+             acne_rate=0.2, leak_rate=0.0, edge_error=0.3),
+        _rec(scene_a, "shadow_volume", {}, 0.002, 0.030, acne_rate=0.0, leak_rate=None, edge_error=0.05),
+        _rec(scene_b, "pcss", {"samples": 16}, None, 0.020, penumbra_mae=0.04),
+        _rec(scene_b, "multi_light", {"samples": 64}, 0.0004, 0.090, penumbra_mae=0.01),
+    ]
+    records[1]["metrics"]["within_noise"] = {"relmse": True}
+    records[2]["passes"].append({"name": "metrics:environment", "status": "skipped",
+                                 "reason": "no reflective <surface>"})
+    records[3]["passes"].append({"name": "metrics:hard_shadow", "status": "skipped", "reason": "no point light"})
+    scenes = {}
+    for name, recs in ((scene_a, records[:2]), (scene_b, records[2:])):
+        ref = rng.random((h, w, 3), dtype=np.float32)
+        vis = np.zeros((h, w), np.float32)
+        vis[:, w // 2:] = 1.0
+        if name == scene_b:
+            vis[:, w // 2 - 3:w // 2 + 3] = np.linspace(0, 1, 6)
+        techs = {}
+        for k, r in enumerate(recs):
+            shadow = np.clip(vis + rng.normal(0, 0.3, (h, w)), 0, 1).astype(np.float32)
+            techs[record_key(r)] = TechniqueImages(
+                image=(ref + rng.normal(0, 0.05, ref.shape)).astype(np.float32),
+                shadow=shadow, visibility=vis, valid=rng.random((h, w)) > 0.1,
+                flip=rng.random((h, w), dtype=np.float32) if k == 0 else None)
+        scenes[name] = SceneImages(reference=ref, techniques=techs)
+    thresholds = [
+        {"scene": scene_a, "technique": "shadow_map", "metric": "acne_rate", "value": 0.2, "limit": 0.1, "status": "fail"},
+        {"scene": scene_a, "technique": "shadow_volume", "metric": "relmse", "value": 0.002, "limit": 0.01, "status": "pass"},
+        {"scene": scene_b, "technique": "pcss", "metric": "relmse", "value": None, "limit": 0.01,
+         "status": "cannot_resolve"},
+    ]
+    env = {"variant": "llvm_ad_rgb", "cpu": "<2 cores>", "versions": {"mitsuba": "3.9.1"}}
+    out = tmp_path_factory.mktemp("report")
+    path = write_report(out, records, scenes, thresholds, env)
+    html = path.read_text(encoding="utf-8")
+    p = _Parser()
+    p.feed(html)
+    return {"out": out, "path": path, "html": html, "parser": p, "records": records, "scenes": scenes}
+
+
+def test_report_exists_and_images_resolve(built):
+    out, p = built["out"], built["parser"]
+    assert built["path"] == out / "index.html" and built["path"].is_file()
+    assert p.imgs, "no images in the report"
+    for src in p.imgs:
+        assert not re.match(r"^[a-z]+:", src), src
+        f = out / src
+        assert f.is_file(), src
+        assert f.resolve().is_relative_to(out.resolve())
+        Image.open(f).verify()
+    for href in p.hrefs:
+        if href.startswith("#"):
+            assert href[1:] in p.ids, f"dangling anchor {href}"
+        else:
+            assert (out / href).is_file(), href
+    # reference + per technique: image, abs error; flip only where given; shadow maps
+    srcs = set(p.imgs)
+    assert sum(s.endswith("/reference.png") for s in srcs) == 2
+    assert sum(s.endswith("-abs_error.png") for s in srcs) == 4
+    assert sum(s.endswith("-flip.png") for s in srcs) == 2
+    assert sum(s.endswith("-shadow_classes.png") for s in srcs) == 4
+    assert sum(s.endswith("-shadow_error.png") for s in srcs) == 2   # soft scene only
+    # the PNG of a technique matches the image's sRGB encoding
+    rec = built["records"][0]
+    t = built["scenes"][rec["scene"]].techniques[record_key(rec)]
+    src = next(s for s in srcs if s.endswith(".png") and "shadow_map" in s and s.count("-") == 0)
+    assert np.array_equal(np.asarray(Image.open(out / src)), im.srgb_encode(t.image))
+
+
+def test_report_summary_one_row_per_record(built):
+    p, records = built["parser"], built["records"]
+    summary = [t for t in p.tables if t["class"] == "records"]
+    # the summary table holds every scene's rows; per-scene tables hold their own
+    big = max(summary, key=lambda t: len(t["rows"]))
+    assert len(big["rows"]) == len(records)
+    assert big["head"][:3] == ["scene", "technique", "params"]
+    for m in ("relmse", "flip", "acne_rate", "leak_rate", "edge_error", "penumbra_mae"):
+        assert m in big["head"]
+    assert "time (ms)" in big["head"] and "verdict" in big["head"]
+    col = {name: i for i, name in enumerate(big["head"])}
+    rows = {(r[0]["text"], r[1]["text"]): r for r in big["rows"]}
+    sm = rows[("hard<shadow>&co", "shadow_map")]
+    assert sm[col["time (ms)"]]["text"] == "12"
+    assert sm[col["acne_rate"]]["text"] == "0.2" and "fail" in sm[col["acne_rate"]]["class"]
+    assert sm[col["verdict"]]["text"] == "fail"
+    sv = rows[("hard<shadow>&co", "shadow_volume")]
+    assert sv[col["leak_rate"]]["text"] == "—"           # None metric
+    assert sv[col["relmse"]]["text"] == "0.002≈"          # within noise, marked
+    assert sv[col["verdict"]]["text"] == "pass"
+    pc = rows[("area_light", "pcss")]
+    assert pc[col["relmse"]]["text"] == "—"
+    assert pc[col["acne_rate"]]["text"] == "—"           # metric absent for this record
+    assert pc[col["verdict"]]["text"] == "cannot resolve"
+    ml = rows[("area_light", "multi_light")]
+    assert ml[col["verdict"]]["text"] == "—"             # no threshold for this record
+    assert pc[col["skipped"]]["text"] == "1" and "no reflective <surface>" in pc[col["skipped"]]["title"]
+    # per-scene tables: two rows each
+    per_scene = [t for t in summary if t is not big]
+    assert sorted(len(t["rows"]) for t in per_scene) == [2, 2]
+
+
+def test_report_thresholds_and_skipped_listed(built):
+    p = built["parser"]
+    th = next(t for t in p.tables if t["class"] == "thresholds")
+    assert [r[-1]["text"] for r in th["rows"]] == ["fail", "pass", "cannot resolve"]
+    assert [r[-1]["class"].split()[-1] for r in th["rows"]] == ["fail", "pass", "cannot_resolve"]
+    assert "1 pass, 1 fail, 1 cannot resolve" in built["html"]
+    sk = next(t for t in p.tables if t["class"] == "skipped")
+    assert sorted(r[2]["text"] for r in sk["rows"]) == ["metrics:environment", "metrics:hard_shadow"]
+    assert "Skipped passes (2)" in built["html"]
+
+
+def test_report_svg_embedded_and_no_external_urls(built):
+    html, p = built["html"], built["parser"]
+    assert p.svg >= 2                     # one error-vs-time plot per scene (+ sweeps)
+    assert "<svg" in html and "Pareto" in html
+    assert not re.search(r"https?://", html), re.search(r".{40}https?://.{40}", html)
+    assert "<script" not in html.lower()
+    assert not re.search(r"""(src|href)\s*=\s*["']?//""", html)
+
+
+def test_report_escapes_values(built):
+    html = built["html"]
+    assert "hard<shadow>&co" not in html and "<shadow>" not in html and "<2 cores>" not in html
+    assert "hard&lt;shadow&gt;&amp;co" in html
+    assert "&lt;2 cores&gt;" in html
+    assert "no reflective &lt;surface&gt;" in html
+
+
+def test_report_states_tone_mapping_and_environment(built):
+    html = built["html"]
+    assert "sRGB OETF" in html and "clipped to [0, 1]" in html
+    env = next(t for t in built["parser"].tables if t["class"] == "environment")
+    assert env["rows"][0][0]["text"] == "variant" and env["rows"][0][1]["text"] == "llvm_ad_rgb"
+    assert (built["out"] / "records.json").is_file()
+
+
+def test_report_without_images_or_thresholds(tmp_path):
+    recs = [_rec("s", "a", {"samples": n}, 0.1 / n, 0.001 * n) for n in (1, 4, 16)]
+    recs[0]["metrics"]["relmse"] = float("nan")
+    path = write_report(tmp_path, recs, {})
+    html = path.read_text()
+    p = _Parser()
+    p.feed(html)
+    rows = max((t for t in p.tables if t["class"] == "records"), key=lambda t: len(t["rows"]))["rows"]
+    assert len(rows) == 3 and "verdict" not in html.split("<tbody>")[0]
+    assert rows[0][3]["text"] == "—"                    # NaN shown as a dash
+    assert p.svg >= 2                                   # error vs time + auto sweep over samples
+    assert not re.search(r"https?://", html)
+
+
+def test_scene_images_validates_shapes():
+    ref = np.zeros((4, 5, 3), np.float32)
+    with pytest.raises(ValueError):
+        SceneImages(reference=np.zeros((4, 5)))
+    with pytest.raises(ValueError):
+        SceneImages(reference=ref, techniques={"x": TechniqueImages(image=np.zeros((4, 4, 3)))})
+    with pytest.raises(ValueError):
+        TechniqueImages(image=ref, shadow=np.zeros((5, 4)))
+    s = SceneImages(reference=ref, techniques={"x": {"image": ref, "valid": np.ones((4, 5))}})
+    assert s.techniques["x"].valid.dtype == bool
+    with pytest.raises(Exception):
+        s.band_px = 3.0                                  # frozen
