@@ -1,7 +1,7 @@
 """One record: a rasterizer technique against the ground truth of its scene.
 
 A record (DESIGN.md) is `{scene, technique, params, metrics, time_s, passes,
-reference}`: `metrics` holds every metric that applies to the scene (plus
+reference}` (`params`: every parameter as resolved; `params_set`: those the caller set): `metrics` holds every metric that applies to the scene (plus
 `within_noise` flags), `time_s` the technique's passes, `passes` what ran, was reused
 or was skipped and why (metric groups that do not apply to the scene are listed as
 skipped), `reference` the ground truth's variant, spp, noise floor and cache status.
@@ -108,6 +108,7 @@ def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, sha
         "scene": scene_name,
         "technique": technique,
         "params": dict(frame.params),
+        "params_set": dict(params or {}),
         "shading": shading,
         "metrics": m.with_noise_flags(values, floors),
         "time_s": dict(frame.time_s),

@@ -25,6 +25,13 @@ STATUS_RANK = {"pass": 0, "cannot_resolve": 1, "fail": 2}
 NOISE_TITLE = "within 2× the reference's noise floor: not distinguishable from the ground truth's own noise"
 
 
+
+def _shown_params(record: dict) -> dict:
+    """The parameters a reader needs: those the run set (`params_set`) when the record
+    says, else all of them."""
+    given = record.get("params_set")
+    return given if given is not None else (record.get("params") or {})
+
 def _as_optional(a, shape, name, dtype) -> np.ndarray | None:
     if a is None:
         return None
@@ -144,7 +151,7 @@ def _row(record: dict, key: str, metrics: list[str], thresholds: list[dict], anc
     ms = metric_value(record, TIME_MS)
     return {
         "scene": str(record.get("scene", "")), "technique": str(record.get("technique", "")),
-        "params": params_text(record.get("params")), "shading": str(record.get("shading") or ""),
+        "params": params_text(_shown_params(record)), "shading": str(record.get("shading") or ""),
         "key": key, "anchor": anchor, "cells": cells,
         "time": format_number(ms), "time_title": _time_title(record),
         "skipped": len(skipped),
@@ -242,7 +249,8 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
         sm = metric_names(srecs)
         sdir = img_dir / scene_slug[s]
         rel = f"images/{scene_slug[s]}"
-        ctx = {"name": s, "slug": scene_slug[s], "rows": [rows[i] for i in idx], "metrics": sm,
+        scene_rows = [_row(records[i], keys[i], sm, thresholds, anchors[i]) for i in idx]  # this scene's columns
+        ctx = {"name": s, "slug": scene_slug[s], "rows": scene_rows, "metrics": sm,
                "reference": None, "techniques": [], "plot": None, "sweeps": [], "ref_info": None}
         ref_meta = next((r.get("reference") for r in srecs if r.get("reference")), None)
         if ref_meta:
@@ -282,7 +290,7 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
                 ctx["techniques"].append({
                     "key": k, "anchor": anchors[match[0]] if match else f"{scene_slug[s]}--img-{f}",
                     "label": str(rec.get("technique")) if rec else k,
-                    "params": params_text(rec.get("params")) if rec else "", "figures": figs, "w": w, "h": h})
+                    "params": params_text(_shown_params(rec)) if rec else "", "figures": figs, "w": w, "h": h})
         if srecs:
             em = error_metric.get(s, "relmse") if isinstance(error_metric, Mapping) else error_metric
             if not any(metric_value(r, em) is not None for r in srecs):

@@ -413,3 +413,42 @@ def test_scene_images_validates_shapes():
     assert s.techniques["x"].valid.dtype == bool
     with pytest.raises(Exception):
         s.band_px = 3.0                                  # frozen
+
+
+def test_per_scene_tables_have_as_many_cells_as_headers(tmp_path):
+    """Scenes measure different metrics: each scene's table has its own columns, and
+    every row has exactly one cell per header."""
+    from html.parser import HTMLParser
+
+    from reports import write_report
+
+    records = [
+        {"scene": "a", "technique": "t", "params": {}, "metrics": {"acne_rate": 0.1, "relmse": 0.2},
+         "time_s": {"total": 0.01}, "passes": []},
+        {"scene": "b", "technique": "t", "params": {}, "metrics": {"penumbra_mae": 0.3, "relmse": 0.1},
+         "time_s": {"total": 0.02}, "passes": []},
+    ]
+    index = write_report(tmp_path, records)
+
+    class Tables(HTMLParser):
+        def __init__(self):
+            super().__init__()
+            self.tables, self.row = [], None
+
+        def handle_starttag(self, tag, attrs):
+            if tag == "table":
+                self.tables.append([])
+            elif tag == "tr":
+                self.row = 0
+            elif tag in ("td", "th") and self.row is not None:
+                self.row += int(dict(attrs).get("colspan", 1))
+
+        def handle_endtag(self, tag):
+            if tag == "tr" and self.row is not None:
+                self.tables[-1].append(self.row)
+                self.row = None
+
+    parser = Tables()
+    parser.feed(index.read_text())
+    for widths in parser.tables:
+        assert len(set(widths)) <= 1, widths
