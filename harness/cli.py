@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Optional, Sequence
@@ -296,6 +297,32 @@ def _print_record(record: dict) -> None:
             print(f"  {p['status']:<8} {p['name']}: {p['reason']}")
 
 
+def cmd_run(args) -> int:
+    from .run import default_suite, run
+
+    jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
+    if not 1 <= jobs <= 64:
+        raise UserError(f"--jobs {jobs}: must be between 1 and 64")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out}: is not a folder")
+    suite = default_suite(quick=args.quick)
+
+    def progress(done, total, case):
+        if not args.json:
+            print(f"[{done}/{total}] {case.scene} · {case.technique} {case.params or ''}", flush=True)
+
+    result = run(suite, out, jobs=jobs, progress=progress)
+    summary = {"out": str(out), "results": str(out / "results.json"), "report": str(out / "index.html"),
+               "records": len(result["records"]), "skipped": len(result["skipped"]), "time_s": result["time_s"]}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"{summary['records']} records ({summary['skipped']} cases skipped) in {summary['time_s']:.1f} s → "
+              f"{summary['report']}")
+    return 0
+
+
 def cmd_check(args) -> int:
     from .check import CheckError, run_check, format_lines
 
@@ -385,6 +412,13 @@ def build_parser() -> argparse.ArgumentParser:
     _technique_args(p)
     _ground_truth_args(p)
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("run", help="the default suite → results.json + index.html")
+    p.add_argument("--out", default="out", help="output folder (default out/)")
+    p.add_argument("--quick", action="store_true", help="smoke size: 48² images, few samples, short sweeps")
+    p.add_argument("--jobs", type=int, help="worker processes (default: the cores)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("check", help="CI verdict: results.json against a thresholds TOML (exit 0/1)")
     p.add_argument("results", help="results.json of a run")

@@ -8,6 +8,8 @@ skipped), `reference` the ground truth's variant, spp, noise floor and cache sta
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from rasterizer import render
@@ -76,6 +78,8 @@ def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, sha
     """Render the technique, get (or reuse) the reference and oracles, and measure.
     Returns (record dict, frame, reference, oracles) — the arrays for reports."""
     frame = render(scene, technique, params, shading)
+    if technique == "mirror":  # the path depth must cover the recursion being measured
+        settings = dataclasses.replace(settings, mirror_recursion=int(frame.params["depth"]))
     ref = reference(mi, scene, settings, cache)
     orc = oracles(mi, scene, settings, cache)
     passes = list(frame.passes)
