@@ -98,10 +98,13 @@ def cases_key(case: Case) -> tuple:
     return (case.scene, case.technique, tuple(sorted(case.params.items())), case.shading)
 
 
-def _worker_init() -> None:
+def _worker_init(threads: int) -> None:
+    """A worker process: glibc keeps freed memory; numba gets its share of the cores
+    (jobs × threads ≤ cores: oversubscribed spinning OpenMP threads stall each other)."""
     from .runtime import keep_freed_memory
 
     keep_freed_memory()
+    os.environ["NUMBA_NUM_THREADS"] = str(threads)  # numba is imported after this
 
 
 def _run_case(args):
@@ -168,7 +171,9 @@ def run(suite: Suite, out_dir, jobs: int = 1, progress=None) -> dict:
     work = [(case, suite) for case in suite.cases]
     if jobs > 1:
         # spawn, not fork: a process that has loaded Dr.Jit/LLVM cannot be forked safely
-        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init) as pool:
+        threads = max(1, (os.cpu_count() or 1) // jobs)
+        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init,
+                                 initargs=(threads,)) as pool:
             results = []
             for i, result in enumerate(pool.map(_run_case, work)):
                 results.append(result)
