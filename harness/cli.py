@@ -153,12 +153,17 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def _bench_res(args) -> int:
+    """--res for the 512²-specified benchmarks: 512 unless the user asked for another size."""
+    if not 16 <= args.res <= 4096:
+        raise UserError(f"--res {args.res}: must be between 16 and 4096")
+    return 512 if args.res == 1024 else args.res  # 1024 is --res's default (for bench raster)
+
+
 def _bench_techniques(args) -> int:
     from .bench import bench_techniques
 
-    if not 16 <= args.res <= 4096:
-        raise UserError(f"--res {args.res}: must be between 16 and 4096")
-    res = 512 if args.res == 1024 else args.res  # specified at 512²
+    res = _bench_res(args)
 
     def show(row):
         if not args.json:
@@ -174,9 +179,7 @@ def _bench_techniques(args) -> int:
 def _bench_ground_truth(args) -> int:
     from .bench import bench_ground_truth
 
-    if not 16 <= args.res <= 4096:
-        raise UserError(f"--res {args.res}: must be between 16 and 4096")
-    res = 512 if args.res == 1024 else args.res  # the ground-truth bench is specified at 512²
+    res = _bench_res(args)
     mi, _ = _mitsuba()
 
     def show(row):

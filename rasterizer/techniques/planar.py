@@ -179,6 +179,27 @@ def stencil_shadow(fb: Framebuffer, view_proj, receiver_positions, receiver_tria
     return marked & (fb.stencil.reshape(-1) != ref)
 
 
+def occluders_of(scene, geo, receiver: int) -> tuple[list[int], np.ndarray]:
+    """Objects that may shadow `receiver` (not itself, role not "receiver") and their
+    (m, 3) world triangles in geo."""
+    ids = [i for i, o in enumerate(scene.objects) if i != receiver and o.role != "receiver"]
+    return ids, (geo.object_triangles(ids) if ids else np.zeros((0, 3), np.int32))
+
+
+def projected_shadow(fb: Framebuffer, view_proj, geo, receiver: int, occ_tris, plane, light_h,
+                     clip_false: bool, offset: PolygonOffset, ref: int) -> tuple[np.ndarray, int]:
+    """The hard planar shadow on one receiver (steps a–c above) with the next free
+    stencil value after `ref` (the stencil is cleared when the 8 bits run out).
+    Returns (shadowed (H·W,) bool, the value used)."""
+    if ref == 255:
+        fb.clear(stencil=0)
+        ref = 0
+    ref += 1
+    pos, tris, m, planes = shadow_geometry(geo.positions, occ_tris, plane, light_h, clip_false)
+    return stencil_shadow(fb, view_proj, geo.positions, geo.object_triangles([receiver]),
+                          pos, tris, m, planes, ref, offset), ref
+
+
 def render(scene, params: dict, shading: str):
     log = PassLog()
     v = prepare(scene, log, params["area_samples"])
@@ -210,19 +231,14 @@ def render(scene, params: dict, shading: str):
             if not side > 0.0:
                 log.skip(name, "the light is behind the receiver's plane: it receives no direct light from it")
                 continue
-            occ_ids = [i for i, o in enumerate(scene.objects) if i != r and o.role != "receiver"]
-            occ_tris = g.object_triangles(occ_ids) if occ_ids else np.zeros((0, 3), np.int32)
+            _, occ_tris = occluders_of(scene, g, r)
             if not len(occ_tris):
                 log.skip(name, "no occluders for this receiver")
                 continue
             with log.run(name):
-                if ref == 255:  # out of receiver-specific values: start over
-                    fb.clear(stencil=0)
-                    ref = 0
-                ref += 1
-                pos, tris, m, planes = shadow_geometry(g.positions, occ_tris, plane, light_h, params["clip_false"])
-                in_shadow |= stencil_shadow(fb, v.view_proj, g.positions, g.object_triangles([r]),
-                                            pos, tris, m, planes, ref, offset)
+                shadowed, ref = projected_shadow(fb, v.view_proj, g, r, occ_tris, plane, light_h,
+                                                 params["clip_false"], offset, ref)
+                in_shadow |= shadowed
             above, behind = false_shadow_vertices(g.positions, occ_tris, plane, light_h)
             notes = [note] if note else []
             if above or behind:

@@ -68,7 +68,7 @@ from . import Param, Technique
 from . import planar
 from ..lights import homogeneous_position as light_point
 from ..lights import label as light_label
-from .planar import clip_to_front, shadow_geometry, stencil_shadow
+from .planar import clip_to_front, occluders_of, projected_shadow
 
 #: The occluders are cut at this fraction of the light's height (see step 2).
 TOP_FRACTION = 1.0 - 1e-3
@@ -252,21 +252,16 @@ def render(scene, params: dict, shading: str):
             if not float(plane @ light_h) > 0.0:
                 log.skip(name, "the light is behind the receiver's plane: it receives no direct light from it")
                 continue
-            occ_ids = [i for i, o in enumerate(scene.objects) if i != r and o.role != "receiver"]
-            occ_tris = g.object_triangles(occ_ids) if occ_ids else np.zeros((0, 3), np.int32)
+            occ_ids, occ_tris = occluders_of(scene, g, r)
             if not len(occ_tris):
                 log.skip(name, "no occluders for this receiver")
                 continue
             if size == 0.0:
                 # Point-like light: plateau width 0 → the hard planar shadow (planar's stencil pass).
                 with log.run(name):
-                    if ref == 255:
-                        fb.clear(stencil=0)
-                        ref = 0
-                    ref += 1
-                    pos, tris, m, planes = shadow_geometry(g.positions, occ_tris, plane, light_h, True)
-                    in_shadow |= stencil_shadow(fb, v.view_proj, g.positions, g.object_triangles([r]),
-                                                pos, tris, m, planes, ref, offset)
+                    shadowed, ref = projected_shadow(fb, v.view_proj, g, r, occ_tris, plane, light_h,
+                                                     True, offset, ref)
+                    in_shadow |= shadowed
                 log.passes[-1]["reason"] = ("point-like light (size 0): plateau width 0, the hard planar "
                                             "shadow (planar's stencil projection)")
                 continue
