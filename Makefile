@@ -1,18 +1,26 @@
 # penumbra: the two front-door commands.
-#   make report   set up, run the default suite, write results.json and index.html into out/
+#   make report   set up, run the stress suite and the default suite, write
+#                 results.json, stress.json and index.html into out/ (thresholds.toml's
+#                 verdicts in the report), then print the CI verdict
 #   make test     set up, run the tests
+#   make check    the CI verdict of out/results.json against thresholds.toml (+ JUnit XML)
 VENV := .venv
 BIN := $(VENV)/bin
 OUT ?= out
 
-.PHONY: setup report test bench clean
+.PHONY: setup report check test bench clean
 
 setup:
 	@bash scripts/setup.sh
 
 report: setup
-	$(BIN)/penumbra run --out $(OUT)
-	@echo "report: $(OUT)/index.html (records in $(OUT)/results.json)"
+	$(BIN)/penumbra stress --out $(OUT) || [ $$? -eq 1 ]
+	$(BIN)/penumbra run --out $(OUT) --thresholds thresholds.toml
+	$(BIN)/penumbra check $(OUT)/results.json --thresholds thresholds.toml --junit $(OUT)/junit.xml || [ $$? -eq 1 ]
+	@echo "report: $(OUT)/index.html (records in $(OUT)/results.json, stress cases in $(OUT)/stress.json)"
+
+check:
+	$(BIN)/penumbra check $(OUT)/results.json --thresholds thresholds.toml --junit $(OUT)/junit.xml
 
 test: setup
 	$(BIN)/python -m pytest -q

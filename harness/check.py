@@ -82,10 +82,17 @@ class CheckError(ValueError):
     """A user mistake in a thresholds or results file: one line, the CLI's exit 2."""
 
     def __init__(self, source: str, key: str, problem: str):
+        # one line even for a key like "a\nb" (TOML quoted keys may hold any character)
+        key, problem = _printable(key), _printable(problem)
         super().__init__(": ".join(part for part in (str(source), key, problem) if part))
         self.source = str(source)
         self.key = key
         self.problem = problem
+
+
+def _printable(text: str) -> str:
+    """`text` with control characters (newlines, tabs, ...) escaped as in repr()."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
 
 
 def _describe(value: Any) -> str:
@@ -131,7 +138,7 @@ def _param_equal(have: Any, want: Any) -> bool:
     if isinstance(want, bool) or isinstance(have, bool):
         return isinstance(want, bool) and isinstance(have, bool) and have == want
     if _is_number(want):
-        return _is_number(have) and float(have) == float(want)
+        return _is_number(have) and _float(have) == _float(want)
     return type(have) is type(want) and have == want
 
 
@@ -146,12 +153,21 @@ def _string(table: dict, name: str, key: str, source: str, required: bool = True
     return value
 
 
+def _float(value) -> float:
+    """float(value), ±inf for an int past float range (TOML ints are unbounded in
+    tomllib; float(10**400) raises OverflowError)."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf if value > 0 else -math.inf
+
+
 def _limit(value: Any, key: str, source: str) -> float:
     if not _is_number(value):
         raise CheckError(source, key, f"must be a number, got {_describe(value)}")
-    x = float(value)
+    x = _float(value)
     if not math.isfinite(x):
-        raise CheckError(source, key, f"must be finite, got {value!r}")
+        raise CheckError(source, key, f"must be finite, got {_describe(value)}")
     if x < 0:
         raise CheckError(source, key, f"must be >= 0 (metrics are errors, lower is better), got {value!r}")
     return x
@@ -165,8 +181,8 @@ def _params(value: Any, key: str, source: str) -> dict:
         if isinstance(v, bool) or isinstance(v, str):
             out[name] = v
         elif _is_number(v):
-            if not math.isfinite(float(v)):
-                raise CheckError(source, f"{key}.{name}", f"must be finite, got {v!r}")
+            if not math.isfinite(_float(v)):
+                raise CheckError(source, f"{key}.{name}", f"must be finite, got {_describe(v)}")
             out[name] = v
         else:
             raise CheckError(source, f"{key}.{name}", f"must be a number, string or bool, got {_describe(v)}")
@@ -256,7 +272,7 @@ def parse_results(data: Any, source: str = "<results>") -> list[dict]:
                 for flag, b in value.items():
                     if not isinstance(b, bool):
                         raise CheckError(source, f"{key}.metrics.within_noise.{flag}", f"must be true or false, got {_describe(b)}")
-            elif value is not None and not (_is_number(value) and math.isfinite(float(value))):
+            elif value is not None and not (_is_number(value) and math.isfinite(_float(value))):
                 raise CheckError(source, f"{key}.metrics.{name}", f"must be a finite number or null, got {_describe(value)}")
     return records
 

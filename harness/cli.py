@@ -300,22 +300,138 @@ def _print_record(record: dict) -> None:
             print(f"  {p['status']:<8} {p['name']}: {p['reason']}")
 
 
-def cmd_run(args) -> int:
-    from .run import default_suite, run
-
+def _jobs(args) -> int:
     jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
     if not 1 <= jobs <= 64:
         raise UserError(f"--jobs {jobs}: must be between 1 and 64")
-    out = Path(args.out)
+    return jobs
+
+
+def _out_dir(path: str) -> Path:
+    out = Path(path)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: is not a folder")
-    suite = default_suite(quick=args.quick)
+    return out
+
+
+def _is_suite_file(path: Path) -> bool:
+    """A suite file has [suite] or [[case]] tables; a scene file has neither."""
+    import tomllib
+
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return False  # let the scene loader say what is wrong with it
+    return "case" in data or "suite" in data
+
+
+def _suite_from_targets(targets: Sequence[str], quick: bool):
+    """The suite to run: the default suite, one suite file, or scenes (library names or
+    scene files) × every technique that applies."""
+    from rasterizer import registry
+
+    from .run import default_suite, quick_settings
+    from .suite import Case, Suite, SuiteError, load_suite, unique
+
+    if not targets:
+        return default_suite(quick=quick)
+    suites = [t for t in targets if t.endswith(".toml") and Path(t).is_file() and _is_suite_file(Path(t))]
+    if suites:
+        if len(targets) > 1:
+            raise UserError(f"{suites[0]}: a suite file is run on its own (got {len(targets)} targets)")
+        try:
+            suite = load_suite(suites[0])
+        except SuiteError as exc:
+            raise UserError(str(exc)) from None
+        return quick_settings(suite) if quick else suite
+    for t in targets:
+        _load_scene(str(Path(t).resolve()) if t.endswith(".toml") else t, 8, 8)
+    refs = [str(Path(t).resolve()) if t.endswith(".toml") else t for t in targets]
+    suite = Suite(unique(Case(r, tech) for r in refs for tech in sorted(registry())), name="scenes")
+    return quick_settings(suite) if quick else suite
+
+
+def _run_progress(args):
+    """Per-case progress on stderr (a tqdm bar on a terminal, lines otherwise); None
+    with --json."""
+    if args.json:
+        return None
+    from .suite import display_name
+
+    if sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = {}
+
+        def progress(done, total, case):
+            if "bar" not in bar:
+                bar["bar"] = tqdm(total=total, unit="case", file=sys.stderr)
+            b = bar["bar"]
+            b.set_description(f"{display_name(case.scene)} · {case.technique}")
+            b.update(done - b.n)
+            if done >= total:
+                b.close()
+        return progress
 
     def progress(done, total, case):
-        if not args.json:
-            print(f"[{done}/{total}] {case.scene} · {case.technique} {case.params or ''}", flush=True)
+        print(f"[{done}/{total}] {display_name(case.scene)} · {case.technique} {case.params or ''}",
+              file=sys.stderr, flush=True)
+    return progress
 
-    result = run(suite, out, jobs=jobs, progress=progress)
+
+def _execute_suite(args, suite, out: Path) -> dict:
+    from .check import CheckError
+    from .distributed import ClusterError
+    from .run import ResumeError, run
+
+    thresholds = getattr(args, "thresholds", None)
+    if thresholds is not None:
+        from .check import load_thresholds
+
+        try:
+            load_thresholds(thresholds)  # a bad file is an error before any work
+        except CheckError as exc:
+            raise UserError(str(exc)) from None
+    try:
+        return run(suite, out, jobs=_jobs(args), progress=_run_progress(args), resume=getattr(args, "resume", False),
+                   thresholds=thresholds, scheduler=getattr(args, "scheduler", None))
+    except ResumeError as exc:
+        raise UserError(str(exc)) from None
+    except CheckError as exc:
+        raise UserError(str(exc)) from None
+    except ClusterError as exc:
+        raise UserError(str(exc)) from None
+
+
+def _list_suite(args, suite) -> int:
+    from .run import plan
+    from .suite import display_name
+
+    units, skips = plan(suite)
+    rows = [{"scene": display_name(c.scene), "technique": c.technique, "params": c.params, "shading": c.shading}
+            for u in units for _, c in u.cases]
+    if args.json:
+        print(json.dumps({"suite": suite.name, "size": suite.size, "spp": suite.spp, "seeds": suite.seeds,
+                          "area_samples": suite.area_samples, "cases": rows, "skipped": [s for _, s in skips]},
+                         indent=2))
+        return 0
+    print(f"suite {suite.name}: {len(rows)} cases to run, {len(skips)} skipped; {suite.size}² images, "
+          f"{suite.spp} spp × {suite.seeds} seeds, {suite.area_samples} area-oracle rays")
+    for r in rows:
+        params = " ".join(f"{k}={v}" for k, v in r["params"].items())
+        print(f"  {r['scene']:<18} {r['technique']:<15} {r['shading']:<8} {params}")
+    for _, sk in skips:
+        print(f"  skipped {sk['scene']} · {sk['technique']}: {sk['skipped']}")
+    return 0
+
+
+def cmd_run(args) -> int:
+    out = _out_dir(args.out)
+    _jobs(args)
+    suite = _suite_from_targets(args.targets, args.quick)
+    if args.list:
+        return _list_suite(args, suite)
+    result = _execute_suite(args, suite, out)
     summary = {"out": str(out), "results": str(out / "results.json"), "report": str(out / "index.html"),
                "records": len(result["records"]), "skipped": len(result["skipped"]), "time_s": result["time_s"]}
     if args.json:
@@ -324,6 +440,117 @@ def cmd_run(args) -> int:
         print(f"{summary['records']} records ({summary['skipped']} cases skipped) in {summary['time_s']:.1f} s → "
               f"{summary['report']}")
     return 0
+
+
+SWEEP_METRICS = ("acne_rate", "leak_rate", "edge_error", "penumbra_rmse", "env_rmse", "relmse", "flip")
+
+
+def _sweep_suite(args):
+    import itertools
+
+    from rasterizer import TechniqueError, registry
+
+    from .suite import Case, Suite, SuiteError, _scalar, parse_values
+
+    if args.technique not in registry():
+        raise UserError(f"--technique {args.technique}: unknown (known: {', '.join(sorted(registry()))})")
+    if not args.param:
+        raise UserError("sweep needs at least one --param name=values")
+    axes = []
+    for pair in args.param:
+        name, sep, text = pair.partition("=")
+        if not sep or not name:
+            raise UserError(f"--param {pair!r}: expected name=a,b,c or name=start:stop:num[:log]")
+        if any(name == a[0][0] for a in axes):
+            raise UserError(f"--param {name}: given twice")
+
+        def where(_key, problem, name=name):
+            raise SuiteError("--param", name, problem)
+        try:
+            axes.append([(name, v) for v in parse_values(text, where)])
+        except SuiteError as exc:
+            raise UserError(str(exc)) from None
+    fixed = {k: _scalar(v, None) for k, v in _parse_params(args.fixed).items()}
+    sets = [dict(fixed, **dict(combo)) for combo in itertools.product(*axes)]
+    tech = registry()[args.technique]
+    for p in sets:
+        try:
+            tech.resolve(p)
+        except TechniqueError as exc:
+            raise UserError(f"--param: {exc}") from None
+    ref = str(Path(args.scene).resolve()) if args.scene.endswith(".toml") else args.scene
+    _load_scene(ref, 8, 8)
+    for key, lo, hi in (("size", 8, 4096), ("spp", 1, 1 << 20), ("seeds", 2, 64), ("area_samples", 1, 1 << 16)):
+        value = getattr(args, key)
+        if not lo <= value <= hi:
+            raise UserError(f"--{key.replace('_', '-')} {value}: must be between {lo} and {hi}")
+    cases = tuple(Case(ref, args.technique, p, args.shading) for p in sets)
+    return Suite(cases, size=args.size, spp=args.spp, seeds=args.seeds, area_samples=args.area_samples,
+                 name=f"sweep {Path(ref).stem} · {args.technique}")
+
+
+def cmd_sweep(args) -> int:
+    from reports import pareto_front
+
+    out = _out_dir(args.out)
+    _jobs(args)
+    suite = _sweep_suite(args)
+    result = _execute_suite(args, suite, out)
+    records = result["records"]
+    if result["skipped"]:
+        raise UserError(f"{args.scene}: technique '{args.technique}' does not apply: {result['skipped'][0]['skipped']}")
+    shown = [m for m in SWEEP_METRICS if any(r["metrics"].get(m) is not None for r in records)]
+    varying = [m for m in shown if len({r["metrics"].get(m) for r in records}) > 1]
+    error = (varying or shown or ["relmse"])[0]
+    points = [(r["time_s"]["total"], r["metrics"].get(error)) for r in records]
+    front = set(pareto_front([(t, e if e is not None else float("inf")) for t, e in points]))
+    swept = [p.partition("=")[0] for p in args.param]
+    if args.json:
+        print(json.dumps({"out": str(out), "results": str(out / "results.json"), "report": str(out / "index.html"),
+                          "error_metric": error, "pareto": sorted(front),
+                          "rows": [{"params": {k: r["params"][k] for k in swept}, "time_s": r["time_s"]["total"],
+                                    "metrics": {m: r["metrics"].get(m) for m in shown}} for r in records]},
+                         indent=2, default=str))
+        return 0
+    head = "  ".join(f"{k:>12}" for k in swept) + "  " + "  ".join(f"{m:>13}" for m in shown) + "      ms"
+    print(head)
+    for i, r in enumerate(records):
+        cells = "  ".join(f"{r['params'][k]!s:>12}" for k in swept)
+        vals = "  ".join(f"{r['metrics'].get(m):>13.5g}" if r["metrics"].get(m) is not None else f"{'—':>13}"
+                         for m in shown)
+        print(f"{cells}  {vals}  {r['time_s']['total'] * 1e3:6.1f}{'  ← Pareto (' + error + ' vs time)' if i in front else ''}")
+    reused = sum(1 for r in records for p in r["passes"] if p["status"] == "reused")
+    print(f"{len(records)} records, {reused} passes reused → {out / 'index.html'}")
+    return 0
+
+
+def cmd_stress(args) -> int:
+    """The numerical stability suite: every case with its bound; exit 1 when one breaks."""
+    from .cache import ReferenceCache
+    from .stress import StressContext, run_stress, write_stress
+
+    out = _out_dir(args.out)
+    size = args.size or (64 if args.quick else 128)
+    if not 16 <= size <= 1024:
+        raise UserError(f"--size {size}: must be between 16 and 1024")
+    mi, _ = _mitsuba()
+
+    def progress(group):
+        if not args.json:
+            print(f"stress: {group}", file=sys.stderr, flush=True)
+
+    result = run_stress(StressContext(mi, ReferenceCache(), quick=args.quick, size=size), progress=progress)
+    write_stress(out, result)
+    if args.json:
+        print(json.dumps(result, indent=2, default=str))
+    else:
+        for r in result["results"]:
+            mark = "ok  " if r["holds"] else "FAIL"
+            value = "—" if r["value"] is None else f"{r['value']:.4g}"
+            print(f"{mark} {r['group']}: {r['case']}: {value} ({r['bound']})")
+        print(f"{result['cases']} cases, {result['holding']} hold, {result['broken']} broken, "
+              f"{result['time_s']:.1f} s → {out / 'stress.json'}")
+    return 1 if result["broken"] else 0
 
 
 def cmd_check(args) -> int:
@@ -342,12 +569,17 @@ def cmd_check(args) -> int:
 
 
 def cmd_cache(args) -> int:
+    from .compare import metric_cache
+
     cache = _cache()
+    metrics = metric_cache(cache)
     if args.action == "info":
         result = cache.info()
         result["root"] = str(result["root"])
+        more = metrics.info()
+        result["metric_entries"], result["metric_bytes"] = more["entries"], more["bytes"]
     else:
-        result = {"root": str(cache.root), "removed": cache.clear()}
+        result = {"root": str(cache.root), "removed": cache.clear(), "removed_metrics": metrics.clear()}
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -416,12 +648,45 @@ def build_parser() -> argparse.ArgumentParser:
     _ground_truth_args(p)
     p.set_defaults(func=cmd_compare)
 
-    p = sub.add_parser("run", help="the default suite → results.json + index.html")
+    p = sub.add_parser("run", help="a suite (default: the built-in one) → results.json + index.html")
+    p.add_argument("targets", nargs="*", metavar="SUITE | SCENE",
+                   help="a suite .toml, or scenes (library names or .toml files) × every technique; "
+                        "none: the default suite")
     p.add_argument("--out", default="out", help="output folder (default out/)")
     p.add_argument("--quick", action="store_true", help="smoke size: 48² images, few samples, short sweeps")
     p.add_argument("--jobs", type=int, help="worker processes (default: the cores)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    p.add_argument("--list", action="store_true", help="check the suite and list its cases; run nothing")
+    p.add_argument("--thresholds", help="thresholds TOML: the report shows each verdict")
+    p.add_argument("--scheduler", help="Dask scheduler address (tcp://HOST:8786): run on that cluster")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("sweep", help="records over a parameter grid, with the error-vs-time Pareto front")
+    p.add_argument("scene", help="library scene name or path to a scene .toml")
+    p.add_argument("--technique", required=True)
+    p.add_argument("--param", action="append", default=[], metavar="K=VALUES",
+                   help="swept parameter: k=a,b,c or k=start:stop:num[:log] (repeatable: the grid is the product)")
+    p.add_argument("--set", action="append", default=[], dest="fixed", metavar="K=V",
+                   help="fixed technique parameter (repeatable)")
+    p.add_argument("--shading", default="phong", choices=["flat", "gouraud", "phong"])
+    p.add_argument("--size", type=int, default=256, help="image width = height (default 256)")
+    p.add_argument("--spp", type=int, default=64, help="reference samples per pixel per seed (default 64)")
+    p.add_argument("--seeds", type=int, default=4, help="independent reference renders (default 4)")
+    p.add_argument("--area-samples", type=int, default=256, dest="area_samples",
+                   help="area-light oracle rays per pixel (default 256)")
+    p.add_argument("--out", default="out/sweep", help="output folder (default out/sweep)")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1: one scene's passes are shared)")
+    p.add_argument("--thresholds", help="thresholds TOML: the report shows each verdict")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("stress", help="the numerical stability suite (exit 1 when a bound breaks)")
+    p.add_argument("--quick", action="store_true", help="smoke size: fewer, smaller cases")
+    p.add_argument("--size", type=int, help="image width = height (default 128; 64 with --quick)")
+    p.add_argument("--out", default="out", help="folder for stress.json (and the report's stress section)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_stress)
 
     p = sub.add_parser("check", help="CI verdict: results.json against a thresholds TOML (exit 0/1)")
     p.add_argument("results", help="results.json of a run")
@@ -429,6 +694,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--junit", help="also write JUnit XML here")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_check)
+
+    from . import tune as _tune
+    _tune.add_parser(sub)
 
     p = sub.add_parser("cache", help="the reference cache: info | clear")
     p.add_argument("action", choices=["info", "clear"])

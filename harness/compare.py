@@ -9,6 +9,8 @@ skipped), `reference` the ground truth's variant, spp, noise floor and cache sta
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import importlib.metadata
 
 import numpy as np
 
@@ -30,9 +32,45 @@ def _ground_truth_pass(passes: list, name: str, cached: bool, seconds) -> None:
                    "reason": "from the reference cache" if cached else f"rendered in {seconds:.2f} s"})
 
 
-def image_metrics(frame, ref: Reference) -> dict:
+FLIP_CACHE_VERSION = 1
+
+
+def _digest(a: np.ndarray) -> str:
+    a = np.ascontiguousarray(a, np.float32)
+    return hashlib.sha256(a.tobytes()).hexdigest() + str(a.shape)
+
+
+def metric_cache(cache: ReferenceCache) -> ReferenceCache:
+    """The derived-metrics namespace beside the references: ROOT/metrics (same atomic,
+    locked entries; `penumbra cache info|clear` lists it separately)."""
+    return ReferenceCache(cache.root / "metrics")
+
+
+def cached_flip_map(cache: ReferenceCache, test: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, bool]:
+    """(HDR-FLIP map (H, W) float32 of test against reference, whether it came from the
+    cache). The map is a pure function of the two images, so it is cached by their
+    content (and flip-evaluator's version): an unchanged image against an unchanged
+    reference is not evaluated again."""
+    from .cache import cache_key
+
+    cache = metric_cache(cache)
+    key = cache_key({"kind": "flip_map", "version": FLIP_CACHE_VERSION, "mode": "HDR",
+                     "flip_evaluator": importlib.metadata.version("flip-evaluator"),
+                     "test": _digest(test), "reference": _digest(reference)})
+    entry, created = cache.get_or_create(
+        key, lambda: ({"flip": m.flip_map(test, reference, "HDR")}, {"kind": "flip_map"}))
+    return entry.arrays("flip")["flip"], not created
+
+
+def _flip_pass(passes: list, name: str, cached: bool) -> None:
+    passes.append({"name": name, "status": "reused" if cached else "ran",
+                   "reason": "FLIP map from the cache (the same image against the same reference)" if cached
+                   else "HDR-FLIP evaluated (cached by image content)"})
+
+
+def image_metrics(frame, ref: Reference, flip_map: np.ndarray | None = None) -> dict:
     """relMSE, FLIP and PSNR of the whole image against the path-traced reference."""
-    return {"relmse": m.relmse(frame.color, ref.mean), "flip": m.flip(frame.color, ref.mean),
+    return {"relmse": m.relmse(frame.color, ref.mean), "flip": m.flip(frame.color, ref.mean, precomputed=flip_map),
             "psnr": m.psnr(frame.color, ref.mean)}
 
 
@@ -74,10 +112,11 @@ def soft_metrics(scene: Scene, frame, orc: Oracles) -> dict:
 
 
 def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, shading: str,
-            settings: ReferenceSettings, cache: ReferenceCache, band_px: float = 2.0):
+            settings: ReferenceSettings, cache: ReferenceCache, band_px: float = 2.0, memo=None):
     """Render the technique, get (or reuse) the reference and oracles, and measure.
+    memo: a rasterizer PassMemo shared by the records of one scene (a sweep).
     Returns (record dict, frame, reference, oracles) — the arrays for reports."""
-    frame = render(scene, technique, params, shading)
+    frame = render(scene, technique, params, shading, memo)
     if technique == "mirror":  # the path depth must cover the recursion being measured
         settings = dataclasses.replace(settings, mirror_recursion=int(frame.params["depth"]))
     ref = reference(mi, scene, settings, cache)
@@ -86,7 +125,9 @@ def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, sha
     _ground_truth_pass(passes, "reference", ref.cached, ref.meta.get("time_s", 0.0))
     _ground_truth_pass(passes, "oracles", orc.cached, sum(orc.meta.get("time_s", {}).values()))
 
-    found = image_metrics(frame, ref)
+    flip_map, flip_cached = cached_flip_map(cache, frame.color, ref.mean)
+    _flip_pass(passes, "metrics:flip", flip_cached)
+    found = image_metrics(frame, ref, flip_map)
     floors = {"relmse": ref.meta["noise_floor"]}
     if _lights_of(scene, HARD_LIGHTS):
         found.update(hard_metrics(scene, frame, orc, band_px))
@@ -100,7 +141,10 @@ def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, sha
     else:
         _skip(passes, "metrics:soft_shadow", "no area light")
     if frame.reflected is not None and orc.reflective.any() and scene.environment is not None:
-        found.update(m.env_metrics(frame.reflected, orc.env_reflection, orc.reflective & (frame.object_id == orc.object_id)))
+        env_map, env_cached = cached_flip_map(cache, frame.reflected, orc.env_reflection)
+        _flip_pass(passes, "metrics:env_flip", env_cached)
+        found.update(m.env_metrics(frame.reflected, orc.env_reflection, orc.reflective & (frame.object_id == orc.object_id),
+                                   flip_precomputed=env_map))
     else:
         reason = ("the technique computes no reflections" if frame.reflected is None
                   else "no reflective surface under an environment")

@@ -404,15 +404,18 @@ def env_de2000_p95(test, reference, mask=None) -> Metric:
     return _p95(_de2000_map(t, r, m), m)
 
 
-def env_flip(test, reference, mask=None) -> Metric:
+def env_flip(test, reference, mask=None, precomputed: np.ndarray | None = None) -> Metric:
     """`env_flip`: the HDR-FLIP map of the whole images, averaged over reflective pixels
-    (FLIP is spatial, so unmasked neighbours still shape each pixel's error)."""
+    (FLIP is spatial, so unmasked neighbours still shape each pixel's error).
+    precomputed: that map (H, W) float32 when the caller has it (a cache)."""
     t, r, m = _env_inputs(test, reference, mask)
-    return _mean_metric(flip_map(t, r, "HDR").astype(np.float64), m)
+    fmap = flip_map(t, r, "HDR") if precomputed is None else precomputed
+    return _mean_metric(np.asarray(fmap, np.float64), m)
 
 
-def env_metrics(test, reference, mask=None) -> dict[str, Metric]:
-    """`env_rmse`, `env_relmse`, `env_de2000_mean`, `env_de2000_p95`, `env_flip`."""
+def env_metrics(test, reference, mask=None, flip_precomputed: np.ndarray | None = None) -> dict[str, Metric]:
+    """`env_rmse`, `env_relmse`, `env_de2000_mean`, `env_de2000_p95`, `env_flip`
+    (flip_precomputed: the HDR-FLIP map of test against reference, if known)."""
     t, r, m = _env_inputs(test, reference, mask)
     de = _de2000_map(t, r, m)
     return {
@@ -420,7 +423,7 @@ def env_metrics(test, reference, mask=None) -> dict[str, Metric]:
         "env_relmse": env_relmse(t, r, m),
         "env_de2000_mean": _mean_metric(de, m),
         "env_de2000_p95": _p95(de, m),
-        "env_flip": env_flip(t, r, m),
+        "env_flip": env_flip(t, r, m, flip_precomputed),
     }
 
 
@@ -455,14 +458,16 @@ def psnr(test, reference, mask=None, peak: float | None = None) -> Metric:
     return Metric(value, se.error_map, se.count)
 
 
-def flip(test, reference, mask=None, mode: str = "HDR") -> Metric:
+def flip(test, reference, mask=None, mode: str = "HDR", precomputed: np.ndarray | None = None) -> Metric:
     """`flip`: mean FLIP error (flip-evaluator) over the image, or over `mask`.
 
     test, reference: (H, W[, 3]); mode "HDR" for linear radiance, "LDR" for
     sRGB-encoded [0, 1] images (see `flip_map`). Error map: the FLIP map.
+    precomputed: flip_map(test, reference, mode) when the caller has it (a cache).
     """
     t, r, m = _env_inputs(test, reference, mask)
-    return _mean_metric(flip_map(t, r, mode).astype(np.float64), m)
+    fmap = flip_map(t, r, mode) if precomputed is None else precomputed
+    return _mean_metric(np.asarray(fmap, np.float64), m)
 
 
 # ----------------------------------------------------------------------------- noise

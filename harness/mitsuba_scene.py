@@ -17,6 +17,8 @@ Mitsuba's hits back to the rasterizer's object ids (lights: len(objects) + i).
 from __future__ import annotations
 
 import hashlib
+import os
+import secrets
 from pathlib import Path
 
 import numpy as np
@@ -205,7 +207,14 @@ def envmap_file(scene: Scene, folder: Path) -> Path:
     path = Path(folder) / f"env-{digest}.exr"
     if not path.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
-        write_exr(path, img)
+        # Write aside, then rename (atomic): a killed or concurrent writer must never leave a
+        # partial file at `path`, which every later render would trust (tests/stress/test_faults.py).
+        part = path.with_name(f"{path.name}.{os.getpid()}.{secrets.token_hex(4)}.part")
+        try:
+            write_exr(part, img)
+            os.replace(part, path)
+        finally:
+            part.unlink(missing_ok=True)
     return path
 
 

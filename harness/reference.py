@@ -98,13 +98,19 @@ def _render_reference(mi, scene: Scene, settings: ReferenceSettings, work_dir: P
     return {"mean": mean, "variance": variance.astype(np.float32)}, meta
 
 
-def reference(mi, scene: Scene, settings: ReferenceSettings, cache: ReferenceCache) -> Reference:
-    """The path-traced reference of `scene` (from the cache when it is there)."""
-    key = cache_key({
+def reference_key(scene: Scene, settings: ReferenceSettings, variant: str, version: str) -> str:
+    """The cache key of the reference (computable without Mitsuba: harness.distributed
+    names cluster tasks by it)."""
+    return cache_key({
         "kind": "reference", "version": REFERENCE_VERSION, "scene": scene_payload(scene),
         "spp": settings.spp, "seeds": settings.seeds, "max_depth": settings.depth_for(scene),
-        "variant": mi.variant(), "mitsuba": _version(mi),
+        "variant": variant, "mitsuba": version,
     })
+
+
+def reference(mi, scene: Scene, settings: ReferenceSettings, cache: ReferenceCache) -> Reference:
+    """The path-traced reference of `scene` (from the cache when it is there)."""
+    key = reference_key(scene, settings, mi.variant(), _version(mi))
     entry, created = cache.get_or_create(key, lambda: _render_reference(mi, scene, settings, cache.root / "work"))
     arrays = entry.arrays()
     return Reference(arrays["mean"], arrays["variance"], dict(entry.meta), Path(entry.path), not created)
@@ -168,12 +174,17 @@ def _render_oracles(mi, scene: Scene, settings: ReferenceSettings, work_dir: Pat
     return arrays, meta
 
 
+def oracles_key(scene: Scene, settings: ReferenceSettings, variant: str, version: str) -> str:
+    """The cache key of the oracles (computable without Mitsuba, like reference_key)."""
+    return cache_key({
+        "kind": "oracles", "version": ORACLE_VERSION, "scene": scene_payload(scene),
+        "area_samples": settings.area_samples, "variant": variant, "mitsuba": version,
+    })
+
+
 def oracles(mi, scene: Scene, settings: ReferenceSettings, cache: ReferenceCache) -> Oracles:
     """The oracles of `scene` (from the cache when they are there)."""
-    key = cache_key({
-        "kind": "oracles", "version": ORACLE_VERSION, "scene": scene_payload(scene),
-        "area_samples": settings.area_samples, "variant": mi.variant(), "mitsuba": _version(mi),
-    })
+    key = oracles_key(scene, settings, mi.variant(), _version(mi))
     entry, created = cache.get_or_create(key, lambda: _render_oracles(mi, scene, settings, cache.root / "work"))
     a = entry.arrays()
     shape = a["depth"].shape

@@ -1,5 +1,5 @@
 """penumbra's CPU rasterizer: GL-like pipeline (numba kernels) and the techniques."""
-from .frame import Frame
+from .frame import Frame, PassMemo
 from .render import render
 from .techniques import TechniqueError, registry
 

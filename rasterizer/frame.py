@@ -45,6 +45,7 @@ class PassLog:
 
     time_s: dict = field(default_factory=dict)
     passes: list = field(default_factory=list)
+    reused_s: float = 0.0  # seconds the reused passes took when they ran (see totals)
 
     @contextmanager
     def run(self, name: str):
@@ -58,10 +59,53 @@ class PassLog:
     def skip(self, name: str, reason: str) -> None:
         self.passes.append({"name": name, "status": "skipped", "reason": reason})
 
-    def reuse(self, name: str, reason: str) -> None:
+    def reuse(self, name: str, reason: str, seconds: float = 0.0) -> None:
+        """`name` was not run: an earlier render's result is used. `seconds`: what it
+        cost when it ran (counted in the standalone total, see totals)."""
         self.passes.append({"name": name, "status": "reused", "reason": reason})
+        self.reused_s += seconds
 
     def totals(self) -> dict:
+        """Seconds per pass that ran, plus "total": the cost of this render on its own
+        (passes that ran + what the reused ones cost when they ran, so a sweep's records
+        compare with standalone renders) and "reused": that reused part (absent when 0)."""
         out = dict(self.time_s)
-        out["total"] = float(sum(self.time_s.values()))
+        out["total"] = float(sum(self.time_s.values()) + self.reused_s)
+        if self.reused_s:
+            out["reused"] = float(self.reused_s)
         return out
+
+
+class PassMemo:
+    """Pass results shared by several renders of one scene (the settings of a sweep).
+
+    Explicit, never global: the caller makes one per scene, passes it to every render of
+    the group, and drops it afterwards. A pass looks itself up by a key of every input it
+    depends on; a hit is logged as "reused" with what it cost when it ran. Stored results
+    are shared, not copied: a render must not write into them (the camera framebuffer,
+    which later draws write into, is copied on every reuse: see `passes.camera_pass`)."""
+
+    def __init__(self, scene):
+        self.scene = scene
+        self._store: dict = {}
+
+    def __len__(self) -> int:
+        return len(self._store)
+
+    def pass_result(self, log: PassLog, name: str, key: tuple, compute, reason: str = ""):
+        """compute() under log.run(name) the first time `key` is seen, else its stored
+        value (log.reuse). `reason` is appended to the pass entry either way."""
+        full = (name,) + tuple(key)
+        if full in self._store:
+            value, seconds = self._store[full]
+            log.reuse(name, (reason + "; " if reason else "") + "same inputs as an earlier render of this scene",
+                      seconds)
+            return value
+        start = time.perf_counter()
+        with log.run(name):
+            value = compute()
+        if reason:
+            log.passes[-1]["reason"] = reason
+        self._store[full] = (value, time.perf_counter() - start)
+        return value
+

@@ -2,13 +2,15 @@
 (G-buffer) pass, Phong lighting per shading mode, the background, and frame assembly."""
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
 from scenes.model import Scene
 
-from .frame import Frame, PassLog
+from .frame import Frame, PassLog, PassMemo
 from .framebuffer import Framebuffer
 from .geometry import SceneGeometry, camera_matrices, camera_rays, scene_geometry
 from .interpolate import Fragments
@@ -22,13 +24,15 @@ SHADING_MODES = ("flat", "gouraud", "phong")
 
 @dataclass(frozen=True, eq=False)
 class View:
-    """The scene prepared for rendering from its camera."""
+    """The scene prepared for rendering from its camera. memo: the pass results shared
+    with other renders of the same scene (a sweep), or None."""
 
     scene: Scene
     geo: SceneGeometry
     view: np.ndarray
     proj: np.ndarray
     emitters: Emitters
+    memo: Optional[PassMemo] = None
 
     @property
     def view_proj(self) -> np.ndarray:
@@ -56,21 +60,44 @@ class Surface:
     direct: np.ndarray
 
 
-def prepare(scene: Scene, log: PassLog, area_samples: int = 16) -> View:
-    with log.run("setup"):
+def prepare(scene: Scene, log: PassLog, area_samples: int = 16, memo: Optional[PassMemo] = None) -> View:
+    """Camera matrices, the scene's world-space geometry and its emitters. With a memo
+    (which must belong to this scene) the passes below reuse what an earlier render of the
+    scene computed from the same inputs."""
+    if memo is not None and memo.scene is not scene:
+        raise ValueError("the pass memo belongs to another scene")
+
+    def build():
         view, proj = camera_matrices(scene.camera)
         return View(scene, scene_geometry(scene), view, proj, build_emitters(scene.lights, area_samples))
+
+    if memo is None:
+        with log.run("setup"):
+            return build()
+    return dataclasses.replace(memo.pass_result(log, "setup", (area_samples,), build), memo=memo)
+
+
+def _view_key(v: View) -> tuple:
+    """What a camera-side pass depends on besides the scene: the matrices and emitters."""
+    return (v.view.tobytes(), v.proj.tobytes(), v.emitters.n_lights, id(v.emitters))
 
 
 def camera_pass(v: View, log: PassLog) -> tuple[Framebuffer, VisBuffer]:
     """Depth-tested visibility pass of all geometry from the camera. Nothing is culled:
     open shapes (planes) are visible from both sides, and the one-sided shading treats
-    back faces as Mitsuba does."""
-    with log.run("raster"):
+    back faces as Mitsuba does. With a memo the framebuffer is a copy (later draws of
+    the technique write into it)."""
+    def draw_all():
         cam = v.scene.camera
         fb = Framebuffer.create(cam.width, cam.height)
         vis = draw(fb, v.geo.positions, v.geo.triangles, v.view_proj, PipelineState(cull=Cull.NONE))
-    return fb, vis
+        return fb, vis
+
+    if v.memo is None:
+        with log.run("raster"):
+            return draw_all()
+    fb, vis = v.memo.pass_result(log, "raster", (v.view.tobytes(), v.proj.tobytes()), draw_all)
+    return Framebuffer(fb.color.copy(), fb.depth.copy(), fb.stencil.copy()), vis
 
 
 def _lighting(v: View, frags: Fragments, pos, nrm, obj, shading: str) -> np.ndarray:
@@ -90,22 +117,41 @@ def _lighting(v: View, frags: Fragments, pos, nrm, obj, shading: str) -> np.ndar
 
 
 def surface(v: View, vis: VisBuffer, shading: str, log: PassLog) -> Surface:
-    """Interpolate the G-buffer and evaluate unshadowed lighting."""
+    """Interpolate the G-buffer and evaluate unshadowed lighting (passes "interpolate"
+    and "shade"; with a memo both are reused for the same view, emitters and shading)."""
+    if v.memo is None:
+        return _surface(v, vis, shading, log)
+    key = (id(vis), shading) + _view_key(v)
+    g = v.memo.pass_result(log, "interpolate", key, lambda: _gbuffer(v, vis, shading))
+    return v.memo.pass_result(log, "shade", key, lambda: _shade(v, *g, shading))
+
+
+def _gbuffer(v: View, vis: VisBuffer, shading: str):
     g = v.geo
-    with log.run("interpolate"):
-        frags = Fragments(vis)
-        pos = frags.interpolate(g.triangles, g.positions, np.float64)
-        obj = g.tri_object[frags.tri]
-        if shading == "flat":
-            nrm = g.face_normals[frags.tri]
-        else:
-            nrm = frags.interpolate(g.triangles, g.normals, np.float64, unit=True)
-    with log.run("shade"):
-        direct = _lighting(v, frags, pos, nrm, obj, shading)
-        ambient = (np.asarray(v.scene.ambient) * g.albedo[obj]).astype(np.float32)
-        facing = np.einsum("kc,kc->k", g.face_normals[frags.tri], v.eye - pos) > 0
-        emission = (g.emission[obj] * facing[:, None]).astype(np.float32)
+    frags = Fragments(vis)
+    pos = frags.interpolate(g.triangles, g.positions, np.float64)
+    obj = g.tri_object[frags.tri]
+    if shading == "flat":
+        nrm = g.face_normals[frags.tri]
+    else:
+        nrm = frags.interpolate(g.triangles, g.normals, np.float64, unit=True)
+    return frags, pos, nrm, obj
+
+
+def _shade(v: View, frags: Fragments, pos, nrm, obj, shading: str) -> Surface:
+    g = v.geo
+    direct = _lighting(v, frags, pos, nrm, obj, shading)
+    ambient = (np.asarray(v.scene.ambient) * g.albedo[obj]).astype(np.float32)
+    facing = np.einsum("kc,kc->k", g.face_normals[frags.tri], v.eye - pos) > 0
+    emission = (g.emission[obj] * facing[:, None]).astype(np.float32)
     return Surface(frags, pos, nrm, obj, ambient, emission, direct)
+
+
+def _surface(v: View, vis: VisBuffer, shading: str, log: PassLog) -> Surface:
+    with log.run("interpolate"):
+        g = _gbuffer(v, vis, shading)
+    with log.run("shade"):
+        return _shade(v, *g, shading)
 
 
 def background(v: View, log: PassLog) -> np.ndarray:
@@ -115,8 +161,11 @@ def background(v: View, log: PassLog) -> np.ndarray:
     if v.scene.environment is None:
         log.skip("background", "scene has no environment")
         return np.zeros((cam.height, cam.width, 3), np.float32)
-    with log.run("background"):
-        return sample_equirect(v.scene.environment.image, camera_rays(cam))
+    look = lambda: sample_equirect(v.scene.environment.image, camera_rays(cam))  # noqa: E731
+    if v.memo is None:
+        with log.run("background"):
+            return look()
+    return v.memo.pass_result(log, "background", (), look)
 
 
 def assemble(v: View, s: Surface, radiance: np.ndarray, bg: np.ndarray, depth: np.ndarray,

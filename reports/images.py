@@ -7,6 +7,7 @@ masks (H, W) bool. Outputs of the colour functions are (H, W, 3) uint8 sRGB.
 """
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 
@@ -104,16 +105,14 @@ def abs_error(test, reference) -> np.ndarray:
 # ----------------------------------------------------------------------------- false colour
 
 
-_LUT_CACHE: dict[str, np.ndarray] = {}
-
-
+@functools.lru_cache(maxsize=8)
 def _lut(name: str = COLOUR_MAP) -> np.ndarray:
-    """(256, 3) uint8 colour table of a matplotlib colour map."""
-    if name not in _LUT_CACHE:
-        from matplotlib import colormaps
-        rgba = colormaps[name](np.linspace(0.0, 1.0, 256))
-        _LUT_CACHE[name] = np.clip(np.rint(rgba[:, :3] * 255.0), 0, 255).astype(np.uint8)
-    return _LUT_CACHE[name]
+    """(256, 3) uint8 colour table of a matplotlib colour map (read-only: it is shared)."""
+    from matplotlib import colormaps
+    rgba = colormaps[name](np.linspace(0.0, 1.0, 256))
+    lut = np.clip(np.rint(rgba[:, :3] * 255.0), 0, 255).astype(np.uint8)
+    lut.flags.writeable = False
+    return lut
 
 
 def false_colour(err, vmax: float, cmap: str = COLOUR_MAP) -> np.ndarray:

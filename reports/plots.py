@@ -8,6 +8,7 @@ from __future__ import annotations
 import io
 import math
 import re
+from dataclasses import dataclass
 
 from .pareto import pareto_front
 from .records import TIME_MS, metric_value, params_text, time_ms
@@ -48,28 +49,35 @@ def _log_ok(values) -> bool:
 
 
 def error_vs_time(records, metric: str = "relmse", title: str | None = None,
-                  label=None) -> str | None:
+                  label=None, annotate=None) -> str | None:
     """Error (`metric`) against time_s.total (ms), one marker per record, coloured by
     technique; the Pareto front (lower time and lower error dominate) is drawn as a
     step line and its points ringed. Returns SVG text, or None when no record has
-    both numbers. `label(record) -> str` names each point (default: technique)."""
+    both numbers. `label(record) -> str` names each point (default: technique);
+    `annotate(record) -> str` (optional) writes a note next to each front point (e.g.
+    the params of a sweep record)."""
     label = label or (lambda r: str(r.get("technique", "?")))
     pts = [(time_ms(r), metric_value(r, metric)) for r in records]
     usable = [i for i, (t, e) in enumerate(pts) if t is not None and e is not None]
     if not usable:
         return None
     front = pareto_front(pts)
-    fig, (ax,) = _figure(6.0, 3.6)
+    fig, (ax,) = _figure(7.2, 3.6)
     groups: dict[str, list[int]] = {}
     for i in usable:
         groups.setdefault(label(records[i]), []).append(i)
-    for name, idx in groups.items():
-        ax.scatter([pts[i][0] for i in idx], [pts[i][1] for i in idx], s=28, label=name, zorder=3)
+    for k, (name, idx) in enumerate(groups.items()):
+        ax.scatter([pts[i][0] for i in idx], [pts[i][1] for i in idx], s=28, label=name, zorder=3,
+                   marker="os^Dv<>p"[(k // 10) % 8], color=f"C{k % 10}")
     if front:
         fx = [pts[i][0] for i in front]
         fy = [pts[i][1] for i in front]
         ax.step(fx, fy, where="post", color="0.3", lw=1.0, ls="--", zorder=2, label="Pareto front")
         ax.scatter(fx, fy, s=90, facecolors="none", edgecolors="k", lw=1.0, zorder=4)
+        for i in front if annotate else ():
+            note = annotate(records[i])
+            if note:
+                ax.annotate(note, pts[i], xytext=(5, 4), textcoords="offset points", fontsize=7, color="0.25")
     if _log_ok([pts[i][1] for i in usable]):
         ax.set_yscale("log")
     if _log_ok([pts[i][0] for i in usable]):
@@ -78,7 +86,7 @@ def error_vs_time(records, metric: str = "relmse", title: str | None = None,
     ax.set_ylabel(metric)
     ax.set_title(title or f"{metric} vs time")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", frameon=False)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     return svg_text(fig)
 
 
@@ -180,4 +188,195 @@ def varying_params(records) -> list[str]:
     return sorted(out)
 
 
-__all__ = ["error_vs_time", "plot_sweep", "sweep_groups", "svg_text", "varying_params"]
+# ----------------------------------------------------------------------------- studies
+
+
+@dataclass(frozen=True)
+class Panel:
+    """One axes of a study figure: `metrics` (TIME_MS for time) against params[x_param]."""
+    x_param: str
+    metrics: tuple[str, ...]
+    title: str
+    xlabel: str
+    ylabel: str
+
+
+@dataclass(frozen=True)
+class Study:
+    """A named figure per scene: `panels` over the records of `techniques`. A panel
+    is drawn only where some series has >= 2 x values with a value of its metrics;
+    the figure only where some panel is drawn. `note` is shown under the figure."""
+    key: str
+    title: str
+    techniques: tuple[str, ...]
+    panels: tuple[Panel, ...]
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class Series:
+    """Records of one technique and shading whose params differ only in `x_param`,
+    one record per x value, sorted by x. `fixed`: the other params (all of them)."""
+    technique: str
+    shading: str
+    x_param: str
+    fixed: dict
+    records: tuple
+
+    @property
+    def xs(self) -> list[float]:
+        return [_numeric(r["params"][self.x_param]) for r in self.records]
+
+
+def study_series(records, techniques, x_param: str, min_points: int = 2) -> list[Series]:
+    """The sweeps over `x_param` among records of `techniques`: records are grouped by
+    technique, shading and every other param (so a bias sweep at slope_bias=1 and one
+    at slope_bias=0 are two series); a series keeps the first record per x value and
+    needs >= min_points numeric x values. Order: first seen."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in records:
+        params = r.get("params") or {}
+        if r.get("technique") not in techniques or _numeric(params.get(x_param)) is None:
+            continue
+        key = (str(r["technique"]), str(r.get("shading") or ""), params_text(params, skip=(x_param,)))
+        rs = groups.setdefault(key, [])
+        if all(_numeric(q["params"][x_param]) != _numeric(params[x_param]) for q in rs):
+            rs.append(r)
+    out = []
+    for (tech, shading, _), rs in groups.items():
+        if len(rs) < min_points:
+            continue
+        rs.sort(key=lambda r: _numeric(r["params"][x_param]))
+        fixed = {k: v for k, v in rs[0]["params"].items() if k != x_param}
+        out.append(Series(tech, shading, x_param, fixed, tuple(rs)))
+    return out
+
+
+def series_labels(series: list[Series]) -> list[str]:
+    """Legend names: the technique, plus the fixed params (and shading) that differ
+    between series of that technique."""
+    labels = []
+    for s in series:
+        peers = [q for q in series if q.technique == s.technique]
+        keys = sorted({k for q in peers for k in q.fixed})
+        diff = [k for k in keys if len({repr(q.fixed.get(k)) for q in peers}) > 1]
+        extra = params_text({k: s.fixed.get(k) for k in diff})
+        if len({q.shading for q in peers}) > 1:
+            extra = ", ".join(x for x in (extra, s.shading) if x)
+        labels.append(s.technique + (f" ({extra})" if extra else ""))
+    return labels
+
+
+def _powers_of_two(xs) -> bool:
+    return all(x > 0 and float(x).is_integer() and (int(x) & (int(x) - 1)) == 0 for x in xs)
+
+
+def set_x_scale(ax, xs) -> str:
+    """log (base 2 for powers of two) when positive values span > 20× (powers of two:
+    >= 4×); symlog with the
+    linear range up to the smallest positive value when 0 is one of the values and the
+    positive ones span >= 10×; else linear. Returns the scale's name."""
+    xs = [x for x in xs if x is not None]
+    pos = [x for x in xs if x > 0]
+    if pos and min(xs) >= 0 and 0 in xs and max(pos) / min(pos) >= 10:
+        ax.set_xscale("symlog", linthresh=min(pos), linscale=0.5)
+        return "symlog"
+    if pos and len(pos) == len(xs) and (max(pos) / min(pos) > 20
+                                        or (_powers_of_two(xs) and max(pos) / min(pos) >= 4)):
+        ax.set_xscale("log", base=2 if _powers_of_two(xs) else 10)
+        return "log"
+    return "linear"
+
+
+def _draw_panel(ax, panel: Panel, series: list[Series]) -> bool:
+    labels = series_labels(series)
+    xs_all, ys_all, missing = [], [], []
+    for metric_i, metric in enumerate(panel.metrics):
+        drawn = False
+        for s, label in zip(series, labels):
+            xy = [(x, metric_value(r, metric)) for x, r in zip(s.xs, s.records)]
+            xy = [(x, y) for x, y in xy if y is not None]
+            if not xy:
+                continue
+            drawn = True
+            xs_all += [x for x, _ in xy]
+            ys_all += [y for _, y in xy]
+            name = label if len(panel.metrics) == 1 else f"{label}: {_label(metric)}"
+            ax.plot([x for x, _ in xy], [y for _, y in xy], marker="osD^v"[metric_i % 5], ms=4, lw=1.2,
+                    ls=("-", "--", ":", "-.")[metric_i % 4], label=name)
+        if not drawn:
+            missing.append(_label(metric))
+    if len(set(xs_all)) < 2:
+        return False
+    set_x_scale(ax, xs_all)
+    if _log_ok(ys_all):
+        ax.set_yscale("log")
+    elif ys_all and min(ys_all) >= 0:
+        # errors, rates and times are >= 0: only a sliver below 0, so points at 0 stay visible
+        lo, hi = ax.get_ylim()
+        ax.set_ylim(bottom=max(lo, -0.04 * hi))
+    ax.set_xlabel(panel.xlabel)
+    ax.set_ylabel(panel.ylabel)
+    ax.set_title(panel.title + (f"\n(no value: {', '.join(missing)})" if missing else ""))
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", frameon=False)
+    return True
+
+
+def study_panels(records, study: Study) -> list[tuple[Panel, list[Series]]]:
+    """The panels of `study` that have something to draw, with their series."""
+    out = []
+    for panel in study.panels:
+        series = study_series(records, study.techniques, panel.x_param)
+        usable = [s for s in series
+                  if sum(1 for r in s.records if any(metric_value(r, m) is not None for m in panel.metrics)) >= 2]
+        if usable:
+            out.append((panel, usable))
+    return out
+
+
+def plot_study(records, study: Study, title: str | None = None) -> str | None:
+    """SVG text of `study` over `records` (one panel per drawable Panel, side by side),
+    or None when no panel has data."""
+    panels = study_panels(records, study)
+    if not panels:
+        return None
+    fig, axes = _figure(min(max(4.2 * len(panels), 6.4), 12.6), 3.4, ncols=len(panels))
+    drawn = [_draw_panel(ax, panel, series) for ax, (panel, series) in zip(axes, panels)]
+    if not any(drawn):
+        return None
+    for ax, ok in zip(axes, drawn):
+        if not ok:
+            ax.set_axis_off()
+    fig.suptitle(title or study.title)
+    return svg_text(fig)
+
+
+_BIAS_UNITS = {"bias": "window-depth units", "slope_bias": "polygon-offset factor",
+               "normal_offset": "shadow-map texels"}
+_SHARE = "share of pixels (0–1)"
+
+#: The report's studies (issue 7): shadow-map bias, soft-shadow samples, env-map resolution.
+DEFAULT_STUDIES = (
+    Study("shadow_bias", "Shadow-map bias: acne and light leaking", ("shadow_map",),
+          tuple(Panel(kind, ("acne_rate", "leak_rate"), f"vs {kind}", f"{kind} ({unit})", _SHARE)
+                for kind, unit in _BIAS_UNITS.items()),
+          "acne_rate: reference-lit pixels outside the boundary band that the shadow map darkens; "
+          "leak_rate: reference-shadowed pixels outside the band that it lights. Each panel varies one "
+          "bias kind with every other parameter fixed."),
+    Study("soft_samples", "Soft shadows: penumbra error and time vs samples", ("multi_light",),
+          (Panel("samples", ("penumbra_rmse", "penumbra_mae"), "penumbra error", "samples (point lights per area light)",
+                 "error in visibility (0–1)"),
+           Panel("samples", (TIME_MS,), "time", "samples (point lights per area light)", "total time (ms)")),
+          "Penumbra error against the oracle's area-light visibility fraction V over 0.02 < V < 0.98; "
+          "time is the record's total (all passes)."),
+    Study("env_resolution", "Environment maps: error vs map resolution", ("cubemap", "spheremap", "equirect"),
+          (Panel("resolution", ("env_rmse",), "env_rmse", "resolution (texels: cube face edge / sphere map side)",
+                 "env_rmse (linear radiance)"),
+           Panel("resolution", ("env_de2000_mean",), "env_de2000_mean", "resolution (texels: cube face edge / "
+                 "sphere map side)", "mean CIEDE2000 ΔE")),
+          "Error of the reflected environment over reflective pixels against the oracle's exact reflection."),
+)
+
+__all__ = ["DEFAULT_STUDIES", "Panel", "Series", "Study", "error_vs_time", "plot_study", "plot_sweep", "series_labels",
+           "set_x_scale", "study_panels", "study_series", "sweep_groups", "svg_text", "varying_params"]

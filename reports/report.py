@@ -17,7 +17,8 @@ from jinja2 import Environment, PackageLoader, select_autoescape
 from markupsafe import Markup
 
 from . import images as im
-from .plots import error_vs_time, plot_sweep, varying_params
+from .plots import (DEFAULT_STUDIES, Study, error_vs_time, plot_study, plot_sweep, series_labels,
+                    study_panels, varying_params)
 from .records import (DASH, TIME_MS, format_number, metric_names, metric_value, params_text,
                       record_key, skipped_passes, within_noise)
 
@@ -114,6 +115,13 @@ def _slug(text: str, taken: set[str]) -> str:
 
 
 def _threshold_matches(t: dict, record: dict) -> bool:
+    """Whether a per-record check result belongs to `record`. harness.check's `max`
+    results carry the record's scene, technique and full params (so sweep records that
+    differ only in params get their own); `mean`/`p95` results are over a set of records
+    (their scene/technique may be patterns) and belong to no single row. Optional
+    "key"/"id" and "shading" narrow the match further."""
+    if t.get("form", "max") != "max":
+        return False
     if t.get("scene") != record.get("scene") or t.get("technique") != record.get("technique"):
         return False
     key = t.get("key", t.get("id"))
@@ -121,7 +129,22 @@ def _threshold_matches(t: dict, record: dict) -> bool:
         return False
     if t.get("params") is not None and dict(t["params"]) != dict(record.get("params") or {}):
         return False
+    if t.get("shading") is not None and str(t["shading"]) != str(record.get("shading") or ""):
+        return False
     return True
+
+
+def _threshold_params(t: dict, records: list[dict]) -> str:
+    """The params of a check as the reader knows them: the matched record's shown
+    params (params_set) for a per-record check, else the check's own."""
+    rec = next((r for r in records if _threshold_matches(t, r)), None)
+    if rec is not None:
+        return params_text(_shown_params(rec))
+    return params_text(t["params"]) if isinstance(t.get("params"), Mapping) else ""
+
+
+def _threshold_anchor(t: dict, records: list[dict], rows: list[dict]) -> str | None:
+    return next((row["anchor"] for r, row in zip(records, rows) if _threshold_matches(t, r)), None)
 
 
 def _status_text(status) -> str:
@@ -191,6 +214,90 @@ def _env_value(v) -> str:
     return str(v)
 
 
+def _fixed_text(series, study: Study) -> str:
+    """The fixed params a reader needs for one series: those the run set (params_set)
+    and the study's other x params (e.g. the other bias kinds)."""
+    keys = {p.x_param for p in study.panels}
+    for r in series.records:
+        keys |= set(r.get("params_set") or {})
+    keys.discard(series.x_param)
+    fixed = {k: series.fixed[k] for k in sorted(keys) if k in series.fixed}
+    xs = ", ".join(f"{x:g}" for x in series.xs)
+    text = f"{series.x_param} ∈ {{{xs}}}"
+    return text + (f"; fixed: {params_text(fixed)}" if fixed else "")
+
+
+def _study_figures(records: list[dict], scene_names: list[str], studies, scene_slug: dict) -> list[dict]:
+    """One figure per (study, scene) with data: {title, scene, anchor, svg, note,
+    series: [text], params: {x params drawn}}."""
+    out = []
+    for study in studies:
+        for s in scene_names:
+            srecs = [r for r in records if str(r.get("scene", "")) == s]
+            svg = plot_study(srecs, study, title=f"{study.title} — {s}")
+            if not svg:
+                continue
+            lines: list[str] = []
+            for panel, series in study_panels(srecs, study):
+                for ser, label in zip(series, series_labels(series)):
+                    line = f"{label}: {_fixed_text(ser, study)}"
+                    if line not in lines:
+                        lines.append(line)
+            out.append({"title": study.title, "scene": s, "slug": scene_slug[s], "anchor": f"study-{study.key}-{scene_slug[s]}",
+                        "svg": Markup(svg), "note": study.note, "series": lines,
+                        "params": {p.x_param for p, _ in study_panels(srecs, study)}})
+    return out
+
+
+#: Technique-specific error metrics that get their own error-vs-time plot where a scene has them.
+FOCUS_METRICS = ("penumbra_rmse", "env_rmse")
+
+
+def _pareto_plots(srecs: list[dict], scene: str, metric: str) -> list[dict]:
+    """Error-vs-time plots of one scene: `metric`, then each FOCUS_METRICS name with
+    values; front points are annotated with the params the run set."""
+    out = []
+    for m in dict.fromkeys((metric,) + FOCUS_METRICS):
+        if m != metric and sum(metric_value(r, m) is not None for r in srecs) < 2:
+            continue
+        svg = error_vs_time(srecs, m, title=f"{scene}: {m} vs time",
+                            annotate=lambda r: params_text(r.get("params_set") or {}))
+        if svg:
+            out.append({"metric": m, "svg": Markup(svg)})
+    return out
+
+
+def _numbers_text(numbers) -> str:
+    if not isinstance(numbers, Mapping):
+        return "" if numbers is None else str(numbers)
+    parts = []
+    for k, v in numbers.items():
+        text = format_number(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else str(v)
+        parts.append(f"{k} = {text}")
+    return "; ".join(parts)
+
+
+def _stress_ctx(stress) -> dict | None:
+    """Stress records ({group, case, bound, value, limit, holds, numbers}) → the
+    template's {count: {cases, hold, broken}, groups: [{name, anchor, rows}]}."""
+    if stress is None:
+        return None
+    groups: dict[str, list[dict]] = {}
+    for rec in stress:
+        holds = rec.get("holds") is True
+        groups.setdefault(str(rec.get("group", "")), []).append({
+            "case": str(rec.get("case", "")), "bound": str(rec.get("bound", "")),
+            "value": format_number(rec.get("value")),
+            "limit": DASH if rec.get("limit") is None else format_number(rec.get("limit")),
+            "holds": holds, "numbers": _numbers_text(rec.get("numbers"))})
+    taken: set[str] = set()
+    rows = [r for rs in groups.values() for r in rs]
+    hold = sum(r["holds"] for r in rows)
+    return {"count": {"cases": len(rows), "hold": hold, "broken": len(rows) - hold},
+            "groups": [{"name": g, "anchor": _slug(f"stress-{g}", taken), "rows": rs,
+                        "broken": sum(not r["holds"] for r in rs)} for g, rs in groups.items()]}
+
+
 _ENV = Environment(loader=PackageLoader("reports", "templates"),
                    autoescape=select_autoescape(["html", "j2", "html.j2"], default=True),
                    trim_blocks=True, lstrip_blocks=True)
@@ -203,17 +310,26 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
                  thresholds_result: list[dict] | None = None, environment: dict | None = None, *,
                  error_metric: str | Mapping[str, str] = "relmse",
                  sweeps: list[tuple[str, list[str]]] | None = None,
+                 studies: tuple[Study, ...] | list[Study] = DEFAULT_STUDIES,
+                 stress: list[dict] | None = None,
                  title: str = "penumbra report") -> Path:
     """Write out_dir/index.html (+ images/, records.json) and return its path.
 
     records: result records (plain dicts). scenes: scene name → SceneImages (may
     miss scenes: their records still get tables and plots). thresholds_result:
     `{scene, technique, metric, value, limit, status: pass|fail|cannot_resolve}`
-    (optional "key"/"id" or "params" narrow the match to one record).
+    as harness.check.evaluate returns them (optional "form": max|mean|p95 — only
+    `max` results mark a record's row; "params" (the record's full params), "key"/"id"
+    or "shading" narrow the match to one record).
     environment: name → value shown as a table (variant, versions, machine …).
     error_metric: the metric of the error-vs-time plots, one for all or per scene
     (falls back to the first metric with values). sweeps: [(x_param, [metrics])]
-    sweep plots per scene; None picks params that vary within a technique.
+    sweep plots per scene; None picks params that vary within a technique, except
+    those a study figure of that scene already plots.
+    studies: the "Studies" section's figures (plots.Study; default: shadow-map bias,
+    soft-shadow samples, env-map resolution), one per scene with data.
+    stress: records of the stability suite ({group, case, bound, value, limit, holds,
+    numbers}); given, the report gets a Stress section and a count in the summary.
     """
     out = Path(out_dir)
     img_dir = out / "images"
@@ -238,6 +354,7 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
     for r, k in zip(records, keys):
         anchors.append(_slug(f"{scene_slug[str(r.get('scene', ''))]}--{k}", taken_anchor))
     rows = [_row(r, k, metrics, thresholds, a) for r, k, a in zip(records, keys, anchors)]
+    study_figs = _study_figures(records, scene_names, studies, scene_slug)
 
     im.write_png(img_dir / "colour_bar.png", im.colour_bar())
     bar = "images/colour_bar.png"
@@ -251,7 +368,7 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
         rel = f"images/{scene_slug[s]}"
         scene_rows = [_row(records[i], keys[i], sm, thresholds, anchors[i]) for i in idx]  # this scene's columns
         ctx = {"name": s, "slug": scene_slug[s], "rows": scene_rows, "metrics": sm,
-               "reference": None, "techniques": [], "plot": None, "sweeps": [], "ref_info": None}
+               "reference": None, "techniques": [], "plots": [], "sweeps": [], "ref_info": None, "studies": []}
         ref_meta = next((r.get("reference") for r in srecs if r.get("reference")), None)
         if ref_meta:
             ctx["ref_info"] = [(k, _env_value(v)) for k, v in ref_meta.items()]
@@ -259,6 +376,8 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
         if si is not None:
             im.srgb_png(sdir / "reference.png", si.reference)
             h, w = si.reference.shape[:2]
+            k = max(1, min(4, 160 // max(w, 1)))  # small images shown at an integer zoom (pixelated)
+            w, h = w * k, h * k
             ctx["reference"] = {"src": f"{rel}/reference.png", "w": w, "h": h}
             errs = {k: im.abs_error(t.image, si.reference) for k, t in si.techniques.items()}
             vmax = im.error_vmax(errs.values())
@@ -280,13 +399,15 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
                     im.write_png(sdir / f"{f}-shadow_classes.png",
                                  im.shadow_classes(t.shadow, t.visibility, t.valid, si.band_px))
                     figs.append({"src": f"{rel}/{f}-shadow_classes.png",
-                                 "caption": f"shadow classes (band {format_number(si.band_px)} px)", "legend": True})
+                                 "caption": f"shadow classes (band {format_number(si.band_px)} px; colours above)",
+                                 "legend": True})
                     v = t.visibility
                     if np.any((v > 0.02) & (v < 0.98)):
                         im.write_png(sdir / f"{f}-shadow_error.png",
                                      im.false_colour(im.shadow_error(t.shadow, v, t.valid), 1.0))
                         figs.append({"src": f"{rel}/{f}-shadow_error.png",
                                      "caption": "|shadow − visibility|", "bar": bar, "vmax": "1"})
+                ctx["has_legend"] = ctx.get("has_legend") or any(f.get("legend") for f in figs)
                 ctx["techniques"].append({
                     "key": k, "anchor": anchors[match[0]] if match else f"{scene_slug[s]}--img-{f}",
                     "label": str(rec.get("technique")) if rec else k,
@@ -296,21 +417,34 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
             if not any(metric_value(r, em) is not None for r in srecs):
                 em = next((m for m in sm if m != "noise_floor"
                            and any(metric_value(r, m) is not None for r in srecs)), em)
-            svg = error_vs_time(srecs, em, title=f"{s}: {em} vs time")
-            ctx["plot"] = Markup(svg) if svg else None
-            ctx["plot_metric"] = em
-            plan = sweeps if sweeps is not None else [(p, _default_sweep_metrics(srecs)) for p in varying_params(srecs)]
+            ctx["plots"] = _pareto_plots(srecs, s, em)
+            in_studies = {p for f in study_figs if f["scene"] == s for p in f["params"]}
+            ctx["studies"] = [{"anchor": f["anchor"], "title": f["title"]} for f in study_figs if f["scene"] == s]
+            plan = sweeps if sweeps is not None else [(p, _default_sweep_metrics(srecs)) for p in varying_params(srecs)
+                                                      if p not in in_studies]
             for x_param, ms in plan:
                 svg = plot_sweep(srecs, x_param, ms, title=f"{s}: sweep over {x_param}")
                 if svg:
                     ctx["sweeps"].append({"param": x_param, "svg": Markup(svg)})
         scene_ctx.append(ctx)
 
+    # Links to a record go to its image card; records without images link to their scene.
+    cards = {t["anchor"] for c in scene_ctx for t in c["techniques"]}
+    for c in scene_ctx:
+        for row in c["rows"]:
+            if row["anchor"] not in cards:
+                row["anchor"] = f"scene-{c['slug']}"
+    for row in rows:
+        if row["anchor"] not in cards:
+            row["anchor"] = f"scene-{scene_slug[row['scene']]}"
     statuses = {k: sum(1 for t in thresholds if t.get("status") == k) for k in STATUS_RANK}
     all_skipped = [{"scene": str(r.get("scene", "")), "technique": str(r.get("technique", "")),
                     "key": k, "name": str(p.get("name", "")), "reason": str(p.get("reason", ""))}
                    for r, k in zip(records, keys) for p in skipped_passes(r)]
     threshold_rows = [{"scene": str(t.get("scene", "")), "technique": str(t.get("technique", "")),
+                       "params": _threshold_params(t, records), "anchor": _threshold_anchor(t, records, rows),
+                       "form": str(t.get("form") or "max"),
+                       "records": "" if t.get("records") is None else str(t.get("records")),
                        "metric": str(t.get("metric", "")), "value": format_number(t.get("value")),
                        "limit": format_number(t.get("limit")), "status": t.get("status"),
                        "status_text": _status_text(t.get("status"))} for t in thresholds]
@@ -319,6 +453,7 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
     html = _ENV.get_template("index.html.j2").render(
         title=title, metrics=metrics, rows=rows, scenes=scene_ctx, has_thresholds=bool(thresholds),
         statuses=statuses, threshold_rows=threshold_rows, skipped=all_skipped,
+        studies=[{k: v for k, v in f.items() if k != "params"} for f in study_figs], stress=_stress_ctx(stress),
         environment=[(str(k), _env_value(v)) for k, v in (environment or {}).items()],
         tone_mapping=im.TONE_MAPPING, noise_title=NOISE_TITLE, colour_map=im.COLOUR_MAP,
         legend=[(name, "rgb({},{},{})".format(*c)) for name, c in im.SHADOW_LEGEND], dash=DASH)

@@ -15,6 +15,12 @@ Checker = Callable[[Any, str], Any]
 #: Marks a key without a default (it must be present).
 REQUIRED = object()
 
+#: The largest magnitude a number in a scene may have. Anything larger is a typo in
+#: practice, and its square (distances, areas: 1e308 ** 2) overflows even float64 in
+#: the renderers (an OverflowError, or inf/NaN in every pixel); 1e12 squared is still
+#: far inside float32's range (3.4e38), which Mitsuba's rgb variants compute in.
+MAX_MAGNITUDE = 1e12
+
 
 class Invalid(ValueError):
     """A bad value at `key` (a dotted key path, may be "" for the whole input)."""
@@ -51,19 +57,33 @@ def real(
     lo_open: bool = False,
     hi_open: bool = False,
 ) -> Checker:
-    """A finite real number (int or float, never bool) in [lo, hi], returned as float;
-    `*_open` excludes an end."""
+    """A finite real number (int or float, never bool) of magnitude <= MAX_MAGNITUDE in
+    [lo, hi], returned as float; `*_open` excludes an end."""
 
     def check(value: Any, key: str) -> float:
         if isinstance(value, bool) or not isinstance(value, numbers.Real):
             raise Invalid(key, f"must be a number, got {describe(value)}")
-        x = float(value)
-        if not math.isfinite(x):
+        try:
+            x = float(value)
+        except OverflowError:  # an int beyond float range (tomllib does not bound ints)
+            x = math.inf if value > 0 else -math.inf
+        if math.isnan(x) or (math.isinf(x) and isinstance(value, float)):
             raise Invalid(key, f"must be finite, got {value!r}")
+        if abs(x) > MAX_MAGNITUDE:
+            raise Invalid(key, f"must be between {-MAX_MAGNITUDE:g} and {MAX_MAGNITUDE:g}, got {_number(value)}")
         _check_range(x, key, lo, hi, lo_open, hi_open)
         return x
 
     return check
+
+
+def _number(x) -> str:
+    """`x` for a message: floats as %g, ints exactly unless huge (``1234…(400 digits)``);
+    `format(huge_int, "g")` would raise OverflowError."""
+    if isinstance(x, numbers.Integral):
+        text = str(int(x))
+        return text if len(text) <= 20 else f"{text[:6]}…({len(text.lstrip('-'))} digits)"
+    return f"{x:g}"
 
 
 def integer(lo: int, hi: Optional[int] = None) -> Checker:
@@ -80,9 +100,9 @@ def integer(lo: int, hi: Optional[int] = None) -> Checker:
 
 def _check_range(x, key, lo, hi, lo_open, hi_open) -> None:
     if lo is not None and (x <= lo if lo_open else x < lo):
-        raise Invalid(key, f"must be {'>' if lo_open else '>='} {lo:g}, got {x:g}")
+        raise Invalid(key, f"must be {'>' if lo_open else '>='} {lo:g}, got {_number(x)}")
     if hi is not None and (x >= hi if hi_open else x > hi):
-        raise Invalid(key, f"must be {'<' if hi_open else '<='} {hi:g}, got {x:g}")
+        raise Invalid(key, f"must be {'<' if hi_open else '<='} {hi:g}, got {_number(x)}")
 
 
 def boolean(value: Any, key: str) -> bool:

@@ -1,8 +1,9 @@
 """Scene files: TOML in, a validated `scenes.model.Scene` out.
 
-Format (every key is checked: unknown keys, missing required keys, wrong types, NaN/Inf
-and out-of-range values are errors; ints are accepted where floats are, bools never;
-vectors are lists of 3 numbers unless stated)::
+Format (every key is checked: unknown keys, missing required keys, wrong types, NaN/Inf,
+magnitudes above 1e12 (`_validate.MAX_MAGNITUDE`) and out-of-range values are errors;
+ints are accepted where floats are, bools never; vectors are lists of 3 numbers unless
+stated)::
 
     name = "box_on_plane"        # required; must equal the file stem for library scenes
     purpose = "one line"         # required, one line
@@ -13,7 +14,7 @@ vectors are lists of 3 numbers unless stated)::
     origin = [0, 4, 8]           # required
     target = [0, 0, 0]           # required, != origin
     up = [0, 1, 0]               # optional, non-zero, not parallel to target - origin
-    fov_y = 45                   # required, degrees, in (0, 180)
+    fov_y = 45                   # required, degrees, in [0.001, 180)
     near = 0.1                   # required, > 0
     far = 100                    # required, > near
     width = 256                  # required, int in [1, 8192] (load() may override)
@@ -94,7 +95,8 @@ class SceneError(Exception):
     ``<file>: <problem>`` without a key); the parts are `file`, `key`, `problem`."""
 
     def __init__(self, file: str, key: str, problem: str):
-        self.file, self.key = str(file), key
+        # one line even for a key like "a\nb" (TOML quoted keys may hold any character)
+        self.file, self.key = str(file), "".join(c if c.isprintable() else repr(c)[1:-1] for c in key)
         self.problem = " ".join(str(problem).split())
         super().__init__(self.file, key, self.problem)  # picklable: args rebuild it
 
@@ -213,8 +215,15 @@ _CAMERA = MappingProxyType({
 })
 
 
+#: The narrowest field of view: 1/tan(fov_y/2) scales every projected coordinate, and
+#: tan of a denormal half-angle is 0 (a ZeroDivisionError in the projection).
+_MIN_FOV = 1e-3
+
+
 def _camera(table: Any, overrides: Mapping[str, Optional[int]]) -> Camera:
     c = v.parse(table, _CAMERA, "camera")
+    if c["fov_y"] < _MIN_FOV:
+        raise v.Invalid("camera.fov_y", f"must be >= {_MIN_FOV:g} degrees (a narrower view overflows the projection), got {c['fov_y']:g}")
     if c["far"] <= c["near"]:
         raise v.Invalid("camera.far", f"must be > near ({c['near']:g}), got {c['far']:g}")
     view = np.subtract(c["target"], c["origin"])

@@ -179,6 +179,7 @@ def load_mesh_file(path: Union[str, os.PathLike], smooth: bool = True) -> Mesh:
 
     if not os.path.isfile(path):
         raise v.Invalid("file", f"no such mesh file: {os.fspath(path)}")
+    _check_text(path)
     try:
         loaded = trimesh.load(os.fspath(path), force="mesh", process=False)
         positions = np.asarray(loaded.vertices, dtype=np.float64)
@@ -190,10 +191,27 @@ def load_mesh_file(path: Union[str, os.PathLike], smooth: bool = True) -> Mesh:
     return mesh if smooth else flatten(mesh)
 
 
+def _check_text(path: Union[str, os.PathLike]) -> None:
+    """An OBJ is a text format: not UTF-8 is an error here. (trimesh would guess the
+    encoding with charset_normalizer, an optional dependency, and fail with a
+    ModuleNotFoundError that reads like a broken install.)"""
+    if not os.fspath(path).lower().endswith(".obj"):
+        return
+    try:
+        with open(path, "rb") as f:
+            f.read().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise v.Invalid("file", f"mesh {os.fspath(path)} is not UTF-8 text (byte offset {exc.start})") from None
+    except OSError as exc:
+        raise v.Invalid("file", f"cannot read mesh {os.fspath(path)}: {exc.strerror or exc}") from None
+
+
 def _clean(positions: np.ndarray, triangles: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
     """Check a loaded mesh; drop zero-area triangles and unreferenced vertices."""
     if positions.ndim != 2 or positions.shape[1] != 3 or not np.isfinite(positions).all():
         raise v.Invalid("file", f"mesh {name} has missing or non-finite vertex positions")
+    if len(positions) and np.abs(positions).max() > v.MAX_MAGNITUDE:
+        raise v.Invalid("file", f"mesh {name} has vertex coordinates beyond ±{v.MAX_MAGNITUDE:g}")
     if triangles.size and (triangles.min() < 0 or triangles.max() >= len(positions)):
         raise v.Invalid("file", f"mesh {name} has triangle indices out of range")
     p = positions[triangles]

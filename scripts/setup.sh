@@ -75,3 +75,21 @@ elif as_root_apt; then
 else
   say "no libLLVM >= 17 and not root with apt; Mitsuba will fall back to scalar_rgb"
 fi
+
+# 5. A headless browser for the report test (tests/reports/test_browser.py skips, saying
+#    so, without one). Debian's chromium; skipped with PENUMBRA_NO_BROWSER=1.
+have_browser() { command -v chromium || command -v chromium-browser || command -v google-chrome; }
+if [ -n "${PENUMBRA_NO_BROWSER:-}" ]; then
+  say "PENUMBRA_NO_BROWSER set: not installing a browser (the report's browser test will skip)"
+elif b=$(have_browser); then
+  say "headless browser for the report test: $b"
+elif as_root_apt; then
+  [ -n "${APT_UPDATED:-}" ] || { apt-get update -qq >/dev/null 2>&1 && APT_UPDATED=1 || true; }
+  if apt_install chromium; then
+    say "installed Debian's chromium for the report's browser test: $(have_browser)"
+  else
+    say "could not install chromium with apt; the report's browser test will skip"
+  fi
+else
+  say "no chromium and not root with apt; the report's browser test will skip"
+fi

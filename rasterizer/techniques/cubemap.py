@@ -291,10 +291,10 @@ def object_center(obj) -> np.ndarray:
 # ----------------------------------------------------------------------------- technique
 
 
-def render(scene, params: dict, shading: str):
+def render(scene, params: dict, shading: str, memo=None):
     log = PassLog()
     n = params["resolution"]
-    v = prepare(scene, log, params["area_samples"])
+    v = prepare(scene, log, params["area_samples"], memo)
     fb, vis = camera_pass(v, log)
     s = surface(v, vis, shading, log)
     shadow = np.ones((len(s.frags), v.emitters.n_lights), np.float32)

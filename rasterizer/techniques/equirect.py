@@ -27,13 +27,13 @@ from . import Param, Technique
 EnvAlong = Callable[[View, np.ndarray, PassLog], np.ndarray]
 
 
-def render_reflections(scene, params: dict, shading: str, technique: str, env_along: EnvAlong):
+def render_reflections(scene, params: dict, shading: str, technique: str, env_along: EnvAlong, memo=None):
     """Frame of `scene` with mirror reflections from `env_along` (see module doc).
     Passes: setup, raster, interpolate, shade, [shadow skipped], background, reflect,
     then whatever `env_along` logs; its `reflected` buffer holds the looked-up radiance
     on mirror pixels (0 elsewhere)."""
     log = PassLog()
-    v = prepare(scene, log, params["area_samples"])
+    v = prepare(scene, log, params["area_samples"], memo)
     fb, vis = camera_pass(v, log)
     s = surface(v, vis, shading, log)
     shadow = np.ones((len(s.frags), v.emitters.n_lights), np.float32)
@@ -59,8 +59,8 @@ def _env_along(v: View, r: np.ndarray, log: PassLog) -> np.ndarray:
         return sample_equirect(v.scene.environment.image, r)
 
 
-def render(scene, params: dict, shading: str):
-    return render_reflections(scene, params, shading, TECHNIQUE.name, _env_along)
+def render(scene, params: dict, shading: str, memo=None):
+    return render_reflections(scene, params, shading, TECHNIQUE.name, _env_along, memo)
 
 
 TECHNIQUE = Technique(

@@ -9,9 +9,9 @@ from ..passes import assemble, background, camera_pass, lit, prepare, surface
 from . import Param, Technique
 
 
-def render(scene, params: dict, shading: str):
+def render(scene, params: dict, shading: str, memo=None):
     log = PassLog()
-    v = prepare(scene, log, params["area_samples"])
+    v = prepare(scene, log, params["area_samples"], memo)
     fb, vis = camera_pass(v, log)
     s = surface(v, vis, shading, log)
     shadow = np.ones((len(s.frags), v.emitters.n_lights), np.float32)

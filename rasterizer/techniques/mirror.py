@@ -184,9 +184,9 @@ class _Recursion:
                 draw(fb, g.positions, tris, v.view_proj, restore, model=model)
 
 
-def _render(scene, params: dict, shading: str):
+def _render(scene, params: dict, shading: str, memo=None):
     log = PassLog()
-    v = prepare(scene, log, params["area_samples"])
+    v = prepare(scene, log, params["area_samples"], memo)
     fb, vis = camera_pass(v, log)
     camera_depth = fb.depth.copy()
     s = surface(v, vis, shading, log)
@@ -208,8 +208,8 @@ def _render(scene, params: dict, shading: str):
     return frame, rec
 
 
-def render(scene, params: dict, shading: str):
-    return _render(scene, params, shading)[0]
+def render(scene, params: dict, shading: str, memo=None):
+    return _render(scene, params, shading, memo)[0]
 
 
 def render_levels(scene, params: dict | None = None, shading: str = "phong"):

@@ -170,10 +170,10 @@ class _VolumeInner:
 
     pass_name = "stencil"
 
-    def __init__(self, scene, params, shading, log):
+    def __init__(self, scene, params, shading, log, memo=None):
         self.extrusion = float(params["extrusion"])
         self.params = params
-        self.v = sv_mod.view_for(prepare(scene, log, 1), self.extrusion)
+        self.v = sv_mod.view_for(prepare(scene, log, 1, memo), self.extrusion)
         self.fb, vis = camera_pass(self.v, log)
         sv_mod._note(log, "camera depth (far plane at infinity)" if self.extrusion == 0.0 else
                      "camera depth (scene camera's projection)")
@@ -202,9 +202,9 @@ class _MapInner:
 
     pass_name = "shadow_depth+lookup"
 
-    def __init__(self, scene, params, shading, log):
+    def __init__(self, scene, params, shading, log, memo=None):
         self.params = params
-        self.v = prepare(scene, log, 1)
+        self.v = prepare(scene, log, 1, memo)
         self.fb, vis = camera_pass(self.v, log)
         self.s = surface(self.v, vis, shading, log)
         self.nrm = sm_mod._geometric_normals(self.v, self.s)
@@ -240,10 +240,10 @@ def _log(log: PassLog, name: str, seconds: float, reason: str) -> None:
     log.passes.append({"name": name, "status": "ran", "reason": reason})
 
 
-def render(scene, params: dict, shading: str):
+def render(scene, params: dict, shading: str, memo=None):
     _check(params)
     log = PassLog()
-    inner = (_VolumeInner if params["inner"] == "shadow_volume" else _MapInner)(scene, params, shading, log)
+    inner = (_VolumeInner if params["inner"] == "shadow_volume" else _MapInner)(scene, params, shading, log, memo)
     v: View = inner.v
     s = inner.s
     k = len(s.frags)

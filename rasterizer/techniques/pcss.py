@@ -364,9 +364,9 @@ def _light_extent(light, override: float) -> tuple[tuple[float, float], bool, st
     return own, disc, f"light_size {own[0]:.3g}×{own[1]:.3g} (the light's own), {shape} kernel"
 
 
-def render(scene, params: dict, shading: str) -> Frame:
+def render(scene, params: dict, shading: str, memo=None) -> Frame:
     log = PassLog()
-    v = prepare(scene, log, params["area_samples"])
+    v = prepare(scene, log, params["area_samples"], memo)
     fb, vis = camera_pass(v, log)
     s = surface(v, vis, shading, log)  # ambient + emission and unshadowed direct light
     nrm = np.ascontiguousarray(v.geo.face_normals[s.frags.tri], np.float64)

@@ -200,9 +200,9 @@ def projected_shadow(fb: Framebuffer, view_proj, geo, receiver: int, occ_tris, p
                           pos, tris, m, planes, ref, offset), ref
 
 
-def render(scene, params: dict, shading: str):
+def render(scene, params: dict, shading: str, memo=None):
     log = PassLog()
-    v = prepare(scene, log, params["area_samples"])
+    v = prepare(scene, log, params["area_samples"], memo)
     fb, vis = camera_pass(v, log)
     s = surface(v, vis, shading, log)
     g = v.geo

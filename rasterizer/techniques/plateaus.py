@@ -220,9 +220,9 @@ def receiver_texture(receiver_positions, s, q, tris, frame, width_scale: float, 
     return factor, float(lo[0]), float(hi[1]), float(du), float(dv)
 
 
-def render(scene, params: dict, shading: str):
+def render(scene, params: dict, shading: str, memo=None):
     log = PassLog()
-    v = prepare(scene, log, params["area_samples"])
+    v = prepare(scene, log, params["area_samples"], memo)
     fb, vis = camera_pass(v, log)
     s = surface(v, vis, shading, log)
     g = v.geo

@@ -24,7 +24,11 @@ Light frusta:
 - rect and sphere area lights: treated as a point light at their centre (cube map),
   without their own emitter geometry (said in the pass reason).
 Near planes of perspective/cube frusta: 0.9·(min distance light→geometry)·cos(corner
-angle), so no geometry is near-clipped; far planes: 1.01·max distance.
+angle), so no geometry is near-clipped; far planes: 1.01·max distance. `light_near` /
+`light_far` (> 0) force either plane instead (the depth-precision study of `penumbra
+stress`: window depth resolution is ≈ Δz·d²/near at eye depth d); geometry outside a
+forced range is clipped from the map (and a receiver beyond `light_far` reads as lit).
+Directional (ortho) maps ignore them.
 
 All geometry is drawn into every depth map (objects' roles are hints for planar
 techniques; a shadow map needs every caster), except a light's own emitter. The depth
@@ -186,6 +190,15 @@ def point_triangle_distance(p: np.ndarray, tri_pos: np.ndarray) -> np.ndarray:
     return np.where(inside, plane, edges)
 
 
+def _forced(near: float, far: float, light_near: float, light_far: float) -> tuple[float, float]:
+    """The fitted (near, far) with the planes the caller forced (> 0) put in."""
+    near = light_near if light_near > 0.0 else near
+    far = light_far if light_far > 0.0 else far
+    if not far > near:
+        raise TechniqueError(f"light frustum: far ({far:g}) must be beyond near ({near:g})")
+    return near, far
+
+
 def _near_far(origin: np.ndarray, tri_pos: np.ndarray, corner_cos: float) -> tuple[float, float]:
     """Near and far planes of a perspective frustum at `origin` that clip no geometry:
     eye depth ≥ distance·cos(angle off the axis) ≥ distance·corner_cos."""
@@ -285,11 +298,13 @@ def quantize(z: np.ndarray, depth_format: str) -> np.ndarray:
 
 def render_depth(geo: SceneGeometry, scene: Scene, light_index: int, resolution: int = 1024,
                  slope_bias: float = 0.0, depth_format: str = "float32", cull: str = "none",
-                 receivers: np.ndarray | None = None) -> ShadowMap:
+                 receivers: np.ndarray | None = None, light_near: float = 0.0,
+                 light_far: float = 0.0) -> ShadowMap:
     """The light-depth pass of scene light `light_index`: a depth-only draw per face.
 
     geo: the scene's geometry (`passes.prepare(...).geo`); receivers: (K, 3) world
-    positions the map must cover (directional lights; the camera's fragments).
+    positions the map must cover (directional lights; the camera's fragments);
+    light_near, light_far: > 0 force that plane of a perspective / cube frustum.
     """
     if depth_format not in DEPTH_FORMATS:
         raise TechniqueError(f"unknown depth_format '{depth_format}' (known: {', '.join(DEPTH_FORMATS)})")
@@ -311,6 +326,7 @@ def render_depth(geo: SceneGeometry, scene: Scene, light_index: int, resolution:
         axis = _unit(light.direction)
         half = math.radians(light.cutoff_angle)
         near, far = _near_far(origin, tri_pos, 1.0 / math.sqrt(1.0 + 2.0 * math.tan(half) ** 2))
+        near, far = _forced(near, far, light_near, light_far)
         view = transforms.look_at(origin, origin + axis, _up_for(axis))
         proj = transforms.perspective(2.0 * light.cutoff_angle, 1.0, near, far)
         vps = (proj @ view)[None]
@@ -320,6 +336,7 @@ def render_depth(geo: SceneGeometry, scene: Scene, light_index: int, resolution:
         kind = KIND_CUBE
         origin = np.asarray(light.position, np.float64)
         near, far = _near_far(origin, tri_pos, 1.0 / math.sqrt(3.0))
+        near, far = _forced(near, far, light_near, light_far)
         proj = transforms.perspective(90.0, 1.0, near, far)
         vps = np.einsum("ij,fjk->fik", proj, cube_views(origin))
         texel = 2.0 / r
@@ -532,7 +549,7 @@ def lookup(sm: ShadowMap, position: np.ndarray, normal: np.ndarray | None = None
 
 # ----------------------------------------------------------------------------- technique
 
-DEPTH_KEYS = ("resolution", "slope_bias", "depth_format", "cull")
+DEPTH_KEYS = ("resolution", "slope_bias", "depth_format", "cull", "light_near", "light_far")
 LOOKUP_KEYS = ("bias", "normal_offset", "pcf", "pcf_poisson", "quantize_receiver")
 
 
@@ -545,10 +562,37 @@ def _depth_maps(v: View, s: Surface, params: dict, log: PassLog) -> list[ShadowM
     for index, light in enumerate(v.scene.lights):
         with log.run("shadow_depth"):
             sm = render_depth(v.geo, v.scene, index, params["resolution"], params["slope_bias"],
-                              params["depth_format"], params["cull"], receivers=s.position)
+                              params["depth_format"], params["cull"], receivers=s.position,
+                              light_near=params["light_near"], light_far=params["light_far"])
         log.passes[-1]["reason"] = f"light {index} ({light.name or type(light).__name__}): {sm.fit}"
         maps.append(sm)
     return maps
+
+
+def _depth_maps_memo(v: View, s: Surface, params: dict, log: PassLog) -> list[ShadowMap]:
+    """_depth_maps, reused from an earlier render of the scene (v.memo) when every input
+    of the light's depth pass (DEPTH_KEYS, the camera's receivers) is the same: a sweep
+    over lookup parameters (bias, normal_offset, pcf, …) renders each depth map once."""
+    if v.memo is None:
+        return _depth_maps(v, s, params, log)
+    key = (id(s),) + tuple(params[k] for k in DEPTH_KEYS)
+    runs: list = []
+    maps = v.memo.pass_result(log, "shadow_depth", key, lambda: _depth_maps(v, s, params, _Collect(runs)))
+    if runs:  # ran now: replace the memo's single entry by the per-light entries
+        log.passes.pop()
+        log.passes.extend(runs)
+    else:
+        log.passes[-1]["reason"] = "; ".join(f"light {sm.light}: {sm.fit}" for sm in maps) + \
+            f"; {log.passes[-1]['reason']}"
+    return maps
+
+
+class _Collect(PassLog):
+    """A PassLog whose entries are collected into `runs` (timings are the caller's)."""
+
+    def __init__(self, runs: list):
+        super().__init__()
+        self.passes = runs
 
 
 def _kernel_text(params: dict) -> str:
@@ -582,13 +626,13 @@ def _check(params: dict) -> None:
         raise TechniqueError(f"parameter 'pcf': must be odd, got {params['pcf']}")
 
 
-def render(scene, params: dict, shading: str) -> Frame:
+def render(scene, params: dict, shading: str, memo=None) -> Frame:
     _check(params)
     log = PassLog()
-    v = prepare(scene, log, params["area_samples"])
+    v = prepare(scene, log, params["area_samples"], memo)
     fb, vis = camera_pass(v, log)
     s = surface(v, vis, shading, log)  # ambient + emission and unshadowed direct light
-    maps = _depth_maps(v, s, params, log)  # find the shadowed pixels: light depth ...
+    maps = _depth_maps_memo(v, s, params, log)  # find the shadowed pixels: light depth ...
     shadow = _lookups(maps, s, _geometric_normals(v, s), params, log)  # ... and the lookup
     if not maps:
         log.skip("shadow_depth", "scene has no lights")
@@ -701,6 +745,10 @@ TECHNIQUE = Technique(
                                    "it stays float, as GL's D_ref does)"),
         "cull": Param("none", "depth pass culling: none, or front (draw only faces looking away from the light)",
                       choices=("none", "front")),
+        "light_near": Param(0.0, "force the near plane of point/spot/area light frusta (0 = fitted to the "
+                            "geometry; directional maps ignore it)", minimum=0.0, maximum=1e9),
+        "light_far": Param(0.0, "force the far plane of point/spot/area light frusta (0 = fitted)",
+                           minimum=0.0, maximum=1e9),
         "area_samples": Param(16, "point samples per rect area light for the unshadowed shading (shadows use its centre)",
                               minimum=1, maximum=4096),
     },

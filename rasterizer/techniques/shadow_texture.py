@@ -188,9 +188,9 @@ def occluders_of(scene, receiver: int, occluders: list[int], light_h: np.ndarray
     return out
 
 
-def render(scene, params: dict, shading: str):
+def render(scene, params: dict, shading: str, memo=None):
     log = PassLog()
-    v = prepare(scene, log, params["area_samples"])
+    v = prepare(scene, log, params["area_samples"], memo)
     fb, vis = camera_pass(v, log)
     s = surface(v, vis, shading, log)
     g = v.geo

@@ -418,10 +418,10 @@ def stencil_pass(v: View, fb, cs: list[Caster], index: int, mode: str = "auto", 
     return "; ".join(x for x in (lp.note, reason or "no casters") if x)
 
 
-def render(scene, params: dict, shading: str):
+def render(scene, params: dict, shading: str, memo=None):
     log = PassLog()
     extrusion = float(params["extrusion"])
-    v = view_for(prepare(scene, log, params["area_samples"]), extrusion)
+    v = view_for(prepare(scene, log, params["area_samples"], memo), extrusion)
     fb, vis = camera_pass(v, log)
     _note(log, "camera depth with the far plane at infinity" if extrusion == 0.0
           else "camera depth with the scene camera's projection")

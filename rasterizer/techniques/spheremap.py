@@ -128,8 +128,8 @@ def _env_along(resolution: int):
     return along
 
 
-def render(scene, params: dict, shading: str):
-    return render_reflections(scene, params, shading, TECHNIQUE.name, _env_along(params["resolution"]))
+def render(scene, params: dict, shading: str, memo=None):
+    return render_reflections(scene, params, shading, TECHNIQUE.name, _env_along(params["resolution"]), memo)
 
 
 TECHNIQUE = Technique(

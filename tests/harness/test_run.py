@@ -60,3 +60,138 @@ def test_run_mistakes_are_one_line(penumbra, tmp_path):
     assert_user_error(penumbra("run", "--jobs", "0", "--out", tmp_path / "x"), "--jobs")
     (tmp_path / "file").write_text("x")
     assert_user_error(penumbra("run", "--out", tmp_path / "file"), "not a folder")
+
+
+SMALL = dict(size=32, spp=4, seeds=2, area_samples=4)
+
+
+def _small_suite():
+    return Suite((Case("box_on_plane", "shadow_volume"),
+                  Case("box_on_plane", "shadow_map", {"slope_bias": 1.0, "bias": 0.0}),
+                  Case("box_on_plane", "shadow_map", {"slope_bias": 1.0, "bias": 0.003}),
+                  Case("area_light", "forward")), **SMALL)
+
+
+def test_a_sweep_unit_reuses_the_passes_its_parameter_does_not_change(tmp_path, cache):
+    result = run(_small_suite(), tmp_path / "r", jobs=1)
+    maps = [r for r in result["records"] if r["technique"] == "shadow_map"]
+    status = [{p["name"]: p["status"] for p in r["passes"]} for r in maps]
+    assert status[0]["shadow_depth"] == "ran" and status[0]["raster"] == "ran"
+    assert status[1]["shadow_depth"] == "reused" and status[1]["raster"] == "reused"
+    assert status[1]["shadow_lookup"] == "ran"  # the bias changes only the lookup
+    # the reused record's total is its standalone cost: what ran + what it reused
+    t = maps[1]["time_s"]
+    assert t["total"] == pytest.approx(t["shadow_lookup"] + t["reused"] + sum(
+        v for k, v in t.items() if k not in ("total", "reused", "shadow_lookup")))
+
+
+def test_interrupted_run_writes_no_results_and_resume_finishes_it(tmp_path, cache):
+    suite = _small_suite()
+    full = run(suite, tmp_path / "full", jobs=1)
+    out = tmp_path / "cut"
+    calls = []
+
+    def stop_after_first_unit(done, total, case):
+        calls.append(done)
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run(suite, out, jobs=1, progress=stop_after_first_unit)
+    assert not (out / "results.json").exists()  # absent, never half-written
+    journalled = list((out / ".partial").glob("*.json"))
+    assert len(journalled) == 1
+    resumed = run(suite, out, jobs=1, resume=True)
+    assert resumed["environment"]["resumed units"] == 1
+    assert (out / "results.json").exists() and not (out / ".partial").exists()
+    assert [r["metrics"] for r in resumed["records"]] == [r["metrics"] for r in full["records"]]
+    assert [r["params"] for r in resumed["records"]] == [r["params"] for r in full["records"]]
+
+
+def test_resume_refuses_another_suites_journal(tmp_path, cache):
+    from harness.run import ResumeError
+
+    suite = _small_suite()
+    out = tmp_path / "cut"
+
+    def stop(done, total, case):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run(suite, out, jobs=1, progress=stop)
+    other = Suite(suite.cases[:2], **SMALL)
+    with pytest.raises(ResumeError, match="different suite"):
+        run(other, out, jobs=1, resume=True)
+
+
+def test_ctrl_c_on_the_command_line_then_resume(tmp_path, cache):
+    """A real SIGINT to `penumbra run --jobs 2` (spawned workers): exit 130, no
+    results.json; `--resume` completes the run."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    suite = tmp_path / "suite.toml"
+    suite.write_text('[suite]\nsize = 32\nspp = 4\nseeds = 2\narea_samples = 4\n'
+                     '[[case]]\nscenes = ["box_on_plane", "area_light", "stairs", "grazing_light"]\n'
+                     'techniques = ["forward", "shadow_volume"]\n')
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "harness", "run", str(suite), "--out", str(out), "--jobs", "2"]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    for line in proc.stderr:  # wait for the first finished case
+        if line.startswith("[") and "/8]" in line:
+            break
+    proc.send_signal(signal.SIGINT)
+    proc.communicate(timeout=120)
+    assert proc.returncode == 130
+    assert not (out / "results.json").exists()
+    done = subprocess.run(cmd + ["--resume", "--json"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    results = json.loads((out / "results.json").read_text())
+    assert len(results["records"]) == 8
+    assert results["environment"].get("resumed units", 0) >= 1
+
+
+def test_suite_file_and_scene_targets_on_the_command_line(penumbra, tmp_path, cache):
+    suite = tmp_path / "s.toml"
+    suite.write_text('[suite]\nsize = 32\nspp = 4\nseeds = 2\narea_samples = 4\n'
+                     '[[case]]\nscenes = ["box_on_plane", "two_mirrors"]\ntechniques = ["mirror", "forward"]\n')
+    listed = penumbra("run", suite, "--list", "--json")
+    assert listed.rc == 0
+    body = listed.json()
+    assert [(c["scene"], c["technique"]) for c in body["cases"]] == [
+        ("box_on_plane", "forward"), ("two_mirrors", "mirror"), ("two_mirrors", "forward")]
+    assert body["skipped"][0]["technique"] == "mirror" and "mirror" in body["skipped"][0]["skipped"]
+    ran = penumbra("run", suite, "--out", tmp_path / "o", "--jobs", "1", "--json")
+    assert ran.rc == 0, ran.err
+    assert ran.json()["records"] == 3 and ran.json()["skipped"] == 1
+    scenes = penumbra("run", "box_on_plane", "--list", "--quick", "--json")
+    assert scenes.rc == 0 and {c["scene"] for c in scenes.json()["cases"]} == {"box_on_plane"}
+
+
+def test_sweep_command_prints_the_grid_with_its_pareto_front(penumbra, tmp_path, cache):
+    r = penumbra("sweep", "box_on_plane", "--technique", "shadow_map", "--param", "bias=0,0.003",
+                 "--param", "pcf=1,3", "--set", "slope_bias=1", "--size", "32", "--spp", "4", "--seeds", "2",
+                 "--area-samples", "4", "--out", tmp_path / "sw", "--json")
+    assert r.rc == 0, r.err
+    body = r.json()
+    assert [row["params"] for row in body["rows"]] == [
+        {"bias": 0, "pcf": 1}, {"bias": 0, "pcf": 3}, {"bias": 0.003, "pcf": 1}, {"bias": 0.003, "pcf": 3}]
+    assert body["pareto"] and set(body["pareto"]) <= {0, 1, 2, 3}
+    results = json.loads((tmp_path / "sw" / "results.json").read_text())
+    assert all(rec["params"]["slope_bias"] == 1.0 for rec in results["records"])
+    assert (tmp_path / "sw" / "index.html").exists()
+
+
+def test_sweep_mistakes_are_one_line(penumbra, tmp_path):
+    from clitools import assert_user_error
+
+    assert_user_error(penumbra("sweep", "box_on_plane", "--technique", "nope", "--param", "x=1"), "nope")
+    assert_user_error(penumbra("sweep", "box_on_plane", "--technique", "shadow_map"), "--param")
+    assert_user_error(penumbra("sweep", "box_on_plane", "--technique", "shadow_map", "--param", "biass=1,2"),
+                      "biass")
+    assert_user_error(penumbra("sweep", "box_on_plane", "--technique", "shadow_map", "--param", "bias=1:2"),
+                      "start:stop:num")
+    assert_user_error(penumbra("sweep", "box_on_plane", "--technique", "shadow_map", "--param", "pcf=1,x"), "pcf")
+    assert not (tmp_path / "out").exists()

@@ -452,3 +452,146 @@ def test_per_scene_tables_have_as_many_cells_as_headers(tmp_path):
     parser.feed(index.read_text())
     for widths in parser.tables:
         assert len(set(widths)) <= 1, widths
+
+
+# ----------------------------------------------------------------------------- studies (issue 7)
+
+from reports.plots import DEFAULT_STUDIES, set_x_scale, study_series  # noqa: E402
+
+
+def _full(**given):
+    """shadow_map params as a record carries them: every param, defaults filled in."""
+    return {"bias": 0.0, "slope_bias": 0.0, "normal_offset": 0.0, "resolution": 1024, **given}
+
+
+def _study_records():
+    recs = []
+    # slope_bias sweep (bias 0), bias sweep at slope_bias=1, and the default case
+    # (identical to the slope_bias=0 sweep point: kept once per series)
+    recs.append(_rec("g", "shadow_map", _full(), 0.1, 0.01, acne_rate=0.5, leak_rate=0.0))
+    for i, sb in enumerate((0.0, 0.25, 0.5, 1.0)):
+        recs.append(_rec("g", "shadow_map", _full(slope_bias=sb), 0.1, 0.01, acne_rate=0.5 / (i + 1), leak_rate=0.0))
+    for i, b in enumerate((0.0, 1e-3, 1e-2)):
+        recs.append(_rec("g", "shadow_map", _full(slope_bias=1.0, bias=b), 0.1, 0.01, acne_rate=0.0,
+                         leak_rate=0.01 * i))
+    for r in recs:
+        r["params_set"] = {k: v for k, v in r["params"].items() if v != _full()[k]}
+    for n in (1, 4, 16):
+        recs.append(_rec("a", "multi_light", {"samples": n, "seed": 0}, 0.1 / n, 0.001 * n, penumbra_rmse=0.3 / n))
+    for k, tech in enumerate(("cubemap", "spheremap")):
+        for res in (32, 64, 128, 256):
+            recs.append(_rec("e", tech, {"resolution": res, "per": "pixel"}, 0.05, 0.001,
+                             env_rmse=(1 + k) / res, env_de2000_mean=(10 + k) / res))
+    recs.append(_rec("e", "equirect", {"per": "pixel"}, 0.05, 0.001, env_rmse=0.001))
+    return recs
+
+
+def test_study_series_groups_by_the_other_params():
+    recs = _study_records()
+    sb = study_series(recs, ("shadow_map",), "slope_bias")
+    # slope_bias varies in one series (bias=0); the bias sweep's records all have slope_bias=1
+    assert len(sb) == 1 and sb[0].xs == [0.0, 0.25, 0.5, 1.0] and sb[0].fixed["bias"] == 0.0
+    b = study_series(recs, ("shadow_map",), "bias")
+    # bias=0 at slope_bias 0, 0.25, 0.5 are single points (no series); at slope_bias=1,
+    # bias=0 comes twice (slope_bias sweep's last point, bias sweep's first): kept once
+    assert [s.xs for s in b] == [[0.0, 1e-3, 1e-2]] and b[0].fixed["slope_bias"] == 1.0
+    env = study_series(recs, ("cubemap", "spheremap", "equirect"), "resolution")
+    assert [s.technique for s in env] == ["cubemap", "spheremap"]          # equirect: no resolution
+
+
+def test_x_scale_symlog_when_zero_is_a_value():
+    from matplotlib.figure import Figure
+    ax = Figure().subplots()
+    assert set_x_scale(ax, [0.0, 1e-3, 3e-3, 1e-2, 3e-2]) == "symlog"
+    assert ax.xaxis.get_transform().linthresh == 1e-3
+    ax = Figure().subplots()
+    assert set_x_scale(ax, [1, 4, 16, 64]) == "log" and ax.xaxis.get_transform().base == 2
+    ax = Figure().subplots()
+    assert set_x_scale(ax, [0.0, 0.5, 1.0]) == "linear"
+
+
+def test_report_studies_section(tmp_path):
+    recs = _study_records()
+    html = write_report(tmp_path, recs).read_text(encoding="utf-8")
+    studies = html[html.index('<h2 id="studies">'):html.index("<h2 id=\"scene-")]
+    titles = [s.title for s in DEFAULT_STUDIES]
+    for t in titles:
+        assert studies.count(f"<h3>{t} — scene") == 1, t
+    # each study is drawn for its scene only, with its axes labelled and units stated
+    assert 'id="study-shadow_bias-g"' in studies and 'id="study-soft_samples-a"' in studies
+    assert 'id="study-env_resolution-e"' in studies
+    for label in ("slope_bias (polygon-offset factor)", "bias (window-depth units)", "acne_rate", "leak_rate",
+                  "total time (ms)", "env_rmse (linear radiance)", "cubemap", "spheremap", "penumbra_rmse"):
+        assert label in studies, label
+    assert "normal_offset (shadow-map texels)" not in studies       # never varied: no empty panel
+    assert "slope_bias ∈ {0, 0.25, 0.5, 1}; fixed: bias=0, normal_offset=0" in studies
+    assert "bias ∈ {0, 0.001, 0.01}; fixed: normal_offset=0, slope_bias=1" in studies
+    # the scene sections link to their studies and do not repeat those sweeps generically
+    assert html.count("sweep over slope_bias") == 0 and html.count("sweep over samples") == 0
+    assert '<a href="#study-shadow_bias-g">' in html
+    assert not re.search(r"https?://", html) and "<script" not in html.lower()
+
+
+def test_report_without_study_data_has_no_studies_section(tmp_path):
+    recs = [_rec("s", "shadow_map", _full(), 0.1, 0.01, acne_rate=0.1)]
+    html = write_report(tmp_path, recs).read_text(encoding="utf-8")
+    assert 'id="studies"' not in html and "Shadow-map bias" not in html
+
+
+# ----------------------------------------------------------------------------- stress (issue 8)
+
+
+def test_report_stress_section(tmp_path):
+    stress = [
+        {"group": "depth <range>", "case": "unorm16 near=1e-3", "bound": "acne_rate ≤ 0.02", "value": 0.01,
+         "limit": 0.02, "holds": True, "numbers": {"texels": 1024, "note": "<b>"}},
+        {"group": "depth <range>", "case": "float32", "bound": "finite", "value": None, "limit": None,
+         "holds": False, "numbers": {}},
+        {"group": "grazing", "case": "85°", "bound": "leak_rate ≤ 0.01", "value": 0.25, "limit": 0.01,
+         "holds": False, "numbers": {"x": 1.234567}},
+    ]
+    html = write_report(tmp_path, [_rec("s", "t", {}, 0.1, 0.01)], stress=stress).read_text(encoding="utf-8")
+    assert "Stress: 3 cases, 1 hold, 2 broken" in html
+    assert html.index("Stress: 3 cases") < html.index('<h2 id="scene-')          # in the summary
+    p = _Parser()
+    p.feed(html)
+    tables = [t for t in p.tables if t["class"] == "stress"]
+    assert len(tables) == 2                                                      # one per group
+    assert tables[0]["head"] == ["case", "bound", "value", "limit", "holds", "numbers"]
+    rows = tables[0]["rows"] + tables[1]["rows"]
+    assert [r[4]["text"] for r in rows] == ["✓", "✗", "✗"]
+    assert [r[4]["class"] for r in rows] == ["holds", "broken", "broken"]
+    assert rows[1][2]["text"] == "—" and rows[1][3]["text"] == "—"
+    assert rows[2][5]["text"] == "x = 1.235"
+    assert "&lt;b&gt;" in html and "depth &lt;range&gt;" in html and "<range>" not in html
+    assert "Stress" not in write_report(tmp_path / "none", [_rec("s", "t", {}, 0.1, 0.01)]).read_text()
+
+
+# ----------------------------------------------------------------------------- thresholds from harness.check
+
+
+def test_threshold_results_of_harness_check_mark_the_right_rows(tmp_path):
+    """harness.check's results (per-record `max` with the record's full params, and
+    aggregates over a set) land on the right rows, sweep records included."""
+    from harness.check import evaluate, parse_thresholds
+
+    recs = _study_records()[:8]            # grazing-light shadow_map records (one is the default case)
+    checks = evaluate(recs, parse_thresholds({"threshold": [
+        {"scene": "g", "technique": "shadow_map", "metric": "acne_rate", "max": 0.2},
+        {"scene": "*", "technique": "shadow_map", "metric": "leak_rate", "mean": 0.001}]}))
+    html = write_report(tmp_path, recs, thresholds_result=checks).read_text(encoding="utf-8")
+    p = _Parser()
+    p.feed(html)
+    big = max((t for t in p.tables if t["class"] == "records"), key=lambda t: len(t["rows"]))
+    col = {name: i for i, name in enumerate(big["head"])}
+    want = ["fail" if r["metrics"]["acne_rate"] > 0.2 else "pass" for r in recs]
+    assert [row[col["acne_rate"]]["class"] for row in big["rows"]] == want
+    assert [row[col["verdict"]]["text"] for row in big["rows"]] == want     # the aggregate marks no row
+    assert want.count("fail") == 3 and want.count("pass") == 5
+    th = next(t for t in p.tables if t["class"] == "thresholds")
+    assert len(th["rows"]) == len(recs) + 1
+    agg = th["rows"][-1]
+    assert [c["text"] for c in agg[:2]] == ["*", "shadow_map"] and agg[4]["text"] == "mean"
+    leak = [r["metrics"]["leak_rate"] for r in recs]
+    assert sum(leak) / len(leak) > 0.001 and agg[-1]["text"] == "fail"
+    assert f"{want.count('pass')} pass, {want.count('fail') + 1} fail" in html

@@ -1,0 +1,304 @@
+"""Suites: scenes × techniques × parameter grids × reference settings.
+
+A suite file is TOML; every key is checked (unknown keys, wrong types, bad values are a
+`SuiteError` "FILE: key.path: problem")::
+
+    [suite]                       # optional table; these are the defaults
+    size = 256                    # image width = height, pixels (8 … 4096)
+    spp = 64                      # path-traced samples per pixel per seed
+    seeds = 4                     # independent reference renders (≥ 2: the noise estimate)
+    area_samples = 256            # stratified rays per pixel of the area-light oracle
+
+    [[case]]                      # one or more; each expands to scenes × techniques × grid
+    scenes = ["box_on_plane", "my/scene.toml"]   # library names or paths (relative to
+                                  # this file), or "*": every library scene
+    techniques = ["shadow_map"]   # registered names, or "*": every technique
+    shading = "phong"             # optional: flat | gouraud | phong
+    params = { pcf = 3 }          # optional: fixed technique parameters
+    [case.grid]                   # optional: the parameters to sweep (cartesian product)
+    bias = [0.0, 0.001, 0.003]    # a list of values, or
+    slope_bias = { start = 0.0, stop = 4.0, num = 5 }            # linspace, or
+    resolution = { start = 64, stop = 1024, num = 5, log = true }  # geomspace (ints rounded)
+
+Every parameter set is checked against each technique it is given to (unknown names and
+bad values are errors); a technique given scenes it does not apply to is recorded as
+skipped with the reason, like the default suite. The same value syntax is used on the
+command line by `penumbra sweep --param name=a,b,c | name=start:stop:num[:log]`.
+"""
+from __future__ import annotations
+
+import itertools
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+SUITE_KEYS = {"size": (int, 8, 4096), "spp": (int, 1, 1 << 20), "seeds": (int, 2, 64),
+              "area_samples": (int, 1, 1 << 16)}
+CASE_KEYS = {"scenes", "techniques", "shading", "params", "grid"}
+RANGE_KEYS = {"start", "stop", "num", "log"}
+MAX_GRID = 10_000  # parameter sets per case: a typo like num = 1e9 is an error, not a hang
+
+
+class SuiteError(ValueError):
+    """A problem in a suite file or a sweep's values: "FILE: key.path: problem"."""
+
+    def __init__(self, file: str, key: str, problem: str):
+        # one line even when a key or value holds a newline (control characters escaped)
+        key, problem = ("".join(c if c.isprintable() else repr(c)[1:-1] for c in str(t)) for t in (key, problem))
+        self.file, self.key, self.problem = file, key, problem
+        super().__init__(f"{file}: {key}: {problem}" if key else f"{file}: {problem}")
+
+
+@dataclass(frozen=True)
+class Case:
+    """One record to make: `scene` is a library name or a scene file path."""
+
+    scene: str
+    technique: str
+    params: dict = field(default_factory=dict)
+    shading: str = "phong"
+
+
+@dataclass(frozen=True)
+class Suite:
+    """cases; size (width = height) of every image; reference spp/seeds; oracle area
+    samples; name (for the report)."""
+
+    cases: tuple
+    size: int = 256
+    spp: int = 64
+    seeds: int = 4
+    area_samples: int = 256
+    name: str = "default"
+
+
+def case_key(case: Case) -> tuple:
+    """A hashable identity of a case (for de-duplication and resuming)."""
+    return (case.scene, case.technique, tuple(sorted((k, repr(v)) for k, v in case.params.items())), case.shading)
+
+
+def unique(cases) -> tuple:
+    """Cases in first-seen order with duplicates dropped: two cases are the same when
+    their parameters resolve to the same set (pcf = 1 given or left at its default)."""
+    from rasterizer.techniques import TechniqueError, registry
+
+    techniques = registry()
+    seen: dict = {}
+    for c in cases:
+        try:
+            resolved = techniques[c.technique].resolve(c.params)
+        except (KeyError, TechniqueError):
+            resolved = c.params  # reported where the case is checked
+        seen.setdefault(case_key(Case(c.scene, c.technique, resolved, c.shading)), c)
+    return tuple(seen.values())
+
+
+# --- values: lists and ranges ------------------------------------------------------------
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def expand_range(start, stop, num, log: bool, where) -> list:
+    """num values from start to stop (inclusive), evenly or geometrically spaced; ints
+    when start and stop are ints (rounded, duplicates dropped)."""
+    for name, x in (("start", start), ("stop", stop)):
+        if not _is_number(x) or not math.isfinite(x):
+            where(name, f"must be a finite number, got {x!r}")
+    if not isinstance(num, int) or isinstance(num, bool) or not 1 <= num <= MAX_GRID:
+        where("num", f"must be an integer from 1 to {MAX_GRID}, got {num!r}")
+    if not isinstance(log, bool):
+        where("log", f"must be true or false, got {log!r}")
+    if log and (start <= 0 or stop <= 0):
+        where("start", "log spacing needs start and stop > 0")
+    if num == 1:
+        values = [float(start)]
+    elif log:
+        values = [start * (stop / start) ** (i / (num - 1)) for i in range(num)]
+    else:
+        values = [start + (stop - start) * i / (num - 1) for i in range(num)]
+    if isinstance(start, int) and isinstance(stop, int):
+        return list(dict.fromkeys(int(round(v)) for v in values))
+    return [float(v) for v in values]
+
+
+def parse_values(text: str, where) -> list:
+    """Command-line values: "a,b,c" (each a TOML scalar: 1, 0.5, true, "pcf") or
+    "start:stop:num[:log]"."""
+    text = text.strip()
+    if not text:
+        where("", "no values")
+    if ":" in text and "," not in text:
+        parts = text.split(":")
+        if len(parts) not in (3, 4) or (len(parts) == 4 and parts[3] != "log"):
+            where("", f"'{text}': a range is start:stop:num or start:stop:num:log")
+        start, stop = (_scalar(p, where) for p in parts[:2])
+        num = _scalar(parts[2], where)
+        return expand_range(start, stop, num, len(parts) == 4, lambda k, p: where("", f"'{text}': {k} {p}"))
+    return [_scalar(p, where) for p in text.split(",")]
+
+
+def _scalar(text: str, where):
+    text = text.strip()
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text  # a bare word: a string value (choices like "pcf")
+
+
+# --- the suite file ------------------------------------------------------------------------
+
+
+def load_suite(path) -> Suite:
+    """Read and check a suite file; returns the expanded Suite (SuiteError on any
+    problem, naming the file and the key)."""
+    from rasterizer.passes import SHADING_MODES
+    from rasterizer.techniques import TechniqueError, registry
+
+    path = Path(path)
+    name = str(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise SuiteError(name, "", f"cannot read: {exc.strerror or exc}") from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise SuiteError(name, "", f"not UTF-8 text (byte {exc.start})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SuiteError(name, "", f"not valid TOML: {exc}") from None
+
+    def fail(key, problem):
+        raise SuiteError(name, key, problem)
+
+    unknown = sorted(set(data) - {"suite", "case"})
+    if unknown:
+        fail(unknown[0], "unknown key (known: suite, case)")
+    settings = data.get("suite", {})
+    if not isinstance(settings, dict):
+        fail("suite", "must be a table")
+    for key in sorted(set(settings) - set(SUITE_KEYS) - {"name"}):
+        fail(f"suite.{key}", f"unknown key (known: name, {', '.join(SUITE_KEYS)})")
+    options = {}
+    for key, (kind, lo, hi) in SUITE_KEYS.items():
+        if key in settings:
+            value = settings[key]
+            if not isinstance(value, kind) or isinstance(value, bool) or not lo <= value <= hi:
+                fail(f"suite.{key}", f"must be an integer from {lo} to {hi}, got {value!r}")
+            options[key] = value
+    suite_name = settings.get("name", path.stem)
+    if not isinstance(suite_name, str) or not suite_name.strip():
+        fail("suite.name", f"must be a non-empty string, got {suite_name!r}")
+    entries = data.get("case")
+    if not isinstance(entries, list) or not entries:
+        fail("case", "needs at least one [[case]] table")
+    techniques = registry()
+    cases = []
+    for i, entry in enumerate(entries):
+        cases.extend(_expand_case(entry, f"case[{i}]", path, techniques, SHADING_MODES, TechniqueError, fail))
+    return Suite(unique(cases), name=suite_name, **options)
+
+
+def _names(value, key, known, fail, what) -> list:
+    if value == "*":
+        return sorted(known)
+    if isinstance(value, str):
+        value = [value]
+    if not isinstance(value, list) or not value or not all(isinstance(v, str) and v for v in value):
+        fail(key, f"must be \"*\" or a non-empty list of {what} names")
+    return value
+
+
+def _expand_case(entry, key, path: Path, techniques, shading_modes, technique_error, fail) -> list:
+    from scenes import SceneError, library, load
+
+    if not isinstance(entry, dict):
+        fail(key, "must be a table")
+    for k in sorted(set(entry) - CASE_KEYS):
+        fail(f"{key}.{k}", f"unknown key (known: {', '.join(sorted(CASE_KEYS))})")
+    for k in ("scenes", "techniques"):
+        if k not in entry:
+            fail(f"{key}.{k}", "missing")
+    library_names = [n for n, _ in library()]
+    scene_list = _names(entry["scenes"], f"{key}.scenes", library_names, fail, "scene")
+    scenes = []
+    for j, s in enumerate(scene_list):
+        ref = s if s in library_names else str((path.parent / s).resolve()) if s.endswith(".toml") else None
+        if ref is None:
+            fail(f"{key}.scenes[{j}]", f"'{s}' is neither a library scene nor a .toml path")
+        try:
+            load(ref, width=8, height=8)  # checks the file now, not in a worker later
+        except SceneError as exc:
+            fail(f"{key}.scenes[{j}]", str(exc))
+        scenes.append(ref)
+    tech_list = _names(entry["techniques"], f"{key}.techniques", techniques, fail, "technique")
+    for j, t in enumerate(tech_list):
+        if t not in techniques:
+            fail(f"{key}.techniques[{j}]", f"unknown technique '{t}' (known: {', '.join(sorted(techniques))})")
+    shading = entry.get("shading", "phong")
+    if shading not in shading_modes:
+        fail(f"{key}.shading", f"must be one of {', '.join(shading_modes)}, got {shading!r}")
+    params = entry.get("params", {})
+    if not isinstance(params, dict):
+        fail(f"{key}.params", "must be a table of parameter = value")
+    grid = entry.get("grid", {})
+    if not isinstance(grid, dict):
+        fail(f"{key}.grid", "must be a table of parameter = values")
+    axes = []
+    for name, spec in grid.items():
+        axes.append([(name, v) for v in grid_values(spec, f"{key}.grid.{name}", fail)])
+    sets = [dict(params, **dict(combo)) for combo in itertools.product(*axes)] if axes else [dict(params)]
+    if len(sets) * len(scenes) * len(tech_list) > MAX_GRID:
+        fail(f"{key}.grid", f"{len(sets) * len(scenes) * len(tech_list)} cases: more than {MAX_GRID}")
+    for t in tech_list:
+        for p in sets:
+            try:
+                techniques[t].resolve(p)
+            except technique_error as exc:
+                where = f"{key}.grid" if any(k in grid for k in p) else f"{key}.params"
+                fail(where, f"technique '{t}': {exc}")
+    return [Case(s, t, p, shading) for s in scenes for t in tech_list for p in sets]
+
+
+def grid_values(spec, key, fail) -> list:
+    """The values of one grid axis: a non-empty list of scalars or a range table."""
+    if isinstance(spec, list):
+        if not spec:
+            fail(key, "empty list")
+        for i, v in enumerate(spec):
+            if isinstance(v, (dict, list)):
+                fail(f"{key}[{i}]", "must be a number, string or boolean")
+            if isinstance(v, float) and not math.isfinite(v):
+                fail(f"{key}[{i}]", f"must be finite, got {v!r}")
+        return list(dict.fromkeys(spec))
+    if isinstance(spec, dict):
+        for k in sorted(set(spec) - RANGE_KEYS):
+            fail(f"{key}.{k}", "unknown key (known: start, stop, num, log)")
+        for k in ("start", "stop", "num"):
+            if k not in spec:
+                fail(f"{key}.{k}", "missing")
+        return expand_range(spec["start"], spec["stop"], spec["num"], spec.get("log", False),
+                            lambda k, p: fail(f"{key}.{k}" if k else key, p))
+    fail(key, "must be a list of values or a {start, stop, num[, log]} table")
+
+
+def fingerprint(suite: Suite) -> str:
+    """A short hash of everything that changes a suite's records (for --resume)."""
+    import hashlib
+    import json
+
+    body = json.dumps({"cases": [list(map(str, case_key(c))) for c in suite.cases], "size": suite.size,
+                       "spp": suite.spp, "seeds": suite.seeds, "area_samples": suite.area_samples},
+                      sort_keys=True)
+    return hashlib.sha256(body.encode()).hexdigest()[:16]
+
+
+def display_name(scene_ref: str) -> str:
+    """The scene name records carry: a library name as is, a file by its stem."""
+    return Path(scene_ref).stem if scene_ref.endswith(".toml") else scene_ref
+
+
+__all__ = ["Case", "Suite", "SuiteError", "load_suite", "parse_values", "grid_values", "case_key", "unique",
+           "fingerprint", "display_name"]

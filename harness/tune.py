@@ -1,0 +1,615 @@
+"""`penumbra tune`: auto-tuning of shadow-map bias, and of sample counts / map
+resolutions against a target error (issue 7).
+
+Two modes, chosen by the technique and by whether `--target` is given:
+
+* **Bias** (`shadow_map` without `--target`): search `slope_bias`, `normal_offset` and
+  `bias` for the setting that minimizes
+      objective = w_acne·acne_rate + w_leak·leak_rate (+ w_edge·edge_error, default 0)
+  measured against the exact hard-shadow oracle (no path tracing, no FLIP). Hand-tuned
+  bias trades acne against peter-panning (godot#38932, panda3d#547); this finds the
+  trade-off's best point. The search is a coarse grid over the three (log-spaced, 0
+  included) and then a shrinking local grid around the best point ("pattern search":
+  per round, three values per parameter — the midpoints towards each neighbour and the
+  best itself — and the bracket halves around the new best). Every point is measured
+  with `shadow_map.sweep`, which renders the camera pass once per round, each distinct
+  depth map (slope_bias) once and batches the biases into one lookup. Ties (several
+  settings often remove all acne and leaks) go to the lowest edge_error — peter-panning
+  first shows at the shadow's contact edge, inside the boundary band the two rates leave
+  out — then to the smallest slope_bias, normal_offset and bias, in that order.
+  The metrics are those of `compare.hard_metrics`: per hard light (point, spot,
+  directional) with that light's valid pixels and boundary band, pooled over the lights
+  by pixel count (`compare._pool`). shadow_map's parameters apply to every light, so
+  the *chosen* setting is the best single one for the whole scene (the pooled
+  objective); the best setting per light is reported beside it. A parameter given with
+  `--param` is held fixed at that value (the others are searched).
+* **Samples / resolution** (`--target METRIC=VALUE`, or the technique's default): the
+  smallest `samples` (multi_light) or `resolution` (shadow_map, cubemap, spheremap)
+  whose metric is ≤ the target. Candidates are the powers of two from the parameter's
+  minimum up to the range's top (`--max`), then a bisection between the last power that
+  failed and the first that met the target. That assumes the error falls monotonically
+  with the parameter (it does on average; single values can break it — e.g. a prime
+  `samples` gives a 1 × N strip of samples): the answer is the smallest value that met
+  the target with its predecessor failing, and every measured candidate is listed with
+  its value and time. A target not met within the range is a result (exit code 1), not
+  an error.
+
+Default targets (when `--target` is left out in a samples/resolution mode):
+  multi_light  penumbra_rmse ≤ 0.05   (5 % RMS visibility error inside the penumbra)
+  shadow_map   edge_error    ≤ 0.1    (10 % of the boundary band misclassified; on the
+               command line shadow_map without --target tunes the bias, so this default
+               is `parse_target(None, "shadow_map")`'s only; the resolution search runs
+               at the bias given by --param — bias 0 unless given, whose acne counts in
+               edge_error too, so pass the tuned bias)
+  cubemap, spheremap  env_de2000_mean ≤ 1.0   (about one just-noticeable colour
+               difference, CIEDE2000, over the reflective pixels)
+"""
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import metrics as m
+from .compare import _lights_of, _pool, _valid, soft_metrics
+from .oracle import AREA_LIGHTS, HARD_LIGHTS
+
+#: The three bias parameters of shadow_map and their coarse grids (0 included,
+#: log-spaced above it). bias is in window-depth units (half-decades 1e-6 … 1e-1),
+#: slope_bias a polygon-offset factor, normal_offset in shadow-map texels.
+BIAS_KINDS = ("slope_bias", "normal_offset", "bias")
+COARSE = {
+    "slope_bias": (0.0, 0.5, 1.0, 2.0, 4.0, 8.0),
+    "normal_offset": (0.0, 0.5, 1.0, 2.0, 4.0),
+    "bias": (0.0,) + tuple(float(f"{10.0 ** (e / 2):.3g}") for e in range(-12, -1)),
+}
+#: Weight names (--weights) → the metric each weighs.
+WEIGHTS = {"acne": "acne_rate", "leak": "leak_rate", "edge": "edge_error"}
+DEFAULT_WEIGHTS = {"acne": 1.0, "leak": 1.0, "edge": 0.0}
+DEFAULT_ROUNDS = 3
+
+
+@dataclass(frozen=True)
+class Knob:
+    """A samples/resolution search: the parameter, its range, the metric family, the
+    default target."""
+
+    param: str
+    lo: int
+    hi: int
+    metrics: tuple
+    default: tuple
+
+
+#: technique → its samples/resolution search. The tops keep one candidate affordable
+#: (a 4096² cube shadow map is 6 × 64 MiB); --max raises them up to the parameter's own
+#: maximum.
+KNOBS = {
+    "multi_light": Knob("samples", 1, 1024, m.SOFT_SHADOW_NAMES, ("penumbra_rmse", 0.05)),
+    "shadow_map": Knob("resolution", 16, 4096, m.HARD_SHADOW_NAMES, ("edge_error", 0.1)),
+    "cubemap": Knob("resolution", 1, 2048, m.ENV_NAMES, ("env_de2000_mean", 1.0)),
+    "spheremap": Knob("resolution", 4, 4096, m.ENV_NAMES, ("env_de2000_mean", 1.0)),
+}
+
+
+class TuneError(ValueError):
+    """A request tune cannot serve (bad target, weights, scene without what is tuned)."""
+
+
+# ----------------------------------------------------------------------------- parsing
+
+
+def parse_weights(text: str | None) -> dict:
+    """'acne=1,leak=2' → {"acne": 1.0, "leak": 2.0, "edge": 0.0}; names not given keep
+    their defaults. Weights must be finite, ≥ 0 and not all 0."""
+    weights = dict(DEFAULT_WEIGHTS)
+    if text is None:
+        return weights
+    seen = set()
+    for item in text.split(","):
+        key, sep, value = item.strip().partition("=")
+        if not sep or key not in WEIGHTS:
+            raise TuneError(f"--weights {text!r}: expected name=number items, names {', '.join(WEIGHTS)}")
+        if key in seen:
+            raise TuneError(f"--weights: '{key}' given twice")
+        seen.add(key)
+        weights[key] = _number(value, f"--weights {key}")
+    if not any(weights.values()):
+        raise TuneError("--weights: all weights are 0; nothing to minimize")
+    return weights
+
+
+def _number(text: str, what: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise TuneError(f"{what}: expected a number, got {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise TuneError(f"{what}: must be a finite number ≥ 0, got {text!r}")
+    return value
+
+
+def parse_target(text: str | None, technique: str) -> tuple[str, float]:
+    """'penumbra_rmse=0.05' → ("penumbra_rmse", 0.05), checked against the metrics that
+    measure `technique`; None → the technique's default target."""
+    knob = KNOBS[technique]
+    if text is None:
+        return knob.default
+    name, sep, value = text.partition("=")
+    if not sep or name not in knob.metrics:
+        raise TuneError(f"--target {text!r}: expected METRIC=VALUE with a metric of {technique}: "
+                        f"{', '.join(knob.metrics)}")
+    return name, _number(value, f"--target {name}")
+
+
+# ----------------------------------------------------------------------------- bias: evaluation
+
+
+@dataclass(frozen=True)
+class Point:
+    """One measured bias setting. setting: (slope_bias, normal_offset, bias); pooled:
+    metric name → value over all hard lights (NaN when no pixel counts); per_light: one
+    such dict per hard light, in `BiasProblem.lights` order."""
+
+    setting: tuple
+    pooled: dict
+    per_light: tuple
+
+
+def _objective(values: dict, weights: dict) -> float:
+    """Σ w·rate; a rate with no pixel to count (NaN) contributes 0: nothing was wrong."""
+    return float(sum(w * np.nan_to_num(values[WEIGHTS[k]]) for k, w in weights.items() if w))
+
+
+def _rank(values: dict, weights: dict, setting: tuple) -> tuple:
+    """Sort key: objective, then edge_error, then the smallest slope_bias, normal_offset, bias."""
+    return (_objective(values, weights), float(np.nan_to_num(values["edge_error"])), *setting)
+
+
+class BiasProblem:
+    """Measures shadow_map bias settings on one scene against its oracles, remembering
+    every point measured (`points`: setting → Point).
+
+    scene: the Scene; orc: its Oracles; base: the other shadow_map parameters (resolution,
+    pcf, …); band_px: boundary band of the hard-shadow metrics."""
+
+    def __init__(self, scene, orc, base: dict, shading: str = "phong", band_px: float = 2.0):
+        self.scene, self.orc, self.base, self.shading, self.band_px = scene, orc, dict(base), shading, band_px
+        self.lights = _lights_of(scene, HARD_LIGHTS)
+        self.points: dict = {}
+        self.rounds: list = []  # {"name", "points", "depth_maps", "time_s"} per sweep
+        self._masks = None  # (valid (H, W) bool, reference lit (H, W) bool) per light
+
+    def evaluate(self, settings, name: str) -> None:
+        """Measure the settings not measured yet, in one `shadow_map.sweep`."""
+        from rasterizer.techniques import shadow_map
+
+        todo = list(dict.fromkeys(s for s in settings if s not in self.points))
+        if not todo:
+            return
+        start = time.perf_counter()
+        sw = shadow_map.sweep(self.scene, [dict(zip(BIAS_KINDS, s)) for s in todo], self.shading, self.base)
+        if self._masks is None:
+            frame = sw.frame(0)
+            self._masks = [(_valid(frame, self.orc, l), np.nan_to_num(self.orc.hard[l]) > 0.5) for l in self.lights]
+        h, w = self.scene.camera.height, self.scene.camera.width
+        pixels = sw.surface.frags.pixels
+        for setting, shadow in zip(todo, sw.shadows):
+            parts = []
+            for l, (valid, lit) in zip(self.lights, self._masks):
+                image = np.ones(h * w, np.float32)  # (H·W,) shadow factor, 1 where no fragment
+                image[pixels] = shadow[:, l]
+                parts.append(m.hard_shadow_metrics(image.reshape(h, w), lit, valid, self.band_px))
+            pooled = {k: _pool([p[k] for p in parts]).value for k in m.HARD_SHADOW_NAMES}
+            per_light = tuple({k: p[k].value for k in m.HARD_SHADOW_NAMES} for p in parts)
+            self.points[setting] = Point(setting, pooled, per_light)
+        self.rounds.append({"name": name, "points": len(todo), "depth_maps": len(sw.maps),
+                            "time_s": time.perf_counter() - start})
+
+    def best(self, weights: dict, light: int | None = None) -> Point:
+        """The measured point with the lowest rank, pooled (light None) or for the
+        light at position `light` of `self.lights`."""
+        def key(p: Point):
+            return _rank(p.pooled if light is None else p.per_light[light], weights, p.setting)
+        return min(self.points.values(), key=key)
+
+
+def _mid(a: float, b: float) -> float:
+    """Midpoint of a bracket: geometric when both ends are > 0 (the grids are
+    log-spaced), else arithmetic; 3 significant digits."""
+    x = math.sqrt(a * b) if a > 0 and b > 0 else 0.5 * (a + b)
+    return float(f"{x:.3g}")
+
+
+def _neighbours(grid: tuple, value: float) -> tuple[float, float]:
+    """The grid values either side of `value` (itself at an end)."""
+    below = [g for g in grid if g < value]
+    above = [g for g in grid if g > value]
+    return (max(below) if below else value, min(above) if above else value)
+
+
+def _search(problem: BiasProblem, grids: dict, weights: dict, rounds: int, light: int | None, tag: str) -> Point:
+    """Pattern search from the best coarse point: per round a 3 × 3 × 3 grid (the
+    midpoints towards the bracket's ends and the best), then the bracket shrinks to the
+    half that holds the new best (or to the two midpoints when the best stays)."""
+    best = problem.best(weights, light)
+    brackets = [_neighbours(grids[k], v) for k, v in zip(BIAS_KINDS, best.setting)]
+    for r in range(rounds):
+        axes = [sorted({_mid(lo, b), b, _mid(b, hi)}) for (lo, hi), b in zip(brackets, best.setting)]
+        round_points = list(itertools.product(*axes))
+        problem.evaluate(round_points, f"{tag} refinement {r + 1}")
+        new = problem.best(weights, light)
+        if new.setting in round_points:
+            brackets = [(lo, b) if n < b else (b, hi) if n > b else (_mid(lo, b), _mid(b, hi))
+                        for (lo, hi), b, n in zip(brackets, best.setting, new.setting)]
+        else:  # a point measured elsewhere (another light's search) is better: restart there
+            brackets = [_neighbours(grids[k], v) for k, v in zip(BIAS_KINDS, new.setting)]
+        best = new
+    return best
+
+
+def _curve(problem: BiasProblem, grids: dict, chosen: Point, weights: dict) -> dict:
+    """Per searched parameter: the 1-D slice through the chosen point — every coarse and
+    refined value of that parameter with the other two at their chosen values."""
+    slices = {}
+    for d, kind in enumerate(BIAS_KINDS):
+        measured = {p.setting[d] for p in problem.points.values()
+                    if all(p.setting[e] == chosen.setting[e] for e in range(3) if e != d)}
+        values = sorted(set(grids[kind]) | measured | {chosen.setting[d]})
+        slices[kind] = [chosen.setting[:d] + (v,) + chosen.setting[d + 1:] for v in values]
+    problem.evaluate([s for ss in slices.values() for s in ss], "curve")
+    return {kind: [{"value": s[d], **_values(problem.points[s].pooled, weights)} for s in slices[kind]]
+            for d, kind in enumerate(BIAS_KINDS) if len(grids[kind]) > 1}
+
+
+def _values(values: dict, weights: dict) -> dict:
+    """Metric values for JSON (NaN → None) plus the objective."""
+    out = {k: (None if not math.isfinite(v) else float(v)) for k, v in values.items()}
+    out["objective"] = _objective(values, weights)
+    return out
+
+
+def check_bias(base: dict | None) -> dict:
+    """Check a bias-tuning request before any work; returns the resolved parameters."""
+    from rasterizer.techniques import shadow_map
+
+    if all(k in (base or {}) for k in BIAS_KINDS):
+        raise TuneError("slope_bias, normal_offset and bias are all fixed by --param: nothing to tune")
+    return shadow_map.TECHNIQUE.resolve(base)  # a bad value is a TechniqueError here
+
+
+def tune_bias(scene, orc, base: dict | None = None, weights: dict | None = None, shading: str = "phong",
+              rounds: int = DEFAULT_ROUNDS, band_px: float = 2.0) -> dict:
+    """Tune shadow_map's bias on `scene` against its oracles `orc`.
+
+    base: the other shadow_map parameters; a bias parameter in it is held fixed (not
+    searched). Returns the result dict (see module doc): chosen setting and its metrics,
+    the best setting per hard light, the curve, evaluation count, rounds and time."""
+    weights = dict(DEFAULT_WEIGHTS if weights is None else weights)
+    given = {k for k in BIAS_KINDS if k in (base or {})}
+    base = check_bias(base)
+    if not _lights_of(scene, HARD_LIGHTS):
+        raise TuneError("the scene has no point, spot or directional light: no hard shadow to tune the bias on")
+    grids = {k: (base[k],) if k in given else COARSE[k] for k in BIAS_KINDS}
+    start = time.perf_counter()
+    fixed = {k: v for k, v in base.items() if k not in BIAS_KINDS}
+    problem = BiasProblem(scene, orc, fixed, shading, band_px)
+    problem.evaluate(list(itertools.product(*(grids[k] for k in BIAS_KINDS))), "coarse grid")
+    chosen = _search(problem, grids, weights, rounds, None, "scene")
+    per_light = []
+    for i, l in enumerate(problem.lights):
+        best = chosen if len(problem.lights) == 1 else _search(problem, grids, weights, rounds, i, f"light {l}")
+        light = scene.lights[l]
+        per_light.append({"light": l, "name": light.name, "type": type(light).__name__,
+                          "best": dict(zip(BIAS_KINDS, best.setting)), "at_best": _values(best.per_light[i], weights),
+                          "at_chosen": _values(chosen.per_light[i], weights)})
+    curve = _curve(problem, grids, chosen, weights)
+    return {
+        "mode": "bias", "technique": "shadow_map", "size": [scene.camera.width, scene.camera.height],
+        "shading": shading, "params": fixed, "fixed": {k: base[k] for k in sorted(given)},
+        "searched": [k for k in BIAS_KINDS if k not in given], "weights": weights,
+        "chosen_for": "scene (one setting for all lights: shadow_map's parameters apply to every light)",
+        "chosen": dict(zip(BIAS_KINDS, chosen.setting)), "metrics": _values(chosen.pooled, weights),
+        "per_light": per_light, "curve": curve, "evaluations": len(problem.points),
+        "rounds": problem.rounds, "time_s": {"search": time.perf_counter() - start},
+    }
+
+
+# ----------------------------------------------------------------------------- samples / resolution
+
+
+def measure(scene, orc, technique: str, params: dict, metric: str, shading: str = "phong",
+            band_px: float = 2.0) -> tuple[float, dict]:
+    """Render `technique` with `params` and measure `metric` as `compare.compare` does
+    (hard: `compare.hard_metrics`'s per-light pooling; soft: `compare.soft_metrics`;
+    environment: the metric over the reflective pixels both renderers see as the same
+    object). Returns (value, NaN when no pixel counts; the frame's time_s)."""
+    from rasterizer import render
+
+    from .compare import hard_metrics
+
+    frame = render(scene, technique, params, shading)
+    if metric in m.HARD_SHADOW_NAMES:
+        value = hard_metrics(scene, frame, orc, band_px)[metric].value
+    elif metric in m.SOFT_SHADOW_NAMES:
+        value = soft_metrics(scene, frame, orc)[metric].value
+    else:
+        if frame.reflected is None:
+            raise TuneError(f"{technique} computed no reflections on this scene")
+        mask = orc.reflective & (frame.object_id == orc.object_id)
+        value = getattr(m, metric)(frame.reflected, orc.env_reflection, mask).value
+    return float(value), dict(frame.time_s)
+
+
+def _applies(scene, orc, technique: str) -> None:
+    """TuneError when the scene has nothing the technique's metric can measure."""
+    if technique == "multi_light" and not _lights_of(scene, AREA_LIGHTS):
+        raise TuneError("the scene has no rect or sphere area light: no soft shadow to measure samples on")
+    if technique == "shadow_map" and not _lights_of(scene, HARD_LIGHTS):
+        raise TuneError("the scene has no point, spot or directional light: no hard shadow to measure")
+    if technique in ("cubemap", "spheremap") and (scene.environment is None or not orc.reflective.any()):
+        raise TuneError("the scene has no reflective surface under an environment: nothing to measure")
+
+
+def smallest_meeting(meets, lo: int, hi: int) -> int | None:
+    """The smallest integer n in [lo, hi] with meets(n), assuming meets is monotone
+    (False … False True … True): doubling from lo until it holds (the last doubling is
+    clamped to hi), then bisection between the last failure and the first success.
+    None when even hi fails. Calls meets O(log(hi/lo)) times."""
+    n, failed = lo, None
+    while not meets(n):
+        if n >= hi:
+            return None
+        failed, n = n, min(2 * n, hi)
+    if failed is None:
+        return n
+    while n - failed > 1:
+        mid = (failed + n) // 2
+        if meets(mid):
+            n = mid
+        else:
+            failed = mid
+    return n
+
+
+def check_search(technique: str, base: dict, hi: int | None) -> int:
+    """Check a samples/resolution request before any work; returns the range's top."""
+    from rasterizer.techniques import get
+
+    knob = KNOBS[technique]
+    if knob.param in base:
+        raise TuneError(f"--param {knob.param}: that is what tune searches; leave it out")
+    spec = get(technique).params[knob.param]
+    top = knob.hi if hi is None else hi
+    if not knob.lo <= top <= spec.maximum:
+        raise TuneError(f"--max {top}: must be between {knob.lo} and {int(spec.maximum)} for {knob.param}")
+    get(technique).resolve(base)  # a bad parameter fails before the first render
+    return top
+
+
+def tune_samples(scene, orc, technique: str, target: tuple[str, float], base: dict | None = None,
+                 shading: str = "phong", hi: int | None = None, band_px: float = 2.0) -> dict:
+    """The smallest value of `technique`'s KNOBS parameter (samples or resolution) whose
+    `target` metric (name, value) is ≤ the value; base: the other parameters. Returns
+    the result dict: chosen (None when not met: `met` false), the best reached, every
+    candidate measured in order with its metric and time."""
+    knob = KNOBS[technique]
+    name, goal = target
+    if name not in knob.metrics:
+        raise TuneError(f"metric '{name}' does not measure {technique} (known: {', '.join(knob.metrics)})")
+    base = dict(base or {})
+    top = check_search(technique, base, hi)
+    _applies(scene, orc, technique)
+    start = time.perf_counter()
+    seen: dict = {}
+
+    # Warm-up: the first render in a process loads the numba kernels (~0.1–1 s), which
+    # would otherwise be charged to the first candidate's time.
+    measure(scene, orc, technique, {**base, knob.param: knob.lo}, name, shading, band_px)
+
+    def meets(n: int) -> bool:
+        if n not in seen:
+            t = time.perf_counter()
+            value, times = measure(scene, orc, technique, {**base, knob.param: n}, name, shading, band_px)
+            seen[n] = {"value": n, name: None if math.isnan(value) else value, "met": value <= goal,
+                       "render_s": times.get("total"), "wall_s": time.perf_counter() - t}
+        return seen[n]["met"]
+
+    chosen = smallest_meeting(meets, knob.lo, top)
+    candidates = list(seen.values())
+    reached = [c for c in candidates if c[name] is not None]
+    best = min(reached, key=lambda c: (c[name], c["value"])) if reached else None
+    return {
+        "mode": knob.param, "technique": technique, "size": [scene.camera.width, scene.camera.height],
+        "shading": shading, "params": base, "param": knob.param, "range": [knob.lo, top],
+        "target": {"metric": name, "value": goal}, "met": chosen is not None, "chosen": chosen,
+        "at_chosen": seen[chosen] if chosen is not None else None, "best": best,
+        "monotone_assumed": True, "candidates": candidates, "evaluations": len(candidates),
+        "time_s": {"search": time.perf_counter() - start},
+    }
+
+
+# ----------------------------------------------------------------------------- command line
+
+
+def add_parser(subparsers) -> None:
+    """The `tune` subcommand (harness/cli.py's build_parser calls this)."""
+    p = subparsers.add_parser("tune", help="bias / sample count / resolution for a target")
+    p.add_argument("scene", help="library scene name or path to a scene .toml")
+    p.add_argument("--technique", default="shadow_map",
+                   help=f"shadow_map (bias, or resolution with --target), {', '.join(k for k in KNOBS if k != 'shadow_map')}")
+    p.add_argument("--target", metavar="METRIC=VALUE",
+                   help="search the smallest samples/resolution meeting it (shadow_map: the resolution, "
+                        "e.g. edge_error=0.1, at the bias of --param; defaults: " +
+                   "; ".join(f"{t}: {k.default[0]}={k.default[1]:g}" for t, k in KNOBS.items() if t != "shadow_map") + ")")
+    p.add_argument("--weights", metavar="acne=1,leak=1",
+                   help="bias objective weights (acne, leak, edge; default acne=1,leak=1,edge=0)")
+    p.add_argument("--param", action="append", default=[], metavar="K=V",
+                   help="technique parameter held fixed (repeatable); a bias parameter given here is not searched")
+    p.add_argument("--shading", default="phong", choices=["flat", "gouraud", "phong"])
+    p.add_argument("--width", type=int)
+    p.add_argument("--height", type=int)
+    p.add_argument("--area-samples", type=int, default=256, dest="area_samples",
+                   help="stratified light samples per pixel for the area-light oracle (default 256)")
+    p.add_argument("--rounds", type=int, default=DEFAULT_ROUNDS, help="bias refinement rounds (default 3)")
+    p.add_argument("--max", type=int, dest="max_value", help="top of the samples/resolution range")
+    p.add_argument("--out", help="also write the result (curve included) as tune.json in this folder")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_tune)
+
+
+def _mode(args) -> str:
+    """'bias' or 'search', with the option combinations checked."""
+    if args.technique not in KNOBS:
+        raise TuneError(f"--technique {args.technique}: tune supports {', '.join(KNOBS)}")
+    bias = args.technique == "shadow_map" and args.target is None
+    if bias and args.max_value is not None:
+        raise TuneError("--max applies to a samples/resolution search (give --target)")
+    if not bias and args.weights is not None:
+        raise TuneError("--weights applies to shadow_map bias tuning (without --target)")
+    if not 0 <= args.rounds <= 20:
+        raise TuneError(f"--rounds {args.rounds}: must be between 0 and 20")
+    return "bias" if bias else "search"
+
+
+def cmd_tune(args) -> int:
+    from rasterizer import TechniqueError
+
+    from .cli import UserError, _cache, _check_size, _load_scene, _mitsuba, _parse_params
+    from .reference import ReferenceSettings, oracles
+
+    try:
+        mode = _mode(args)
+        weights = parse_weights(args.weights) if mode == "bias" else None
+        target = parse_target(args.target, args.technique) if mode == "search" else None
+    except TuneError as exc:
+        raise UserError(f"tune: {exc}") from None
+    _check_size(args)
+    if not 1 <= args.area_samples <= 1 << 20:
+        raise UserError(f"--area-samples {args.area_samples}: must be between 1 and {1 << 20}")
+    out = _out_dir(args.out, UserError)
+    params = _parse_params(args.param)
+    scene = _load_scene(args.scene, args.width, args.height)
+    try:
+        if mode == "bias":  # a bad request fails before Mitsuba starts
+            check_bias(params)
+        else:
+            check_search(args.technique, params, args.max_value)
+        start = time.perf_counter()
+        mi, _ = _mitsuba()
+        orc = oracles(mi, scene, ReferenceSettings(area_samples=args.area_samples), _cache())
+        oracle_s = time.perf_counter() - start
+        if mode == "bias":
+            result = tune_bias(scene, orc, params, weights, args.shading, args.rounds)
+        else:
+            result = tune_samples(scene, orc, args.technique, target, params, args.shading, args.max_value)
+    except (TuneError, TechniqueError) as exc:
+        raise UserError(f"tune: {args.scene}: {exc}") from None
+    result = {"scene": args.scene, **result}
+    result["time_s"].update(oracles=oracle_s, oracles_cached=orc.cached, total=time.perf_counter() - start)
+    if out is not None:
+        _write(out / "tune.json", result, UserError)
+        result["out"] = str(out / "tune.json")
+    print(json.dumps(result, indent=2, allow_nan=False) if args.json else "\n".join(format_result(result)))
+    if mode == "search" and not result["met"]:
+        print(f"penumbra: tune: {_unmet(result)}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _out_dir(path: str | None, error) -> Path | None:
+    if path is None:
+        return None
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise error(f"--out {out}: is not a folder")
+    return out
+
+
+def _write(path: Path, result: dict, error) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(result, indent=2, allow_nan=False) + "\n")
+        tmp.replace(path)
+    except OSError as exc:
+        raise error(f"--out {path.parent}: cannot write ({exc.strerror or exc})") from None
+
+
+def _fmt(v) -> str:
+    return "n/a" if v is None else f"{v:.4g}"
+
+
+def _unmet(result: dict) -> str:
+    t, best = result["target"], result["best"]
+    reached = (f"best {t['metric']} {_fmt(best[t['metric']])} at {result['param']} {best['value']}"
+               if best else "no candidate could be measured")
+    return (f"target {t['metric']} ≤ {t['value']:g} not met for {result['param']} in "
+            f"[{result['range'][0]}, {result['range'][1]}]; {reached}")
+
+
+def format_result(result: dict) -> list[str]:
+    """The text report of a tune result."""
+    return _format_bias(result) if result["mode"] == "bias" else _format_search(result)
+
+
+def _setting(s: dict) -> str:
+    return "  ".join(f"{k} {v:g}" if isinstance(v, (int, float)) and not isinstance(v, bool) else f"{k} {v}"
+                     for k, v in s.items())
+
+
+def _rates(v: dict) -> str:
+    return (f"acne_rate {_fmt(v['acne_rate'])}  leak_rate {_fmt(v['leak_rate'])}  "
+            f"edge_error {_fmt(v['edge_error'])}  objective {_fmt(v['objective'])}")
+
+
+def _format_bias(r: dict) -> list[str]:
+    w = r["weights"]
+    objective = " + ".join(f"{w[k]:g}·{WEIGHTS[k]}" for k in WEIGHTS if w[k])
+    lines = [f"{r['scene']} · shadow_map bias tuning · {r['size'][0]}×{r['size'][1]}, {r['shading']} shading, "
+             f"resolution {r['params']['resolution']}, pcf {r['params']['pcf']}"
+             + (f", fixed {_setting(r['fixed'])}" if r["fixed"] else ""),
+             f"objective = {objective} (ties: lowest edge_error, then smallest slope_bias, normal_offset, bias)",
+             f"chosen (best single setting for all lights): {_setting(r['chosen'])}",
+             f"  {_rates(r['metrics'])}"]
+    for p in r["per_light"]:
+        lines.append(f"light {p['light']} {p['name'] or ''} ({p['type']}): best {_setting(p['best'])}")
+        lines.append(f"  at its best: {_rates(p['at_best'])}")
+        lines.append(f"  at chosen:   {_rates(p['at_chosen'])}")
+    lines.append("curve (1-D slices through the chosen point):")
+    for kind, rows in r["curve"].items():
+        lines.append(f"  {kind:<14} {'acne_rate':>10} {'leak_rate':>10} {'edge_error':>10} {'objective':>10}")
+        for row in rows:
+            mark = " ←" if row["value"] == r["chosen"][kind] else ""
+            lines.append(f"  {row['value']:<14g} {_fmt(row['acne_rate']):>10} {_fmt(row['leak_rate']):>10} "
+                         f"{_fmt(row['edge_error']):>10} {_fmt(row['objective']):>10}{mark}")
+    t = r["time_s"]
+    lines.append(f"{r['evaluations']} evaluations in {len(r['rounds'])} sweeps; {t['total']:.2f} s "
+                 f"(Mitsuba + oracles {t['oracles']:.2f} s{', cached' if t['oracles_cached'] else ''}, search {t['search']:.2f} s)")
+    return lines
+
+
+def _format_search(r: dict) -> list[str]:
+    t, name = r["target"], r["target"]["metric"]
+    lines = [f"{r['scene']} · {r['technique']} · smallest {r['param']} with {name} ≤ {t['value']:g} "
+             f"· {r['size'][0]}×{r['size'][1]}, {r['shading']} shading"
+             + (f", {_setting(r['params'])}" if r["params"] else ""),
+             f"  {r['param']:>10} {name:>16} {'render ms':>10}"]
+    for c in sorted(r["candidates"], key=lambda c: c["value"]):
+        mark = " ← chosen" if c["value"] == r["chosen"] else ""
+        render_ms = "n/a" if c["render_s"] is None else f"{c['render_s'] * 1e3:.1f}"
+        lines.append(f"  {c['value']:>10} {_fmt(c[name]):>16} {render_ms:>10}{mark}")
+    if r["met"]:
+        a = r["at_chosen"]
+        lines.append(f"chosen: {r['param']} {r['chosen']} ({name} {_fmt(a[name])}, render "
+                     f"{a['render_s'] * 1e3:.1f} ms; assumes the error falls monotonically with {r['param']})")
+    else:
+        lines.append(_unmet(r))
+    lines.append(f"{r['evaluations']} renders; {r['time_s']['total']:.2f} s (Mitsuba + oracles {r['time_s']['oracles']:.2f} s)")
+    return lines

@@ -1,0 +1,91 @@
+"""Suite files (harness/suite.py): expansion of scenes × techniques × grids, value
+syntax, and one-line errors naming the file and the key."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from harness.suite import Case, SuiteError, case_key, expand_range, load_suite, parse_values
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def write(tmp_path, text: str) -> Path:
+    path = tmp_path / "suite.toml"
+    path.write_text(text)
+    return path
+
+
+def test_shipped_example_suite_loads_and_expands_its_grid():
+    suite = load_suite(ROOT / "suites" / "shadows.toml")
+    assert (suite.size, suite.spp, suite.seeds, suite.area_samples) == (128, 32, 4, 64)
+    grid = [c for c in suite.cases if c.params.get("pcf") == 3]
+    assert len(grid) == 3 * 3  # slope_bias (3) × bias (3 log-spaced)
+    assert sorted({c.params["bias"] for c in grid}) == pytest.approx([1e-4, 1e-3, 1e-2])
+    assert len({case_key(c) for c in suite.cases}) == len(suite.cases)
+
+
+def test_star_selects_every_library_scene_and_technique(tmp_path):
+    from rasterizer import registry
+    from scenes import library
+
+    suite = load_suite(write(tmp_path, '[[case]]\nscenes = "*"\ntechniques = "*"\n'))
+    assert len(suite.cases) == len(library()) * len(registry())
+    assert (suite.size, suite.spp) == (256, 64)  # the defaults
+
+
+def test_scene_files_are_relative_to_the_suite(tmp_path):
+    from scenes.loader import LIBRARY_DIR
+
+    (tmp_path / "s").mkdir()
+    (tmp_path / "s" / "mine.toml").write_text((LIBRARY_DIR / "box_on_plane.toml").read_text())
+    suite = load_suite(write(tmp_path, '[[case]]\nscenes = ["s/mine.toml"]\ntechniques = ["forward"]\n'))
+    assert suite.cases == (Case(str((tmp_path / "s" / "mine.toml").resolve()), "forward", {}),)
+
+
+def test_ranges_and_command_line_values():
+    fail = lambda k, p: (_ for _ in ()).throw(ValueError(p))  # noqa: E731
+    assert expand_range(0.0, 1.0, 5, False, fail) == [0.0, 0.25, 0.5, 0.75, 1.0]
+    assert expand_range(64, 1024, 5, True, fail) == [64, 128, 256, 512, 1024]
+    assert parse_values("0,0.001,true,pcf", fail) == [0, 0.001, True, "pcf"]
+    assert parse_values("1:4:4", fail) == [1, 2, 3, 4]
+    assert parse_values("0.001:0.1:3:log", fail) == pytest.approx([0.001, 0.01, 0.1])
+
+
+@pytest.mark.parametrize("text, key", [
+    ('[[case]]\nscenes = ["box_on_plane"]\n', "case[0].techniques"),
+    ('[[case]]\nscenes = ["nope"]\ntechniques = ["forward"]\n', "case[0].scenes[0]"),
+    ('[[case]]\nscenes = ["box_on_plane"]\ntechniques = ["nope"]\n', "case[0].techniques[0]"),
+    ('[[case]]\nscenes = ["box_on_plane"]\ntechniques = ["shadow_map"]\n[case.grid]\nbias = []\n', "case[0].grid.bias"),
+    ('[[case]]\nscenes = ["box_on_plane"]\ntechniques = ["shadow_map"]\n[case.grid]\nbiass = [1]\n', "case[0].grid"),
+    ('[[case]]\nscenes = ["box_on_plane"]\ntechniques = ["shadow_map"]\nparams = { pcf = "x" }\n', "case[0].params"),
+    ('[[case]]\nscenes = ["box_on_plane"]\ntechniques = ["shadow_map"]\n[case.grid]\nbias = { start = 0, stop = 1 }\n',
+     "case[0].grid.bias.num"),
+    ('[[case]]\nscenes = ["box_on_plane"]\ntechniques = ["shadow_map"]\n[case.grid]\npcf = { start = 1, stop = 9, num = 100000 }\n',
+     "case[0].grid.pcf.num"),
+    ('[suite]\nsize = 2\n[[case]]\nscenes = ["box_on_plane"]\ntechniques = ["forward"]\n', "suite.size"),
+    ('[suite]\nspp = true\n[[case]]\nscenes = ["box_on_plane"]\ntechniques = ["forward"]\n', "suite.spp"),
+    ('[suite]\ncolour = 1\n[[case]]\nscenes = ["box_on_plane"]\ntechniques = ["forward"]\n', "suite.colour"),
+    ('[suite]\nsize = 64\n', "case"),
+    ('[[case]]\nscenes = ["box_on_plane"]\ntechniques = ["forward"]\nshading = "toon"\n', "case[0].shading"),
+])
+def test_mistakes_name_the_file_and_the_key(tmp_path, text, key):
+    path = write(tmp_path, text)
+    with pytest.raises(SuiteError) as info:
+        load_suite(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: {key}"), message
+    assert "\n" not in message
+
+
+def test_unreadable_and_broken_files(tmp_path):
+    with pytest.raises(SuiteError, match="cannot read"):
+        load_suite(tmp_path / "missing.toml")
+    path = tmp_path / "bad.toml"
+    path.write_bytes(b"[[case]]\nscenes = [\xff]\n")
+    with pytest.raises(SuiteError, match="UTF-8"):
+        load_suite(path)
+    path.write_text("[[case]\n")
+    with pytest.raises(SuiteError, match="not valid TOML"):
+        load_suite(path)
