@@ -179,7 +179,7 @@ def execute(unit: Unit, cache_root: str | None = None) -> list[tuple[int, dict, 
 
     from . import metrics as m
     from .cache import ReferenceCache
-    from .compare import compare
+    from .compare import cached_flip_map, compare
     from .variant import activate, choose_variant
 
     mi = activate(choose_variant())  # once per process: later calls reuse the import
@@ -191,7 +191,8 @@ def execute(unit: Unit, cache_root: str | None = None) -> list[tuple[int, dict, 
     for index, case in unit.cases:
         record, frame, ref, orc = compare(mi, scene, unit.scene_name, case.technique, dict(case.params), case.shading,
                                           unit.settings, cache, memo=memo)
-        images = {"reference": ref.mean, "image": frame.color}
+        images = {"reference": ref.mean, "image": frame.color,
+                  "flip": cached_flip_map(cache, frame.color, ref.mean)[0]}  # cached by compare
         if scene.lights:
             light = 0
             hard = orc.hard[light]
@@ -415,7 +416,7 @@ def _report(out: Path, suite: Suite, records, skipped, finished, env, elapsed, c
         record, images = finished[i]
         entry = scenes.setdefault(record["scene"], {"reference": images["reference"], "techniques": {}})
         entry["techniques"][record_key(record)] = TechniqueImages(
-            images["image"], images.get("shadow"), images.get("visibility"), images.get("valid"))
+            images["image"], images.get("shadow"), images.get("visibility"), images.get("valid"), images.get("flip"))
     scene_images = {s: SceneImages(e["reference"], e["techniques"]) for s, e in scenes.items()}
     stress = None
     if (out / "stress.json").is_file():  # `penumbra stress --out DIR` ran before: its section

@@ -24,24 +24,40 @@ def test_applicability_names_what_is_missing():
     assert applies("cubemap", ("reflective_curved", "environment")) is None
 
 
-def test_quick_default_suite_writes_results_and_report_and_reuses_the_cache(penumbra, tmp_path, cache):
-    first = penumbra("run", "--quick", "--jobs", "1", "--out", tmp_path / "a", "--json")
+def test_quick_run_on_two_library_scenes_writes_every_field_and_reuses_the_cache(penumbra, tmp_path, cache):
+    first = penumbra("run", "box_on_plane", "area_light", "--quick", "--jobs", "1", "--out", tmp_path / "a", "--json")
     assert first.rc == 0, first.err
     results = json.loads((tmp_path / "a" / "results.json").read_text())
-    suite = default_suite(quick=True)
-    assert len(results["records"]) + len(results["skipped"]) == len(suite.cases)
+    from rasterizer import registry
+
+    assert len(results["records"]) + len(results["skipped"]) == 2 * len(registry())
+    assert {r["scene"] for r in results["records"]} == {"box_on_plane", "area_light"}
     for record in results["records"]:
         assert FIELDS <= set(record), record["technique"]
         assert record["time_s"]["total"] > 0
-    assert all(s["skipped"] for s in results["skipped"])  # every skip says why
-    assert {"python", "variant", "jobs"} <= set(results["environment"])
+        assert {"noise_floor", "within_noise"} <= set(record["metrics"])
+        assert {"variant", "spp", "noise_floor", "cached"} <= set(record["reference"])
+        assert all(p["status"] in ("ran", "reused", "skipped") for p in record["passes"])
+        assert all(p["reason"] for p in record["passes"] if p["status"] != "ran")
+    assert results["skipped"] and all(s["skipped"] for s in results["skipped"])  # every skip says why
+    assert {"python", "variant", "jobs", "numba_threads", "mitsuba"} <= set(results["environment"])
     html = (tmp_path / "a" / "index.html").read_text()
     assert html.count("<tr") > len(results["records"])
-    second = penumbra("run", "--quick", "--jobs", "1", "--out", tmp_path / "b", "--json")
+    second = penumbra("run", "box_on_plane", "area_light", "--quick", "--jobs", "1", "--out", tmp_path / "b", "--json")
     assert second.rc == 0
     again = json.loads((tmp_path / "b" / "results.json").read_text())
     assert all(r["reference"]["cached"] and r["reference"]["oracles_cached"] for r in again["records"])
     assert [r["metrics"] for r in again["records"]] == [r["metrics"] for r in results["records"]]
+
+
+def test_quick_default_suite_lists_every_library_scene(penumbra):
+    from scenes import library
+
+    listed = penumbra("run", "--quick", "--list", "--json").json()
+    suite = default_suite(quick=True)
+    assert len(listed["cases"]) + len(listed["skipped"]) == len(suite.cases)
+    assert {c["scene"] for c in listed["cases"]} == {name for name, _ in library()}
+    assert listed["size"] == 48
 
 
 def test_two_jobs_give_the_same_metrics_as_one(tmp_path, cache):
