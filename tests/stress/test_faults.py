@@ -368,12 +368,13 @@ def test_two_processes_needing_one_reference_render_it_once(mi, baseline, tmp_pa
 
 def _normalized(results: dict) -> list[dict]:
     """results.json's records without what may differ between two runs that share a
-    cache: timings and which run rendered the ground truth."""
+    cache: timings and which run rendered the ground truth (or the cached FLIP maps)."""
     records = []
     for record in results["records"]:
         r = {k: v for k, v in record.items() if k not in ("time_s", "passes", "reference")}
         r["reference"] = {k: v for k, v in record["reference"].items() if k not in ("cached", "oracles_cached")}
-        r["passes"] = [p for p in record["passes"] if p["name"] not in ("reference", "oracles")]
+        r["passes"] = [p for p in record["passes"]
+                       if p["name"] not in ("reference", "oracles", "metrics:flip", "metrics:env_flip")]
         records.append(r)
     return records
 
