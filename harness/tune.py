@@ -185,6 +185,9 @@ class BiasProblem:
         self.points: dict = {}
         self.rounds: list = []  # {"name", "points", "depth_maps", "time_s"} per sweep
         self._masks = None  # (valid (H, W) bool, reference lit (H, W) bool) per light
+        from rasterizer import PassMemo
+
+        self.memo = PassMemo(scene)  # the camera pass and each depth map once over all rounds
 
     def evaluate(self, settings, name: str) -> None:
         """Measure the settings not measured yet, in one `shadow_map.sweep`."""
@@ -194,7 +197,8 @@ class BiasProblem:
         if not todo:
             return
         start = time.perf_counter()
-        sw = shadow_map.sweep(self.scene, [dict(zip(BIAS_KINDS, s)) for s in todo], self.shading, self.base)
+        sw = shadow_map.sweep(self.scene, [dict(zip(BIAS_KINDS, s)) for s in todo], self.shading, self.base,
+                              self.memo)
         if self._masks is None:
             frame = sw.frame(0)
             self._masks = [(_valid(frame, self.orc, l), np.nan_to_num(self.orc.hard[l]) > 0.5) for l in self.lights]
@@ -209,7 +213,8 @@ class BiasProblem:
             pooled = {k: _pool([p[k] for p in parts]).value for k in m.HARD_SHADOW_NAMES}
             per_light = tuple({k: p[k].value for k in m.HARD_SHADOW_NAMES} for p in parts)
             self.points[setting] = Point(setting, pooled, per_light)
-        self.rounds.append({"name": name, "points": len(todo), "depth_maps": len(sw.maps),
+        self.rounds.append({"name": name, "points": len(todo), "depth_maps": sum(1 for log in sw.logs for e in log.passes
+                                                                       if e["name"] == "shadow_depth" and e["status"] == "ran"),
                             "time_s": time.perf_counter() - start})
 
     def best(self, weights: dict, light: int | None = None) -> Point:

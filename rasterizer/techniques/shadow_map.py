@@ -666,11 +666,13 @@ class Sweep:
                         TECHNIQUE.name, self.params[i], self.shading, self.logs[i])
 
 
-def sweep(scene: Scene, variations, shading: str = "phong", base: dict | None = None) -> Sweep:
+def sweep(scene: Scene, variations, shading: str = "phong", base: dict | None = None, memo=None) -> Sweep:
     """Many parameter sets at the cost of few renders: the camera pass runs once, each
     distinct depth map (DEPTH_KEYS) once, and sets that differ only in `bias` share one
     batched lookup (`lookup` with an array of biases). variations: parameter dicts
-    overlaid on `base`; area_samples must not vary (it changes the camera pass)."""
+    overlaid on `base`; area_samples must not vary (it changes the camera pass). memo: a
+    PassMemo of the scene shared with earlier sweeps or renders (their camera pass and
+    depth maps are reused)."""
     sets = [TECHNIQUE.resolve({**(base or {}), **dict(p)}) for p in variations]
     if not sets:
         raise TechniqueError("sweep needs at least one parameter set")
@@ -679,7 +681,7 @@ def sweep(scene: Scene, variations, shading: str = "phong", base: dict | None = 
     if len({p["area_samples"] for p in sets}) > 1:
         raise TechniqueError("parameter 'area_samples' cannot vary within one sweep")
     shared = PassLog()
-    v = prepare(scene, shared, sets[0]["area_samples"])
+    v = prepare(scene, shared, sets[0]["area_samples"], memo)
     fb, vis = camera_pass(v, shared)
     s = surface(v, vis, shading, shared)
     bg = background(v, shared)
@@ -703,7 +705,7 @@ def sweep(scene: Scene, variations, shading: str = "phong", base: dict | None = 
             for sm in maps[key]:
                 logs[i].reuse("shadow_depth", f"light {sm.light}: depth map of an earlier set ({sm.fit})")
         else:
-            maps[key] = _depth_maps(v, s, p, logs[i])
+            maps[key] = _depth_maps_memo(v, s, p, logs[i])
     # Lookups: one batched call per group of sets that differ only in the bias.
     groups: dict = {}
     for i, p in enumerate(sets):

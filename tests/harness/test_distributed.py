@@ -210,3 +210,25 @@ def test_scene_hash_follows_the_content():
     moved = dataclasses.replace(a, camera=dataclasses.replace(a.camera, fov_y=a.camera.fov_y + 1))
     assert scene_hash(moved) != scene_hash(a)
     assert scene_hash(dataclasses.replace(a, name="renamed")) != scene_hash(a)  # names reach the renderers
+
+
+def test_a_quick_run_on_the_cluster_equals_the_local_quick_run(cluster, tmp_path, monkeypatch, capsys):
+    """`penumbra run SCENES --quick --scheduler …` against `--jobs 1`, record for record
+    (two library scenes of the quick suite: one with hard lights, one with mirrors under an
+    environment), each run on its own fresh cache."""
+    import json
+
+    from harness import cli
+
+    c, _ = cluster
+    monkeypatch.delenv("PENUMBRA_VARIANT", raising=False)
+    results = {}
+    for name, extra in (("local", ["--jobs", "1"]), ("cluster", ["--scheduler", c.scheduler_address])):
+        monkeypatch.setenv("PENUMBRA_CACHE", str(tmp_path / f"{name}-cache"))
+        rc = cli.main(["run", "box_on_plane", "env_mirrors", "--quick", "--out", str(tmp_path / name), "--json",
+                       *extra])
+        assert rc == 0, capsys.readouterr().err
+        results[name] = json.loads((tmp_path / name / "results.json").read_text())
+    assert {r["scene"] for r in results["local"]["records"]} == {"box_on_plane", "env_mirrors"}
+    _same_records(results["cluster"], results["local"])
+    assert results["cluster"]["skipped"] == results["local"]["skipped"]
