@@ -164,12 +164,14 @@ def plan(suite: Suite) -> tuple[list[Unit], list[tuple[int, dict]]]:
 
 
 def _worker_init(threads: int) -> None:
-    """A worker process: glibc keeps freed memory; numba gets its share of the cores
-    (jobs × threads ≤ cores: oversubscribed spinning OpenMP threads stall each other)."""
+    """A worker process: glibc keeps freed memory; numba and OpenMP (FLIP) get its share
+    of the cores (jobs × threads ≤ cores: oversubscribed spinning threads stall each
+    other — FLIP at 2 × 2 threads on 2 cores is slower than one process)."""
     from .runtime import keep_freed_memory
 
     keep_freed_memory()
     os.environ["NUMBA_NUM_THREADS"] = str(threads)  # numba is imported after this
+    os.environ["OMP_NUM_THREADS"] = str(threads)  # flip-evaluator's OpenMP loops, likewise
 
 
 def execute(unit: Unit, cache_root: str | None = None) -> list[tuple[int, dict, dict]]:
@@ -300,25 +302,57 @@ def environment(jobs: int) -> dict:
             "numba_threads": numba.get_num_threads(), "jobs": jobs, **versions}
 
 
+def _truth_job(scene, settings, cache_root, part: str) -> dict:
+    """One reference or oracle set into the cache, in a local worker."""
+    from .distributed import ground_truth
+
+    return ground_truth(scene, settings, cache_root, part)
+
+
 def _execute_local(units, jobs: int, cache_root, on_done) -> None:
     """Run units in this process (jobs = 1) or in `jobs` spawned workers; on_done(unit,
-    results) as each finishes. Ctrl-C cancels what has not started."""
+    results) as each finishes. With workers, the ground truth comes first: each distinct
+    reference and oracle set is its own job (as on a Dask cluster), and a unit is
+    submitted once everything it reads is in the cache — no worker sits on another's
+    cache lock. Ctrl-C cancels what has not started."""
     if jobs <= 1:
         for unit in units:
             on_done(unit, execute(unit, cache_root))
         return
+    from .distributed import _client_variant, ground_truth_needs
+
+    variant, version = _client_variant()
+    needs = [ground_truth_needs(u, variant, version) for u in units]
+    truths = {}  # dask-style key → (scene, settings, part), first unit's scene
+    for unit, need in zip(units, needs):
+        for key, (part, settings) in need.items():
+            truths.setdefault(key, (unit.scene, settings, part))
     # spawn, not fork: a process that has loaded Dr.Jit/LLVM cannot be forked safely
     threads = max(1, (os.cpu_count() or 1) // jobs)
     pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init,
                                initargs=(threads,))
     try:
-        # biggest units first: a long sweep started last would leave one worker idle
-        order = sorted(units, key=lambda u: -len(u.cases))
-        pending = {pool.submit(execute, u, cache_root): u for u in order}
+        # the costliest ground truth first (area-light oracles), biggest units first
+        order = sorted(truths, key=lambda k: (not k.startswith("oracles"), k))
+        pending = {pool.submit(_truth_job, *truths[k][:2], cache_root, truths[k][2]): ("truth", k) for k in order}
+        waiting = sorted(zip(units, needs), key=lambda un: -len(un[0].cases))
+        ready: set = set()
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
-                on_done(pending.pop(future), future.result())
+                kind, item = pending.pop(future)
+                if kind == "truth":
+                    future.result()
+                    ready.add(item)
+                else:
+                    on_done(item, future.result())
+            still = []
+            for unit, need in waiting:
+                if set(need) <= ready:
+                    pending[pool.submit(execute, unit, cache_root)] = ("unit", unit)
+                else:
+                    still.append((unit, need))
+            waiting = still
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
