@@ -136,15 +136,16 @@ def _check_workers(client, address: str, timeout: float) -> None:
 
 def local_cluster(n_workers: int = 2, cache_root: str | None = None, **kwargs):
     """A LocalCluster for penumbra on this machine: spawned worker processes (Dr.Jit cannot
-    be forked), one thread each, NUMBA_NUM_THREADS = cores // workers, the variant chosen
-    once here (no probe per worker), loopback only, no dashboard. kwargs go to
+    be forked), one thread each, NUMBA_NUM_THREADS = OMP_NUM_THREADS (FLIP) = cores //
+    workers, the variant chosen once here (no probe per worker), loopback only, no dashboard. kwargs go to
     LocalCluster."""
     from distributed import LocalCluster
 
     from .variant import LLVM_ENV, OVERRIDE_ENV, choose_variant
 
     choice = choose_variant()
-    env = {"NUMBA_NUM_THREADS": str(max(1, (os.cpu_count() or 1) // n_workers)), OVERRIDE_ENV: choice.variant}
+    share = str(max(1, (os.cpu_count() or 1) // n_workers))
+    env = {"NUMBA_NUM_THREADS": share, "OMP_NUM_THREADS": share, OVERRIDE_ENV: choice.variant}
     if choice.llvm_path:
         env[LLVM_ENV] = choice.llvm_path
     if cache_root:
