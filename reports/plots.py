@@ -11,7 +11,7 @@ import re
 from dataclasses import dataclass
 
 from .pareto import pareto_front
-from .records import TIME_MS, metric_value, params_text, time_ms
+from .records import TIME_MS, finite_number, metric_value, params_text, time_ms
 
 _SVG_RC = {"svg.fonttype": "none", "svg.hashsalt": "penumbra", "font.size": 9,
            "axes.titlesize": 10, "axes.labelsize": 9, "legend.fontsize": 8}
@@ -90,16 +90,6 @@ def error_vs_time(records, metric: str = "relmse", title: str | None = None,
     return svg_text(fig)
 
 
-def _numeric(v) -> float | None:
-    if isinstance(v, bool) or v is None:
-        return None
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        return None
-    return f if math.isfinite(f) else None
-
-
 def sweep_groups(records, x_param: str) -> dict[str, list[dict]]:
     """Records that have `x_param`, grouped by technique plus their other params
     (e.g. "cubemap (shading=…)"), each group sorted by the x value."""
@@ -112,8 +102,8 @@ def sweep_groups(records, x_param: str) -> dict[str, list[dict]]:
         name = str(r.get("technique", "?")) + (f" ({rest})" if rest else "")
         groups.setdefault(name, []).append(r)
     for rs in groups.values():
-        rs.sort(key=lambda r: (_numeric(r["params"][x_param]) is None,
-                               _numeric(r["params"][x_param]) or 0.0, str(r["params"][x_param])))
+        rs.sort(key=lambda r: (finite_number(r["params"][x_param]) is None,
+                               finite_number(r["params"][x_param]) or 0.0, str(r["params"][x_param])))
     return groups
 
 
@@ -127,7 +117,7 @@ def plot_sweep(records, x_param: str, metrics, title: str | None = None) -> str 
     if not groups or not metrics:
         return None
     xs_all = [r["params"][x_param] for rs in groups.values() for r in rs]
-    numeric = all(_numeric(x) is not None for x in xs_all)
+    numeric = all(finite_number(x) is not None for x in xs_all)
     cats: list[str] = []
     if not numeric:
         for x in xs_all:
@@ -135,7 +125,7 @@ def plot_sweep(records, x_param: str, metrics, title: str | None = None) -> str 
                 cats.append(str(x))
 
     def xpos(v):
-        return _numeric(v) if numeric else float(cats.index(str(v)))
+        return finite_number(v) if numeric else float(cats.index(str(v)))
 
     fig, axes = _figure(min(3.4 * len(metrics), 12.0), 3.2, ncols=len(metrics))
     for ax, metric in zip(axes, metrics):
@@ -147,7 +137,7 @@ def plot_sweep(records, x_param: str, metrics, title: str | None = None) -> str 
                 continue
             ys_all += [y for _, y in xy]
             ax.plot([x for x, _ in xy], [y for _, y in xy], marker="o", ms=4, lw=1.2, label=name)
-        if numeric and _log_ok([_numeric(x) for x in xs_all]):
+        if numeric and _log_ok([finite_number(x) for x in xs_all]):
             ax.set_xscale("log")
         if _log_ok(ys_all):
             ax.set_yscale("log")
@@ -181,7 +171,7 @@ def varying_params(records) -> list[str]:
     for rs in by_tech.values():
         names = {k for r in rs for k in (r.get("params") or {})}
         for k in names:
-            vals = {_numeric((r.get("params") or {}).get(k)) for r in rs}
+            vals = {finite_number((r.get("params") or {}).get(k)) for r in rs}
             vals.discard(None)
             if len(vals) >= 2:
                 out.add(k)
@@ -225,7 +215,7 @@ class Series:
 
     @property
     def xs(self) -> list[float]:
-        return [_numeric(r["params"][self.x_param]) for r in self.records]
+        return [finite_number(r["params"][self.x_param]) for r in self.records]
 
 
 def study_series(records, techniques, x_param: str, min_points: int = 2) -> list[Series]:
@@ -236,17 +226,17 @@ def study_series(records, techniques, x_param: str, min_points: int = 2) -> list
     groups: dict[tuple, list[dict]] = {}
     for r in records:
         params = r.get("params") or {}
-        if r.get("technique") not in techniques or _numeric(params.get(x_param)) is None:
+        if r.get("technique") not in techniques or finite_number(params.get(x_param)) is None:
             continue
         key = (str(r["technique"]), str(r.get("shading") or ""), params_text(params, skip=(x_param,)))
         rs = groups.setdefault(key, [])
-        if all(_numeric(q["params"][x_param]) != _numeric(params[x_param]) for q in rs):
+        if all(finite_number(q["params"][x_param]) != finite_number(params[x_param]) for q in rs):
             rs.append(r)
     out = []
     for (tech, shading, _), rs in groups.items():
         if len(rs) < min_points:
             continue
-        rs.sort(key=lambda r: _numeric(r["params"][x_param]))
+        rs.sort(key=lambda r: finite_number(r["params"][x_param]))
         fixed = {k: v for k, v in rs[0]["params"].items() if k != x_param}
         out.append(Series(tech, shading, x_param, fixed, tuple(rs)))
     return out

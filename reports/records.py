@@ -49,7 +49,8 @@ def record_key(record: dict) -> str:
     return key
 
 
-def _number(v) -> float | None:
+def finite_number(v) -> float | None:
+    """v as a finite float, or None (None, bools, non-numbers, NaN and ±inf)."""
     if v is None or isinstance(v, bool):
         return None
     try:
@@ -62,7 +63,7 @@ def _number(v) -> float | None:
 def time_ms(record: dict) -> float | None:
     """time_s.total in milliseconds, or None."""
     total = (record.get("time_s") or {}).get("total")
-    f = _number(total)
+    f = finite_number(total)
     return None if f is None else f * 1000.0
 
 
@@ -70,7 +71,7 @@ def metric_value(record: dict, name: str) -> float | None:
     """A metric as a finite float or None (TIME_MS gives time_ms)."""
     if name == TIME_MS:
         return time_ms(record)
-    return _number((record.get("metrics") or {}).get(name))
+    return finite_number((record.get("metrics") or {}).get(name))
 
 
 def within_noise(record: dict, name: str) -> bool:
@@ -90,7 +91,7 @@ def metric_names(records) -> list[str]:
 
 def format_number(v) -> str:
     """4 significant digits; None/NaN → "—"."""
-    f = _number(v)
+    f = finite_number(v)
     if f is None:
         if isinstance(v, float) and math.isinf(v):
             return "∞" if v > 0 else "−∞"
