@@ -6,7 +6,6 @@ pasted into HTML5 as is (the HTML parser knows <svg> and xlink:href).
 from __future__ import annotations
 
 import io
-import math
 import re
 from dataclasses import dataclass
 
