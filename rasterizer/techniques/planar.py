@@ -186,6 +186,34 @@ def occluders_of(scene, geo, receiver: int) -> tuple[list[int], np.ndarray]:
     return ids, (geo.object_triangles(ids) if ids else np.zeros((0, 3), np.int32))
 
 
+def receivers_of(scene, log: PassLog) -> list[int]:
+    """Objects that can receive a planar shadow (role not "occluder"); none is logged."""
+    receivers = [i for i, o in enumerate(scene.objects) if o.role != "occluder"]
+    if not receivers:
+        log.skip("shadow", "no receivers (every object has role 'occluder')")
+    return receivers
+
+
+def shadowed_receivers(scene, geo, receivers: list[int], light_h, lname: str, log: PassLog, not_planar: str):
+    """The receivers light_h can shadow by projection onto their plane: yields (receiver,
+    pass name, plane (4,), occluder ids, occluder triangles (m, 3)). Those it cannot
+    are logged as skipped with the reason (`not_planar`: why a curved receiver is)."""
+    for r in receivers:
+        name = f"shadow:{lname}:{scene.objects[r].name}"
+        plane = scene.objects[r].mesh.plane()
+        if plane is None:
+            log.skip(name, not_planar)
+            continue
+        if not float(plane @ light_h) > 0.0:
+            log.skip(name, "the light is behind the receiver's plane: it receives no direct light from it")
+            continue
+        occ_ids, occ_tris = occluders_of(scene, geo, r)
+        if not len(occ_tris):
+            log.skip(name, "no occluders for this receiver")
+            continue
+        yield r, name, plane, occ_ids, occ_tris
+
+
 def projected_shadow(fb: Framebuffer, view_proj, geo, receiver: int, occ_tris, plane, light_h,
                      clip_false: bool, offset: PolygonOffset, ref: int) -> tuple[np.ndarray, int]:
     """The hard planar shadow on one receiver (steps a–c above) with the next free
@@ -209,9 +237,7 @@ def render(scene, params: dict, shading: str, memo=None):
     shadow = np.ones((len(s.frags), v.emitters.n_lights), np.float32)
     pixels = s.frags.pixels
     h, w = fb.height, fb.width
-    receivers = [i for i, o in enumerate(scene.objects) if o.role != "occluder"]
-    if not receivers:
-        log.skip("shadow", "no receivers (every object has role 'occluder')")
+    receivers = receivers_of(scene, log)
     offset = PolygonOffset(factor=-1.0, units=-float(params["offset"]))
 
     for li, light in enumerate(scene.lights):
@@ -220,21 +246,9 @@ def render(scene, params: dict, shading: str, memo=None):
         fb.clear(stencil=0)
         in_shadow = np.zeros(h * w, bool)
         ref = 0
-        for r in receivers:
-            obj = scene.objects[r]
-            name = f"shadow:{lname}:{obj.name}"
-            plane = obj.mesh.plane()
-            if plane is None:
-                log.skip(name, "receiver is not planar: planar projection cannot shadow it (shadow factor stays 1)")
-                continue
-            side = float(plane @ light_h)
-            if not side > 0.0:
-                log.skip(name, "the light is behind the receiver's plane: it receives no direct light from it")
-                continue
-            _, occ_tris = occluders_of(scene, g, r)
-            if not len(occ_tris):
-                log.skip(name, "no occluders for this receiver")
-                continue
+        for r, name, plane, _, occ_tris in shadowed_receivers(
+                scene, g, receivers, light_h, lname, log,
+                "receiver is not planar: planar projection cannot shadow it (shadow factor stays 1)"):
             with log.run(name):
                 shadowed, ref = projected_shadow(fb, v.view_proj, g, r, occ_tris, plane, light_h,
                                                  params["clip_false"], offset, ref)

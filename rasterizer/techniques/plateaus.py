@@ -68,7 +68,7 @@ from . import Param, Technique
 from . import planar
 from ..lights import homogeneous_position as light_point
 from ..lights import label as light_label
-from .planar import clip_to_front, occluders_of, projected_shadow
+from .planar import clip_to_front, projected_shadow
 
 #: The occluders are cut at this fraction of the light's height (see step 2).
 TOP_FRACTION = 1.0 - 1e-3
@@ -229,9 +229,7 @@ def render(scene, params: dict, shading: str, memo=None):
     shadow = np.ones((len(s.frags), v.emitters.n_lights), np.float32)
     pixels = s.frags.pixels
     h, w = fb.height, fb.width
-    receivers = [i for i, o in enumerate(scene.objects) if o.role != "occluder"]
-    if not receivers:
-        log.skip("shadow", "no receivers (every object has role 'occluder')")
+    receivers = planar.receivers_of(scene, log)
     offset = PolygonOffset(factor=-1.0, units=-float(planar.TECHNIQUE.params["offset"].default))
     res = int(params["resolution"])
 
@@ -242,20 +240,9 @@ def render(scene, params: dict, shading: str, memo=None):
         fb.clear(stencil=0)
         in_shadow = np.zeros(h * w, bool)
         ref = 0
-        for r in receivers:
-            obj = scene.objects[r]
-            name = f"shadow:{lname}:{obj.name}"
-            plane = obj.mesh.plane()
-            if plane is None:
-                log.skip(name, "receiver is not planar: plateaus need a receiver plane (shadow factor stays 1)")
-                continue
-            if not float(plane @ light_h) > 0.0:
-                log.skip(name, "the light is behind the receiver's plane: it receives no direct light from it")
-                continue
-            occ_ids, occ_tris = occluders_of(scene, g, r)
-            if not len(occ_tris):
-                log.skip(name, "no occluders for this receiver")
-                continue
+        for r, name, plane, occ_ids, occ_tris in planar.shadowed_receivers(
+                scene, g, receivers, light_h, lname, log,
+                "receiver is not planar: plateaus need a receiver plane (shadow factor stays 1)"):
             if size == 0.0:
                 # Point-like light: plateau width 0 → the hard planar shadow (planar's stencil pass).
                 with log.run(name):
