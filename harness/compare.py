@@ -112,9 +112,12 @@ def soft_metrics(scene: Scene, frame, orc: Oracles) -> dict:
 
 
 def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, shading: str,
-            settings: ReferenceSettings, cache: ReferenceCache, band_px: float = 2.0, memo=None):
+            settings: ReferenceSettings, cache: ReferenceCache, band_px: float = 2.0, memo=None,
+            maps: dict | None = None):
     """Render the technique, get (or reuse) the reference and oracles, and measure.
-    memo: a rasterizer PassMemo shared by the records of one scene (a sweep).
+    memo: a rasterizer PassMemo shared by the records of one scene (a sweep); maps: a
+    dict that receives the error maps measured on the way ("flip": (H, W) float32), for
+    reports.
     Returns (record dict, frame, reference, oracles) — the arrays for reports."""
     frame = render(scene, technique, params, shading, memo)
     if technique == "mirror":  # the path depth must cover the recursion being measured
@@ -127,6 +130,8 @@ def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, sha
 
     flip_map, flip_cached = cached_flip_map(cache, frame.color, ref.mean)
     _flip_pass(passes, "metrics:flip", flip_cached)
+    if maps is not None:
+        maps["flip"] = flip_map
     found = image_metrics(frame, ref, flip_map)
     floors = {"relmse": ref.meta["noise_floor"]}
     if _lights_of(scene, HARD_LIGHTS):

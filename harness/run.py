@@ -181,7 +181,7 @@ def execute(unit: Unit, cache_root: str | None = None) -> list[tuple[int, dict, 
 
     from . import metrics as m
     from .cache import ReferenceCache
-    from .compare import cached_flip_map, compare
+    from .compare import compare
     from .variant import activate, choose_variant
 
     mi = activate(choose_variant())  # once per process: later calls reuse the import
@@ -191,10 +191,10 @@ def execute(unit: Unit, cache_root: str | None = None) -> list[tuple[int, dict, 
     _warm_up(unit)
     out = []
     for index, case in unit.cases:
+        maps: dict = {}
         record, frame, ref, orc = compare(mi, scene, unit.scene_name, case.technique, dict(case.params), case.shading,
-                                          unit.settings, cache, memo=memo)
-        images = {"reference": ref.mean, "image": frame.color,
-                  "flip": cached_flip_map(cache, frame.color, ref.mean)[0]}  # cached by compare
+                                          unit.settings, cache, memo=memo, maps=maps)
+        images = {"reference": ref.mean, "image": frame.color, "flip": maps["flip"]}
         if scene.lights:
             light = 0
             hard = orc.hard[light]
