@@ -221,18 +221,26 @@ def parse_thresholds(data: Any, source: str = "<thresholds>") -> list[Threshold]
     return out
 
 
+def _read_bytes(path, kind: str) -> bytes:
+    """The bytes of a `kind` ("thresholds", "results") file; CheckError when it cannot be
+    read."""
+    source = str(path)
+    try:
+        return Path(path).read_bytes()
+    except FileNotFoundError:
+        raise CheckError(source, "", f"no such {kind} file") from None
+    except IsADirectoryError:
+        raise CheckError(source, "", f"is a directory, not a {kind} file") from None
+    except OSError as exc:
+        raise CheckError(source, "", f"cannot read: {exc.strerror or exc}") from None
+
+
 def load_thresholds(path) -> list[Threshold]:
     """Read and validate a thresholds TOML file; raises CheckError."""
     source = str(path)
+    raw = _read_bytes(path, "thresholds")
     try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except FileNotFoundError:
-        raise CheckError(source, "", "no such thresholds file") from None
-    except IsADirectoryError:
-        raise CheckError(source, "", "is a directory, not a thresholds file") from None
-    except OSError as exc:
-        raise CheckError(source, "", f"cannot read: {exc.strerror or exc}") from None
+        data = tomllib.loads(raw.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise CheckError(source, "", f"invalid TOML: {exc}") from None
     return parse_thresholds(data, source)
@@ -280,19 +288,10 @@ def parse_results(data: Any, source: str = "<results>") -> list[dict]:
 def load_results(path) -> list[dict]:
     """Read and validate results.json; returns its records. Raises CheckError."""
     source = str(path)
+    raw = _read_bytes(path, "results")
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise CheckError(source, "", "no such results file") from None
-    except IsADirectoryError:
-        raise CheckError(source, "", "is a directory, not a results file") from None
-    except OSError as exc:
-        raise CheckError(source, "", f"cannot read: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise CheckError(source, "", f"not valid JSON: {exc}") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
+        data = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise CheckError(source, "", f"not valid JSON: {exc}") from None
     return parse_results(data, source)
 
