@@ -21,6 +21,7 @@ end, so an interrupted run leaves it absent (or the previous complete one), and
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import multiprocessing
@@ -127,10 +128,13 @@ class Unit:
     cases: tuple
     settings: object
 
-    @property
+    @functools.cached_property
     def key(self) -> str:
-        """A stable name of the unit's work (journal file name)."""
-        body = repr([case_key(c) for _, c in self.cases]) + repr(self.settings)
+        """A stable name of the unit's work (journal file name): its cases, settings and
+        the scene's content, so --resume reuses a unit only for an unchanged scene."""
+        from .distributed import scene_hash
+
+        body = repr([case_key(c) for _, c in self.cases]) + repr(self.settings) + scene_hash(self.scene)
         return hashlib.sha256(body.encode()).hexdigest()[:20]
 
 
