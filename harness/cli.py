@@ -450,7 +450,7 @@ def _sweep_suite(args):
 
     from rasterizer import TechniqueError, registry
 
-    from .suite import Case, Suite, SuiteError, _scalar, parse_values
+    from .suite import Case, Suite, SuiteError, parse_scalar, parse_values
 
     if args.technique not in registry():
         raise UserError(f"--technique {args.technique}: unknown (known: {', '.join(sorted(registry()))})")
@@ -470,7 +470,7 @@ def _sweep_suite(args):
             axes.append([(name, v) for v in parse_values(text, where)])
         except SuiteError as exc:
             raise UserError(str(exc)) from None
-    fixed = {k: _scalar(v, None) for k, v in _parse_params(args.fixed).items()}
+    fixed = {k: parse_scalar(v) for k, v in _parse_params(args.fixed).items()}
     sets = [dict(fixed, **dict(combo)) for combo in itertools.product(*axes)]
     tech = registry()[args.technique]
     for p in sets:

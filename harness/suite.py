@@ -134,13 +134,14 @@ def parse_values(text: str, where) -> list:
         parts = text.split(":")
         if len(parts) not in (3, 4) or (len(parts) == 4 and parts[3] != "log"):
             where("", f"'{text}': a range is start:stop:num or start:stop:num:log")
-        start, stop = (_scalar(p, where) for p in parts[:2])
-        num = _scalar(parts[2], where)
+        start, stop = (parse_scalar(p) for p in parts[:2])
+        num = parse_scalar(parts[2])
         return expand_range(start, stop, num, len(parts) == 4, lambda k, p: where("", f"'{text}': {k} {p}"))
-    return [_scalar(p, where) for p in text.split(",")]
+    return [parse_scalar(p) for p in text.split(",")]
 
 
-def _scalar(text: str, where):
+def parse_scalar(text: str):
+    """One command-line value: a TOML scalar (1, 0.5, true, "x"), else the bare word."""
     text = text.strip()
     try:
         return tomllib.loads(f"v = {text}")["v"]
@@ -300,5 +301,5 @@ def display_name(scene_ref: str) -> str:
     return Path(scene_ref).stem if scene_ref.endswith(".toml") else scene_ref
 
 
-__all__ = ["Case", "Suite", "SuiteError", "load_suite", "parse_values", "grid_values", "case_key", "unique",
+__all__ = ["Case", "Suite", "SuiteError", "load_suite", "parse_values", "parse_scalar", "grid_values", "case_key", "unique",
            "fingerprint", "display_name"]
