@@ -74,16 +74,16 @@ def image_metrics(frame, ref: Reference, flip_map: np.ndarray | None = None) -> 
             "psnr": m.psnr(frame.color, ref.mean)}
 
 
-def _lights_of(scene: Scene, kinds) -> list[int]:
+def lights_of(scene: Scene, kinds) -> list[int]:
     return [i for i, light in enumerate(scene.lights) if isinstance(light, kinds)]
 
 
-def _valid(frame, orc: Oracles, light: int) -> np.ndarray:
+def valid_pixels(frame, orc: Oracles, light: int) -> np.ndarray:
     """Valid pixels for light l: same object both sides, facing the light, off edges."""
     return m.valid_mask(frame.object_id, orc.object_id, facing=orc.facing[light])
 
 
-def _pool(parts: list, root: bool = False) -> m.Metric:
+def pool_metrics(parts: list, root: bool = False) -> m.Metric:
     """Combine per-light metrics (means over their pixels) into one mean over all the
     pixels counted; `root` for RMS metrics."""
     count = sum(p.count for p in parts)
@@ -98,17 +98,17 @@ def _pool(parts: list, root: bool = False) -> m.Metric:
 def hard_metrics(scene: Scene, frame, orc: Oracles, band_px: float) -> dict:
     """acne/leak/edge rates pooled over the point, spot and directional lights (each
     light with its own valid pixels and boundary band)."""
-    parts = [m.hard_shadow_metrics(frame.shadow[l], np.nan_to_num(orc.hard[l]) > 0.5, _valid(frame, orc, l), band_px)
-             for l in _lights_of(scene, HARD_LIGHTS)]
-    return {name: _pool([p[name] for p in parts]) for name in m.HARD_SHADOW_NAMES}
+    parts = [m.hard_shadow_metrics(frame.shadow[l], np.nan_to_num(orc.hard[l]) > 0.5, valid_pixels(frame, orc, l), band_px)
+             for l in lights_of(scene, HARD_LIGHTS)]
+    return {name: pool_metrics([p[name] for p in parts]) for name in m.HARD_SHADOW_NAMES}
 
 
 def soft_metrics(scene: Scene, frame, orc: Oracles) -> dict:
     """Penumbra/umbra/lit errors against the area-light visibility fraction, pooled over
     the area lights."""
-    parts = [m.soft_shadow_metrics(frame.shadow[l], np.nan_to_num(orc.area[l]), _valid(frame, orc, l))
-             for l in _lights_of(scene, AREA_LIGHTS)]
-    return {name: _pool([p[name] for p in parts], root=name.endswith("rmse")) for name in m.SOFT_SHADOW_NAMES}
+    parts = [m.soft_shadow_metrics(frame.shadow[l], np.nan_to_num(orc.area[l]), valid_pixels(frame, orc, l))
+             for l in lights_of(scene, AREA_LIGHTS)]
+    return {name: pool_metrics([p[name] for p in parts], root=name.endswith("rmse")) for name in m.SOFT_SHADOW_NAMES}
 
 
 def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, shading: str,
@@ -134,11 +134,11 @@ def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, sha
         maps["flip"] = flip_map
     found = image_metrics(frame, ref, flip_map)
     floors = {"relmse": ref.meta["noise_floor"]}
-    if _lights_of(scene, HARD_LIGHTS):
+    if lights_of(scene, HARD_LIGHTS):
         found.update(hard_metrics(scene, frame, orc, band_px))
     else:
         _skip(passes, "metrics:hard_shadow", "no point, spot or directional light")
-    if _lights_of(scene, AREA_LIGHTS):
+    if lights_of(scene, AREA_LIGHTS):
         found.update(soft_metrics(scene, frame, orc))
         sigma = orc.meta.get("area_sigma_mean")
         if sigma is not None:

@@ -19,7 +19,7 @@ Two modes, chosen by the technique and by whether `--target` is given:
   out — then to the smallest slope_bias, normal_offset and bias, in that order.
   The metrics are those of `compare.hard_metrics`: per hard light (point, spot,
   directional) with that light's valid pixels and boundary band, pooled over the lights
-  by pixel count (`compare._pool`). shadow_map's parameters apply to every light, so
+  by pixel count (`compare.pool_metrics`). shadow_map's parameters apply to every light, so
   the *chosen* setting is the best single one for the whole scene (the pooled
   objective); the best setting per light is reported beside it. A parameter given with
   `--param` is held fixed at that value (the others are searched).
@@ -57,7 +57,7 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics as m
-from .compare import _lights_of, _pool, _valid, soft_metrics
+from .compare import lights_of, pool_metrics, valid_pixels, soft_metrics
 from .oracle import AREA_LIGHTS, HARD_LIGHTS
 
 #: The three bias parameters of shadow_map and their coarse grids (0 included,
@@ -181,7 +181,7 @@ class BiasProblem:
 
     def __init__(self, scene, orc, base: dict, shading: str = "phong", band_px: float = 2.0):
         self.scene, self.orc, self.base, self.shading, self.band_px = scene, orc, dict(base), shading, band_px
-        self.lights = _lights_of(scene, HARD_LIGHTS)
+        self.lights = lights_of(scene, HARD_LIGHTS)
         self.points: dict = {}
         self.rounds: list = []  # {"name", "points", "depth_maps", "time_s"} per sweep
         self._masks = None  # (valid (H, W) bool, reference lit (H, W) bool) per light
@@ -201,7 +201,7 @@ class BiasProblem:
                               self.memo)
         if self._masks is None:
             frame = sw.frame(0)
-            self._masks = [(_valid(frame, self.orc, l), np.nan_to_num(self.orc.hard[l]) > 0.5) for l in self.lights]
+            self._masks = [(valid_pixels(frame, self.orc, l), np.nan_to_num(self.orc.hard[l]) > 0.5) for l in self.lights]
         h, w = self.scene.camera.height, self.scene.camera.width
         pixels = sw.surface.frags.pixels
         for setting, shadow in zip(todo, sw.shadows):
@@ -210,7 +210,7 @@ class BiasProblem:
                 image = np.ones(h * w, np.float32)  # (H·W,) shadow factor, 1 where no fragment
                 image[pixels] = shadow[:, l]
                 parts.append(m.hard_shadow_metrics(image.reshape(h, w), lit, valid, self.band_px))
-            pooled = {k: _pool([p[k] for p in parts]).value for k in m.HARD_SHADOW_NAMES}
+            pooled = {k: pool_metrics([p[k] for p in parts]).value for k in m.HARD_SHADOW_NAMES}
             per_light = tuple({k: p[k].value for k in m.HARD_SHADOW_NAMES} for p in parts)
             self.points[setting] = Point(setting, pooled, per_light)
         self.rounds.append({"name": name, "points": len(todo), "depth_maps": sum(1 for log in sw.logs for e in log.passes
@@ -299,7 +299,7 @@ def tune_bias(scene, orc, base: dict | None = None, weights: dict | None = None,
     weights = dict(DEFAULT_WEIGHTS if weights is None else weights)
     given = {k for k in BIAS_KINDS if k in (base or {})}
     base = check_bias(base)
-    if not _lights_of(scene, HARD_LIGHTS):
+    if not lights_of(scene, HARD_LIGHTS):
         raise TuneError("the scene has no point, spot or directional light: no hard shadow to tune the bias on")
     grids = {k: (base[k],) if k in given else COARSE[k] for k in BIAS_KINDS}
     start = time.perf_counter()
@@ -354,9 +354,9 @@ def measure(scene, orc, technique: str, params: dict, metric: str, shading: str 
 
 def _applies(scene, orc, technique: str) -> None:
     """TuneError when the scene has nothing the technique's metric can measure."""
-    if technique == "multi_light" and not _lights_of(scene, AREA_LIGHTS):
+    if technique == "multi_light" and not lights_of(scene, AREA_LIGHTS):
         raise TuneError("the scene has no rect or sphere area light: no soft shadow to measure samples on")
-    if technique == "shadow_map" and not _lights_of(scene, HARD_LIGHTS):
+    if technique == "shadow_map" and not lights_of(scene, HARD_LIGHTS):
         raise TuneError("the scene has no point, spot or directional light: no hard shadow to measure")
     if technique in ("cubemap", "spheremap") and (scene.environment is None or not orc.reflective.any()):
         raise TuneError("the scene has no reflective surface under an environment: nothing to measure")

@@ -178,13 +178,13 @@ def mi():
 def soft(mi, scene, cache, params):
     """(soft-shadow metric values, frame, oracles, penumbra mask (H, W) bool)."""
     from harness.cache import ReferenceCache
-    from harness.compare import _valid, soft_metrics
+    from harness.compare import valid_pixels, soft_metrics
     from harness.reference import ReferenceSettings, oracles
 
     orc = oracles(mi, scene, ReferenceSettings(area_samples=256), ReferenceCache(cache))
     frame = render(scene, TECH, params)
     v = np.nan_to_num(orc.area[0])
-    pen = _valid(frame, orc, 0) & (v > 0.02) & (v < 0.98)
+    pen = valid_pixels(frame, orc, 0) & (v > 0.02) & (v < 0.98)
     return {k: m.value for k, m in soft_metrics(scene, frame, orc).items()}, frame, orc, pen
 
 
