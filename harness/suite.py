@@ -11,7 +11,9 @@ A suite file is TOML; every key is checked (unknown keys, wrong types, bad value
 
     [[case]]                      # one or more; each expands to scenes × techniques × grid
     scenes = ["box_on_plane", "my/scene.toml"]   # library names or paths (relative to
-                                  # this file), or "*": every library scene
+                                  # this file), or "*": every library scene. A record's
+                                  # scene is the scene's `name` key: two different
+                                  # scenes with one name in a suite are an error
     techniques = ["shadow_map"]   # registered names, or "*": every technique
     shading = "phong"             # optional: flat | gouraud | phong
     params = { pcf = 3 }          # optional: fixed technique parameters
@@ -197,8 +199,14 @@ def load_suite(path) -> Suite:
         fail("case", "needs at least one [[case]] table")
     techniques = registry()
     cases = []
+    loaded: dict = {}  # scene ref -> (key of its first mention, Scene)
     for i, entry in enumerate(entries):
-        cases.extend(_expand_case(entry, f"case[{i}]", path, techniques, SHADING_MODES, TechniqueError, fail))
+        cases.extend(_expand_case(entry, f"case[{i}]", path, techniques, SHADING_MODES, TechniqueError, fail,
+                                  loaded))
+    clash = name_clash(scene for _, scene in loaded.values())
+    if clash is not None:
+        where = {id(scene): key for key, scene in loaded.values()}
+        fail(where[id(clash[0])], f"{clash[0].path}: name: {_clash_problem(*clash)}")
     return Suite(unique(cases), name=suite_name, **options)
 
 
@@ -212,7 +220,7 @@ def _names(value, key, known, fail, what) -> list:
     return value
 
 
-def _expand_case(entry, key, path: Path, techniques, shading_modes, technique_error, fail) -> list:
+def _expand_case(entry, key, path: Path, techniques, shading_modes, technique_error, fail, loaded: dict) -> list:
     from scenes import SceneError, library, load
 
     if not isinstance(entry, dict):
@@ -229,10 +237,11 @@ def _expand_case(entry, key, path: Path, techniques, shading_modes, technique_er
         ref = s if s in library_names else str((path.parent / s).resolve()) if s.endswith(".toml") else None
         if ref is None:
             fail(f"{key}.scenes[{j}]", f"'{s}' is neither a library scene nor a .toml path")
-        try:
-            load(ref, width=8, height=8)  # checks the file now, not in a worker later
-        except SceneError as exc:
-            fail(f"{key}.scenes[{j}]", str(exc))
+        if ref not in loaded:
+            try:
+                loaded[ref] = (f"{key}.scenes[{j}]", load(ref, width=8, height=8))  # now, not in a worker
+            except SceneError as exc:
+                fail(f"{key}.scenes[{j}]", str(exc))
         scenes.append(ref)
     tech_list = _names(entry["techniques"], f"{key}.techniques", techniques, fail, "technique")
     for j, t in enumerate(tech_list):
@@ -297,9 +306,56 @@ def fingerprint(suite: Suite) -> str:
 
 
 def display_name(scene_ref: str) -> str:
-    """The scene name records carry: a library name as is, a file by its stem."""
-    return Path(scene_ref).stem if scene_ref.endswith(".toml") else scene_ref
+    """The scene name records carry: the scene's `name` key (a library name as is: a
+    library scene's name is its file stem, the loader enforces it). A file whose name
+    cannot be read here (the loader reports why) falls back to its stem."""
+    if not scene_ref.endswith(".toml"):
+        return scene_ref
+    try:
+        name = tomllib.loads(Path(scene_ref).read_text(encoding="utf-8")).get("name")
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        name = None
+    return name if isinstance(name, str) and name.strip() else Path(scene_ref).stem
+
+
+def _content_key(scene) -> str:
+    """A hash of what a renderer reads of `scene`, not where its files are: two copies of
+    one scene in two folders are the same scene."""
+    import dataclasses
+
+    from .distributed import scene_hash
+
+    env = scene.environment
+    if env is not None:
+        env = dataclasses.replace(env, path=None)
+    return scene_hash(dataclasses.replace(scene, path=None, environment=env))
+
+
+def name_clash(scenes) -> tuple | None:
+    """(scene, other) for the first two loaded scenes of `scenes` (an iterable of
+    Scene) that share a name but differ in content; None when the names identify them."""
+    first: dict = {}  # name -> (scene, content key)
+    for scene in scenes:
+        key = _content_key(scene)
+        other, other_key = first.setdefault(scene.name, (scene, key))
+        if other_key != key:
+            return scene, other
+    return None
+
+
+def _clash_problem(scene, other) -> str:
+    return (f"\"{scene.name}\" is also the name of {other.path}, a different scene "
+            f"(the scenes of one run need distinct names)")
+
+
+def check_names(scenes) -> None:
+    """SuiteError "FILE: name: …" naming both files when two different scenes among the
+    loaded `scenes` share a name (records, the report and check know a scene by it)."""
+    clash = name_clash(scenes)
+    if clash is not None:
+        scene, other = clash
+        raise SuiteError(str(scene.path), "name", _clash_problem(scene, other))
 
 
 __all__ = ["Case", "Suite", "SuiteError", "load_suite", "parse_values", "parse_scalar", "grid_values", "case_key", "unique",
-           "fingerprint", "display_name"]
+           "fingerprint", "display_name", "check_names", "name_clash"]

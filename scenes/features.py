@@ -1,7 +1,9 @@
-"""Which library features a scene has, decided from its content alone.
+"""Which features a scene has, decided from its content alone.
 
-Conventions (the library follows them, and its tests hold every declared feature list
-equal to `infer_features`):
+The loader sets `Scene.features` to `infer_features(scene)`; a scene file's optional
+`features` list must equal it (harness.run decides from these which techniques apply).
+
+Conventions:
 
 - A *receiver* is a non-mirror object with role receiver/both, or a planar one with role
   auto; an *occluder* is a non-planar object with role auto/occluder/both. "Planar" means

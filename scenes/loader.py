@@ -7,7 +7,9 @@ stated)::
 
     name = "box_on_plane"        # required; must equal the file stem for library scenes
     purpose = "one line"         # required, one line
-    features = ["planar_receiver", "point_light"]   # required, from scenes.model.FEATURES
+    features = ["planar_receiver", "point_light"]   # optional: computed from the content
+                                 #   (scenes.features.infer_features); if given, it must
+                                 #   equal that set (any order), or the load fails
     ambient = [0.0, 0.0, 0.0]    # optional, >= 0
 
     [camera]                     # required
@@ -65,6 +67,7 @@ Errors are `SceneError`, one line: ``<file>: <key.path>: <problem>`` (key paths 
 """
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import os
 import tomllib
@@ -76,6 +79,7 @@ import numpy as np
 
 from . import _validate as v
 from . import envmaps, shapes
+from .features import infer_features
 from .model import (
     FEATURES, Camera, DirectionalLight, Environment, Material, Object, PointLight,
     RectLight, Scene, SphereLight, SpotLight,
@@ -171,7 +175,7 @@ def _tables(value: Any, key: str) -> list:
 _TOP = MappingProxyType({
     "name": (v.text(), v.REQUIRED),
     "purpose": (v.text(), v.REQUIRED),
-    "features": (v.string_list(FEATURES), v.REQUIRED),
+    "features": (v.string_list(FEATURES), None),
     "ambient": (v.vector(3, 0.0), (0.0, 0.0, 0.0)),
     "camera": (v.table, v.REQUIRED),
     "materials": (v.table, v.REQUIRED),
@@ -193,11 +197,32 @@ def _scene(data: dict, path: Path, overrides: Mapping[str, Optional[int]]) -> Sc
     environment = _environment(top["environment"], path.parent) if top["environment"] is not None else None
     if not lights and environment is None:
         raise v.Invalid("lights", "the scene has no lights and no environment")
-    return Scene(
-        name=top["name"], purpose=top["purpose"], features=top["features"], camera=camera,
+    scene = Scene(
+        name=top["name"], purpose=top["purpose"], features=(), camera=camera,
         lights=lights, materials=materials, objects=objects, environment=environment,
         ambient=top["ambient"], path=str(path),
     )
+    features = infer_features(scene)
+    if top["features"] is not None:
+        _check_declared(top["features"], features)
+    return dataclasses.replace(scene, features=features)
+
+
+def _check_declared(declared: tuple[str, ...], inferred: tuple[str, ...]) -> None:
+    """`features` as written must be the set the content has (scenes.features)."""
+    extra = [f for f in declared if f not in inferred]
+    missing = [f for f in inferred if f not in declared]
+    parts = []
+    if extra:
+        parts.append(f"declares {_quoted(extra)} that the content does not have")
+    if missing:
+        parts.append(f"the content has {_quoted(missing)} that {'is' if len(missing) == 1 else 'are'} not declared")
+    if parts:
+        raise v.Invalid("features", "; ".join(parts))
+
+
+def _quoted(names) -> str:
+    return ", ".join(f'"{name}"' for name in names)
 
 
 # --- camera ----------------------------------------------------------------------

@@ -17,7 +17,7 @@ import numpy as np
 
 Vec3 = tuple[float, float, float]
 
-#: The feature vocabulary of the scene library (`penumbra scenes --json`).
+#: The feature vocabulary (scenes.features.infer_features decides which a scene has).
 FEATURES = (
     "planar_receiver",
     "nonplanar_receiver",
@@ -223,7 +223,12 @@ class Environment:
 
 @dataclass(frozen=True, eq=False)
 class Scene:
-    """A whole scene: what both renderers draw."""
+    """A whole scene: what both renderers draw.
+
+    `name` is the scene's identity in results (records, report, thresholds); `features`
+    is what `scenes.features.infer_features` finds in the content (the loader sets it;
+    a scene built by hand, or changed with `dataclasses.replace`, carries what it was
+    given)."""
 
     name: str
     purpose: str

@@ -1,5 +1,7 @@
-"""`penumbra scenes [--json]`: the scene library as {name, path, purpose, features}, and a
-scene name is accepted wherever a scene path is."""
+"""`penumbra scenes [--json]`: the scene library as {name, path, purpose, features};
+`penumbra scenes FILE.toml [--json]`: one scene checked and described (inferred features,
+objects, lights, which techniques apply and why); and a scene name is accepted wherever
+a scene path is."""
 from pathlib import Path
 
 import numpy as np
@@ -85,3 +87,78 @@ def test_copied_scene_resolves_mesh_relative_to_its_file(penumbra, tmp_path, mon
     frame = rasterizer.render(scenes.load("mesh_sphere_light", W, H))
     assert (frame.object_id == 1).any()
     np.testing.assert_array_equal(copy, frame.color)
+
+
+# --- penumbra scenes FILE.toml ---------------------------------------------------------
+
+
+def test_scene_file_json_describes_content_and_applicability(penumbra, tmp_path):
+    from harness.run import applies
+    from scenefiles import write_scene
+
+    path = write_scene(tmp_path / "room" / "scene.toml", "my_room", chrome_ball=True)
+    r = penumbra("scenes", path, "--json")
+    assert r.rc == 0 and r.err == "", r.err
+    info = r.json()
+    assert set(info) == {"name", "path", "purpose", "features", "objects", "lights", "environment", "techniques"}
+    assert info["name"] == "my_room" and Path(info["path"]) == path.resolve()
+    assert info["features"] == ["planar_receiver", "point_light", "reflective_curved"]  # inferred, none declared
+    scene = scenes.load(path)
+    assert info["objects"] == [
+        {"name": "floor", "shape": "plane", "material": "grey", "triangles": scene.objects[0].mesh.n_triangles},
+        {"name": "box", "shape": "sphere", "material": "chrome", "triangles": scene.objects[1].mesh.n_triangles}]
+    assert info["objects"][1]["triangles"] > 2
+    assert info["lights"] == [{"name": "", "type": "point"}]
+    assert info["environment"] is None
+    rows = {t["technique"]: t for t in info["techniques"]}
+    assert sorted(rows) == [t["technique"] for t in info["techniques"]] == sorted(rasterizer.registry())
+    for name, row in rows.items():
+        assert row["reason"] == applies(name, scene.features)
+        assert row["applies"] is (row["reason"] is None)
+    assert rows["planar"]["applies"] and rows["shadow_map"]["applies"]
+    assert rows["cubemap"] == {"technique": "cubemap", "applies": False,
+                               "reason": "the scene has none of: environment"}
+    assert rows["mirror"]["reason"] == "the scene has none of: mirror"
+
+
+def test_scene_file_text_lists_features_objects_lights_and_techniques(penumbra, tmp_path):
+    from scenefiles import write_scene
+
+    path = write_scene(tmp_path / "scene.toml", "soft_room", light="rect")
+    r = penumbra("scenes", path)
+    assert r.rc == 0 and r.err == "", r.err
+    lines = r.out.splitlines()
+    assert lines[0].split() == ["soft_room", str(path.resolve())]
+    assert "features: planar_receiver, area_light" in lines
+    assert lines[lines.index("objects:") + 1].split() == ["floor", "plane", "grey", "2", "triangles"]
+    assert lines[lines.index("objects:") + 2].split() == ["box", "box", "grey", "12", "triangles"]
+    assert lines[lines.index("lights:") + 1].split() == ["lights[0]", "rect"]
+    techniques = {line.split()[0]: line.split(None, 1)[1] for line in lines[lines.index("techniques:") + 1:]}
+    assert len(techniques) == len(rasterizer.registry())
+    assert techniques["plateaus"] == techniques["multi_light"] == techniques["planar"] == "runs"
+    assert techniques["mirror"] == "skipped: the scene has none of: mirror"
+
+
+def test_library_name_is_described_like_its_file(penumbra):
+    by_name = penumbra("scenes", "two_mirrors", "--json").json()
+    by_path = penumbra("scenes", scenes.library()[LIBRARY.index("two_mirrors")][1], "--json").json()
+    assert by_name == by_path
+    assert by_name["features"] == ["planar_receiver", "point_light", "mirror"]
+    assert [o["name"] for o in by_name["objects"]][:4] == ["floor", "mirror_left", "mirror_right", "ball"]
+    assert {t["technique"] for t in by_name["techniques"] if t["applies"]} >= {"mirror", "planar"}
+
+
+@pytest.mark.parametrize("json_flag", [(), ("--json",)])
+def test_bad_scene_file_is_the_loaders_one_line_and_exit_2(penumbra, tmp_path, json_flag):
+    from clitools import assert_user_error
+    from scenefiles import write_scene
+
+    wrong = write_scene(tmp_path / "wrong.toml", features=["mirror", "area_light"])
+    line = assert_user_error(penumbra("scenes", wrong, *json_flag), str(wrong), "features")
+    assert line == (f'penumbra: error: {wrong}: features: declares "mirror", "area_light" that the content does '
+                    f'not have; the content has "planar_receiver", "point_light" that are not declared')
+    assert_user_error(penumbra("scenes", tmp_path / "missing.toml", *json_flag), "missing.toml", "no such scene file")
+    broken = tmp_path / "broken.toml"
+    broken.write_text(wrong.read_text().replace("fov_y = 45", "fov_y = 400"))
+    assert_user_error(penumbra("scenes", broken, *json_flag), str(broken), "camera.fov_y")
+    assert_user_error(penumbra("scenes", "no_such_scene", *json_flag), "unknown library scene")

@@ -211,3 +211,38 @@ def test_sweep_mistakes_are_one_line(penumbra, tmp_path):
                       "start:stop:num")
     assert_user_error(penumbra("sweep", "box_on_plane", "--technique", "shadow_map", "--param", "pcf=1,x"), "pcf")
     assert not (tmp_path / "out").exists()
+
+
+# --- a scene is its name -------------------------------------------------------------
+
+
+def _two_rooms_suite(tmp_path, name_a, name_b, box_b):
+    from scenefiles import write_scene
+
+    a = write_scene(tmp_path / "a" / "scene.toml", name_a)
+    b = write_scene(tmp_path / "b" / "scene.toml", name_b, box=box_b)
+    return a, b, Suite((Case(str(a), "forward"), Case(str(b), "forward"), Case(str(a), "mirror"),
+                        Case(str(b), "mirror")), size=8, spp=2, seeds=2, area_samples=1)
+
+
+def test_two_scene_files_with_one_stem_are_two_scenes_in_results_and_report(tmp_path, cache):
+    _, _, suite = _two_rooms_suite(tmp_path, "room_a", "room_b", 2.0)
+    result = run(suite, tmp_path / "out", jobs=1)
+    assert [r["scene"] for r in result["records"]] == ["room_a", "room_b"]
+    assert [s["scene"] for s in result["skipped"]] == ["room_a", "room_b"]
+    on_disk = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert [r["scene"] for r in on_disk["records"]] == ["room_a", "room_b"]
+    assert on_disk["records"][0]["metrics"] != on_disk["records"][1]["metrics"]  # two scenes, not one twice
+    html = (tmp_path / "out" / "index.html").read_text()
+    assert "room_a" in html and "room_b" in html
+
+
+def test_two_different_scenes_with_one_name_stop_the_run_before_anything_is_written(tmp_path, cache):
+    from harness.suite import SuiteError
+
+    a, b, suite = _two_rooms_suite(tmp_path, "room", "room", 2.0)
+    out = tmp_path / "out"
+    with pytest.raises(SuiteError) as info:
+        run(suite, out, jobs=1)
+    assert str(a) in str(info.value) and str(b) in str(info.value)
+    assert not out.exists()

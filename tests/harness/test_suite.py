@@ -89,3 +89,33 @@ def test_unreadable_and_broken_files(tmp_path):
     path.write_text("[[case]\n")
     with pytest.raises(SuiteError, match="not valid TOML"):
         load_suite(path)
+
+
+# --- a scene is its name ------------------------------------------------------------
+
+
+def test_display_name_is_the_scene_files_name_key(tmp_path):
+    from harness.suite import display_name
+    from scenefiles import write_scene
+
+    assert display_name("box_on_plane") == "box_on_plane"
+    assert display_name(str(write_scene(tmp_path / "a" / "scene.toml", "room_a"))) == "room_a"
+    assert display_name(str(write_scene(tmp_path / "b" / "scene.toml", "room_b"))) == "room_b"
+
+
+def test_a_suite_with_two_different_scenes_of_one_name_names_both_files(tmp_path):
+    from scenefiles import write_scene
+
+    a = write_scene(tmp_path / "a" / "scene.toml", "room")
+    b = write_scene(tmp_path / "b" / "scene.toml", "room", box=2.0)
+    copy = write_scene(tmp_path / "c" / "scene.toml", "room")  # a's content: the same scene
+    ok = load_suite(write(tmp_path, '[[case]]\nscenes = ["a/scene.toml", "c/scene.toml", "a/scene.toml"]\n'
+                                    'techniques = ["forward"]\n'))
+    assert len(ok.cases) == 2
+    path = write(tmp_path, '[[case]]\nscenes = ["a/scene.toml"]\ntechniques = ["forward"]\n'
+                           '[[case]]\nscenes = ["c/scene.toml", "b/scene.toml"]\ntechniques = ["planar"]\n')
+    with pytest.raises(SuiteError) as info:
+        load_suite(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: case[1].scenes[1]: {b}: name: "), message
+    assert str(a) in message and '"room"' in message and "\n" not in message

@@ -268,7 +268,6 @@ def test_per_vertex_reflection_is_worse_than_per_pixel_on_a_coarse_mesh(mi, cach
 NEIGHBOUR = """
 name = "cube_neighbour"
 purpose = "test"
-features = ["reflective_curved", "environment"]
 [camera]
 origin = [0.0, 0.3, 4.0]
 target = [0.0, 0.0, 0.0]

@@ -1,6 +1,7 @@
 """The built-in scene library: every scene loads, is light enough, and declares exactly
 the features its content has (scenes.features.infer_features)."""
 import dataclasses
+import tomllib
 
 import numpy as np
 import pytest
@@ -41,8 +42,11 @@ def test_scene_is_well_formed(library, name):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_declared_features_equal_inferred(library, name):
+    """The library keeps its `features` lists (documentation the loader checks): each is
+    the inferred set, in FEATURES order, and is what the loaded scene carries."""
     s = library[name]
-    assert set(s.features) == set(infer_features(s))
+    declared = tomllib.loads((LIBRARY_DIR / f"{name}.toml").read_text())["features"]
+    assert tuple(declared) == infer_features(s) == s.features
 
 
 def test_library_covers_every_feature_and_kind(library):

@@ -15,7 +15,8 @@ from scenes.loader import SceneError
 BASE = """\
 name = "test_scene"
 purpose = "Exercise every part of the format."
-features = ["planar_receiver", "point_light"]
+features = ["environment", "area_light", "directional_light", "spot_light", "reflective_curved",
+            "planar_receiver", "point_light"]   # any order
 ambient = [0.01, 0.01, 0.01]
 
 [camera]
@@ -133,7 +134,8 @@ def test_valid_file_loads_everything(write):
     path = write()
     s = scenes.load(path)
     assert s.name == "test_scene" and s.path == str(path)
-    assert s.features == ("planar_receiver", "point_light")
+    assert s.features == ("planar_receiver", "point_light", "spot_light", "directional_light", "area_light",
+                          "reflective_curved", "environment")  # inferred, in FEATURES order
     assert s.ambient == (0.01, 0.01, 0.01)
     assert s.camera == scenes.Camera((0, 4, 8), (0, 0, 0), (0, 1, 0), 45, 0.1, 100, 64, 48)
     assert [type(l).__name__ for l in s.lights] == ["PointLight", "SpotLight", "DirectionalLight", "RectLight", "SphereLight"]
@@ -194,6 +196,91 @@ def test_library_names_resolve():
     assert s.name == "box_on_plane" and s.path.endswith("library/box_on_plane.toml")
 
 
+# --- features: computed from the content; a declared list must agree --------------
+
+FLOOR = """\
+name = "floor_and_box"
+purpose = "A box over a floor under a point light."
+FEATURES_LINE
+[camera]
+origin = [0, 4, 8]
+target = [0, 0, 0]
+fov_y = 45
+near = 0.1
+far = 100
+width = 32
+height = 32
+
+[materials.grey]
+albedo = [0.8, 0.8, 0.8]
+
+[[lights]]
+type = "point"
+position = [0, 5, 0]
+intensity = [10, 10, 10]
+
+[[objects]]
+name = "floor"
+shape = "plane"
+material = "grey"
+size = [10, 10]
+
+[[objects]]
+name = "box"
+shape = "box"
+material = "grey"
+size = [1, 1, 1]
+translate = [0, 1, 0]
+"""
+
+
+def floor_scene(tmp_path, features_line: str, name: str = "floor.toml"):
+    path = tmp_path / name
+    path.write_text(FLOOR.replace("FEATURES_LINE", features_line))
+    return path
+
+
+def test_omitted_features_are_inferred(tmp_path):
+    s = scenes.load(floor_scene(tmp_path, ""))
+    assert s.features == ("planar_receiver", "point_light")
+    assert s.features == scenes.infer_features(s)
+
+
+def test_features_follow_the_content_not_a_declaration(tmp_path):
+    """The same file with a rect light instead of the point light: area_light, no
+    point_light (a loader that kept a fixed or declared list fails this)."""
+    path = floor_scene(tmp_path, "")
+    text = path.read_text().replace('type = "point"\nposition = [0, 5, 0]\nintensity = [10, 10, 10]',
+                                    'type = "rect"\nposition = [0, 5, 0]\nu = [1, 0, 0]\nv = [0, 0, 1]\n'
+                                    'radiance = [5, 5, 5]')
+    path.write_text(text)
+    assert scenes.load(path).features == ("planar_receiver", "area_light")
+
+
+def test_declared_features_equal_to_the_content_load_in_any_order(tmp_path):
+    s = scenes.load(floor_scene(tmp_path, 'features = ["point_light", "planar_receiver"]'))
+    assert s.features == ("planar_receiver", "point_light")  # FEATURES order, not the file's
+
+
+def test_misdeclared_features_are_one_line_naming_the_difference(tmp_path):
+    path = floor_scene(tmp_path, 'features = ["mirror", "area_light"]')
+    err = error_of(path)
+    assert str(err) == (f'{path}: features: declares "mirror", "area_light" that the content does not have; '
+                        f'the content has "planar_receiver", "point_light" that are not declared')
+    assert (err.file, err.key) == (str(path), "features")
+
+
+@pytest.mark.parametrize("declared, problem", [
+    ('["planar_receiver", "point_light", "mirror"]', 'declares "mirror" that the content does not have'),
+    ('["planar_receiver"]', 'the content has "point_light" that is not declared'),
+    ("[]", 'the content has "planar_receiver", "point_light" that are not declared'),
+])
+def test_one_sided_feature_differences(tmp_path, declared, problem):
+    path = floor_scene(tmp_path, f"features = {declared}")
+    err = error_of(path)
+    assert err.key == "features" and err.problem == problem, str(err)
+
+
 # --- bad files: (edits, key path, message fragment) ------------------------------
 
 ENV = BASE[BASE.index("[environment]"):]
@@ -249,7 +336,7 @@ BAD = {
     "unknown env type": ([('type = "checker"', 'type = "cube"')], "environment.type", "unknown value"),
     "unknown role": ([('role = "occluder"', 'role = "caster"')], "objects[1].role", "unknown value"),
     "unknown material": ([('material = "shiny"', 'material = "gold"')], "objects[1].material", "unknown material"),
-    "unknown feature": ([('"point_light"]', '"point_lite"]')], "features[1]", "unknown value"),
+    "unknown feature": ([('"point_light"]', '"point_lite"]')], "features[6]", "unknown value"),
     "duplicate feature": ([('"point_light"]', '"point_light", "point_light"]')], "features", "twice"),
     "duplicate names": ([('name = "blob"', 'name = "floor"')], "objects[2].name", "duplicate object name"),
     "missing mesh file": ([('file = "tri.obj"', 'file = "nope.obj"')], "objects[2].file", "no such mesh file"),
