@@ -17,6 +17,13 @@ negative limits are errors; ints are accepted where floats are, bools never)::
     p95 = 0.03                  # the 95th percentile (numpy linear interpolation) over
                                 # the matching records must be <= p95
 
+    allow_degenerate = true     # optional; the matching records may be degenerate
+
+Degenerate records (a comparison that cannot measure anything: the record's
+`degenerate` names why, e.g. "light 'key' reaches no visible point") fail the check,
+one check per record (metric ``degenerate``), unless a threshold that matches the
+record says ``allow_degenerate = true``; such an entry needs no metric or limit.
+
 At least one of `max`, `mean`, `p95` (finite, >= 0) is required; an entry may give
 several, each is its own check. `max` is one check per matching record; `mean` and
 `p95` are one check over the whole set (e.g. all records of a technique across the
@@ -75,7 +82,7 @@ import numpy as np
 
 FORMS = ("max", "mean", "p95")
 STATUSES = ("pass", "fail", "cannot_resolve")
-_KEYS = {"scene", "technique", "metric", "shading", "params", *FORMS}
+_KEYS = {"scene", "technique", "metric", "shading", "params", "allow_degenerate", *FORMS}
 
 
 class CheckError(ValueError):
@@ -121,6 +128,7 @@ class Threshold:
     shading: Optional[str] = None
     source: str = "<thresholds>"
     key: str = "threshold[0]"
+    allow_degenerate: bool = False
 
     def matches(self, record: dict) -> bool:
         """Scene, technique, shading and params match (the metric is not looked at)."""
@@ -211,13 +219,18 @@ def parse_thresholds(data: Any, source: str = "<thresholds>") -> list[Threshold]
                 raise CheckError(source, f"{key}.{name}", f"unknown key (known: {', '.join(sorted(_KEYS))})")
         scene = _string(table, "scene", key, source)
         technique = _string(table, "technique", key, source)
-        metric = _string(table, "metric", key, source)
+        allow = table.get("allow_degenerate", False)
+        if not isinstance(allow, bool):
+            raise CheckError(source, f"{key}.allow_degenerate", f"must be true or false, got {_describe(allow)}")
+        limits = {form: _limit(table[form], f"{key}.{form}", source) for form in FORMS if form in table}
+        metric = _string(table, "metric", key, source, required=not allow or bool(limits))
         shading = _string(table, "shading", key, source, required=False)
         params = _params(table["params"], f"{key}.params", source) if "params" in table else {}
-        limits = {form: _limit(table[form], f"{key}.{form}", source) for form in FORMS if form in table}
-        if not limits:
+        if not limits and not allow:
             raise CheckError(source, key, f"needs a limit: one or more of {', '.join(FORMS)}")
-        out.append(Threshold(scene, technique, metric, limits, params, shading, source, key))
+        if limits and metric is None:
+            raise CheckError(source, key, "missing required key 'metric'")
+        out.append(Threshold(scene, technique, metric, limits, params, shading, source, key, allow))
     return out
 
 
@@ -270,6 +283,8 @@ def parse_results(data: Any, source: str = "<results>") -> list[dict]:
             raise CheckError(source, f"{key}.shading", f"must be a string, got {_describe(rec['shading'])}")
         if not isinstance(rec.get("params", {}), dict):
             raise CheckError(source, f"{key}.params", f"must be an object, got {_describe(rec['params'])}")
+        if rec.get("degenerate") is not None and not (isinstance(rec["degenerate"], str) and rec["degenerate"]):
+            raise CheckError(source, f"{key}.degenerate", f"must be a non-empty string, got {_describe(rec['degenerate'])}")
         metrics = rec.get("metrics")
         if not isinstance(metrics, dict):
             raise CheckError(source, f"{key}.metrics", f"must be an object, got {_describe(metrics)}")
@@ -355,6 +370,10 @@ def evaluate(records: list[dict], thresholds: list[Threshold]) -> list[dict]:
     known = metric_names(records)
     out = []
     for t in thresholds:
+        if t.metric is None:  # only allow_degenerate
+            if not any(t.matches(r) for r in records):
+                raise CheckError(t.source, t.key, f"matches no record (scene={t.scene!r}, technique={t.technique!r})")
+            continue
         covered = _covered(t, records, known)
         for form, limit in t.limits.items():
             if form == "max":
@@ -362,6 +381,25 @@ def evaluate(records: list[dict], thresholds: list[Threshold]) -> list[dict]:
                     out.append(_check_one(t, rec, limit))
             else:
                 out.append(_check_set(t, covered, form, limit))
+    return out + _degenerate_checks(records, thresholds)
+
+
+def _degenerate_checks(records: list[dict], thresholds: list[Threshold]) -> list[dict]:
+    """One check per degenerate record: a fail naming the reason, or a pass when a
+    matching threshold says allow_degenerate."""
+    out = []
+    for rec in records:
+        reason = rec.get("degenerate")
+        if not reason:
+            continue
+        allowed = next((t for t in thresholds if t.allow_degenerate and t.matches(rec)), None)
+        status = "pass" if allowed else "fail"
+        detail = (f"degenerate (allowed by {allowed.key}): {reason}" if allowed
+                  else f"degenerate: {reason} — the comparison measures nothing")
+        out.append({"scene": rec["scene"], "technique": rec["technique"], "params": dict(rec.get("params") or {}),
+                    "metric": "degenerate", "form": "record", "value": None, "limit": None, "margin_pct": None,
+                    "status": status, "detail": detail, "records": 1,
+                    "threshold": allowed.key if allowed else None})
     return out
 
 
@@ -433,6 +471,8 @@ def format_result(r: dict) -> str:
     where = f"{r['scene']}/{r['technique']}"
     if r["params"]:
         where += " {" + _params_text(r["params"]) + "}"
+    if r["form"] == "record":
+        return f"{_label(r)} {where} {r['detail']}"
     what = r["metric"] if r["form"] == "max" else f"{r['metric']} {r['form']} over {r['records']} records"
     head = f"{_label(r)} {where} {what}"
     if r["value"] is None:
@@ -465,7 +505,7 @@ def junit_tree(results: list[dict]) -> ET.ElementTree:
     suite = ET.SubElement(suites, "testsuite", name="penumbra.check", tests=str(len(results)),
                           failures=str(failures), errors="0", skipped=str(skipped), time="0")
     for r in results:
-        name = r["metric"] if r["form"] == "max" else f"{r['metric']}.{r['form']}"
+        name = r["metric"] if r["form"] in ("max", "record") else f"{r['metric']}.{r['form']}"
         if r["params"]:
             name += f"[{_params_text(r['params'])}]"
         case = ET.SubElement(suite, "testcase", classname=f"{r['scene']}.{r['technique']}", name=name, time="0")

@@ -40,9 +40,62 @@ def _load_scene(name: str, width: Optional[int] = None, height: Optional[int] = 
         raise UserError(str(exc)) from None
 
 
+#: A light's `type` in a scene file, by its model class name.
+_LIGHT_TYPES = {"PointLight": "point", "SpotLight": "spot", "DirectionalLight": "directional",
+                "RectLight": "rect", "SphereLight": "sphere"}
+
+
+def scene_info(scene) -> dict:
+    """What `penumbra scenes FILE` shows: the scene's name, file, purpose, inferred
+    features, objects, lights, and for every registered technique whether `penumbra run`
+    runs it on this scene or skips it, and why (harness.run.applies)."""
+    from rasterizer import registry
+
+    from .run import applies
+
+    techniques = []
+    for name in sorted(registry()):
+        reason = applies(name, scene.features)
+        techniques.append({"technique": name, "applies": reason is None, "reason": reason})
+    return {
+        "name": scene.name, "path": str(Path(scene.path).resolve()), "purpose": scene.purpose,
+        "features": list(scene.features),
+        "objects": [{"name": o.name, "shape": o.shape, "material": o.material, "triangles": o.mesh.n_triangles}
+                    for o in scene.objects],
+        "lights": [{"name": light.name, "type": _LIGHT_TYPES[type(light).__name__]} for light in scene.lights],
+        "environment": scene.environment.kind if scene.environment is not None else None,
+        "techniques": techniques,
+    }
+
+
+def _print_scene_info(info: dict) -> None:
+    def table(rows):
+        widths = [max(len(str(c)) for c in column) for column in zip(*rows)]
+        for row in rows:
+            print("  " + "  ".join(f"{str(c):<{w}}" for c, w in zip(row, widths)).rstrip())
+
+    print(f"{info['name']}  {info['path']}")
+    print(f"  {info['purpose']}")
+    print(f"features: {', '.join(info['features']) or '(none)'}")
+    print("objects:")
+    table([(o["name"], o["shape"], o["material"], f"{o['triangles']} triangles") for o in info["objects"]])
+    print("lights:" if info["lights"] else "lights: (none)")
+    table([(light["name"] or f"lights[{i}]", light["type"]) for i, light in enumerate(info["lights"])])
+    print(f"environment: {info['environment'] or '(none)'}")
+    print("techniques:")
+    table([(t["technique"], "runs" if t["applies"] else f"skipped: {t['reason']}") for t in info["techniques"]])
+
+
 def cmd_scenes(args) -> int:
     from scenes import SceneError, library, load
 
+    if args.scene is not None:  # one scene file (or library name): validate and describe it
+        info = scene_info(_load_scene(args.scene))
+        if args.json:
+            print(json.dumps(info, indent=2))
+        else:
+            _print_scene_info(info)
+        return 0
     rows = []
     for name, path in library():
         try:
@@ -275,12 +328,25 @@ def cmd_compare(args) -> int:
     except TechniqueError as exc:
         raise UserError(f"{args.scene}: {exc}") from None
     mi, _ = _mitsuba()
-    record, *_ = compare(mi, scene, args.scene, args.technique, params, args.shading, settings, _cache())
+    record, *_ = compare(mi, scene, scene.name, args.technique, params, args.shading, settings, _cache())
+    _warn_degenerate([record])
     if args.json:
         print(json.dumps(record, indent=2, allow_nan=False))
     else:
         _print_record(record)
     return 0
+
+
+def _warn_degenerate(records: list) -> None:
+    """One warning line on stderr per scene whose comparison measures nothing."""
+    scenes: dict = {}
+    for r in records:
+        if r.get("degenerate"):
+            scenes.setdefault((r["scene"], r["degenerate"]), []).append(r)
+    for (scene, reason), found in scenes.items():
+        count = f" ({len(found)} records)" if len(found) > 1 else ""
+        print(f"warning: {scene}: degenerate comparison{count}: {reason}; `penumbra check` fails it "
+              "unless a threshold says allow_degenerate = true", file=sys.stderr)
 
 
 def _print_record(record: dict) -> None:
@@ -383,6 +449,7 @@ def _execute_suite(args, suite, out: Path) -> dict:
     from .check import CheckError
     from .distributed import ClusterError
     from .run import ResumeError, run
+    from .suite import SuiteError
 
     thresholds = getattr(args, "thresholds", None)
     if thresholds is not None:
@@ -395,19 +462,19 @@ def _execute_suite(args, suite, out: Path) -> dict:
     try:
         return run(suite, out, jobs=_jobs(args), progress=_run_progress(args), resume=getattr(args, "resume", False),
                    thresholds=thresholds, scheduler=getattr(args, "scheduler", None))
-    except ResumeError as exc:
-        raise UserError(str(exc)) from None
-    except CheckError as exc:
-        raise UserError(str(exc)) from None
-    except ClusterError as exc:
+    except (ResumeError, CheckError, ClusterError, SuiteError) as exc:
         raise UserError(str(exc)) from None
 
 
 def _list_suite(args, suite) -> int:
     from .run import plan
+    from .suite import SuiteError
     from .suite import display_name
 
-    units, skips = plan(suite)
+    try:
+        units, skips = plan(suite)
+    except SuiteError as exc:
+        raise UserError(str(exc)) from None
     rows = [{"scene": display_name(c.scene), "technique": c.technique, "params": c.params, "shading": c.shading}
             for u in units for _, c in u.cases]
     if args.json:
@@ -432,6 +499,7 @@ def cmd_run(args) -> int:
     if args.list:
         return _list_suite(args, suite)
     result = _execute_suite(args, suite, out)
+    _warn_degenerate(result["records"])
     summary = {"out": str(out), "results": str(out / "results.json"), "report": str(out / "index.html"),
                "records": len(result["records"]), "skipped": len(result["skipped"]), "time_s": result["time_s"]}
     if args.json:
@@ -442,7 +510,8 @@ def cmd_run(args) -> int:
     return 0
 
 
-SWEEP_METRICS = ("acne_rate", "leak_rate", "edge_error", "penumbra_rmse", "env_rmse", "relmse", "flip")
+SWEEP_METRICS = ("acne_rate", "leak_rate", "acne_mae", "leak_mae", "edge_error", "penumbra_rmse", "env_rmse",
+                 "mirror_relmse", "relmse", "flip")
 
 
 def _sweep_suite(args):
@@ -479,14 +548,14 @@ def _sweep_suite(args):
         except TechniqueError as exc:
             raise UserError(f"--param: {exc}") from None
     ref = str(Path(args.scene).resolve()) if args.scene.endswith(".toml") else args.scene
-    _load_scene(ref, 8, 8)
+    scene = _load_scene(ref, 8, 8)
     for key, lo, hi in (("size", 8, 4096), ("spp", 1, 1 << 20), ("seeds", 2, 64), ("area_samples", 1, 1 << 16)):
         value = getattr(args, key)
         if not lo <= value <= hi:
             raise UserError(f"--{key.replace('_', '-')} {value}: must be between {lo} and {hi}")
     cases = tuple(Case(ref, args.technique, p, args.shading) for p in sets)
     return Suite(cases, size=args.size, spp=args.spp, seeds=args.seeds, area_samples=args.area_samples,
-                 name=f"sweep {Path(ref).stem} · {args.technique}")
+                 name=f"sweep {scene.name} · {args.technique}")
 
 
 def cmd_sweep(args) -> int:
@@ -497,6 +566,7 @@ def cmd_sweep(args) -> int:
     suite = _sweep_suite(args)
     result = _execute_suite(args, suite, out)
     records = result["records"]
+    _warn_degenerate(records)
     if result["skipped"]:
         raise UserError(f"{args.scene}: technique '{args.technique}' does not apply: {result['skipped'][0]['skipped']}")
     shown = [m for m in SWEEP_METRICS if any(r["metrics"].get(m) is not None for r in records)]
@@ -508,6 +578,7 @@ def cmd_sweep(args) -> int:
     if args.json:
         print(json.dumps({"out": str(out), "results": str(out / "results.json"), "report": str(out / "index.html"),
                           "error_metric": error, "pareto": sorted(front),
+                          "references": sorted({r["reference"]["key"] for r in records}),
                           "rows": [{"params": {k: r["params"][k] for k in swept}, "time_s": r["time_s"]["total"],
                                     "metrics": {m: r["metrics"].get(m) for m in shown}} for r in records]},
                          indent=2, default=str))
@@ -520,6 +591,10 @@ def cmd_sweep(args) -> int:
                          for m in shown)
         print(f"{cells}  {vals}  {r['time_s']['total'] * 1e3:6.1f}{'  ← Pareto (' + error + ' vs time)' if i in front else ''}")
     reused = sum(1 for r in records for p in r["passes"] if p["status"] == "reused")
+    refs = sorted({(r["reference"]["key"][:12], r["reference"]["integrator"]["max_depth"], r["reference"]["spp"])
+                   for r in records})
+    print("reference: " + "; ".join(f"{k} (path depth {d}, {spp} spp)" for k, d, spp in refs)
+          + ("" if len(refs) == 1 else " — the records do NOT share one reference"))
     print(f"{len(records)} records, {reused} passes reused → {out / 'index.html'}")
     return 0
 
@@ -612,7 +687,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
 
-    p = sub.add_parser("scenes", help="list the scene library")
+    p = sub.add_parser("scenes", help="list the scene library, or check and describe one scene file")
+    p.add_argument("scene", nargs="?", metavar="SCENE",
+                   help="a scene .toml (or library name): validate it and show its inferred features, objects, "
+                        "lights and which techniques apply")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_scenes)
 

@@ -8,7 +8,6 @@ skipped), `reference` the ground truth's variant, spp, noise floor and cache sta
 """
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import importlib.metadata
 
@@ -17,6 +16,7 @@ import numpy as np
 from rasterizer import render
 from scenes.model import Scene
 
+from . import degenerate, regions
 from . import metrics as m
 from .cache import ReferenceCache
 from .oracle import AREA_LIGHTS, HARD_LIGHTS
@@ -68,19 +68,41 @@ def _flip_pass(passes: list, name: str, cached: bool) -> None:
                    else "HDR-FLIP evaluated (cached by image content)"})
 
 
-def image_metrics(frame, ref: Reference, flip_map: np.ndarray | None = None) -> dict:
-    """relMSE, FLIP and PSNR of the whole image against the path-traced reference."""
-    return {"relmse": m.relmse(frame.color, ref.mean), "flip": m.flip(frame.color, ref.mean, precomputed=flip_map),
-            "psnr": m.psnr(frame.color, ref.mean)}
+def image_metrics(frame, ref: Reference, counted: np.ndarray, flip_map: np.ndarray | None = None) -> dict:
+    """relMSE, FLIP and PSNR of the image against the path-traced reference over the
+    `counted` pixels (H, W) bool: every pixel but the visible emitters (harness.regions).
+    PSNR's peak is the reference's maximum over those pixels."""
+    return {"relmse": m.relmse(frame.color, ref.mean, counted),
+            "flip": m.flip(frame.color, ref.mean, counted, precomputed=flip_map),
+            "psnr": m.psnr(frame.color, ref.mean, counted)}
+
+
+def region_metrics(scene: Scene, frame, ref: Reference, orc: Oracles, flip_map: np.ndarray) -> tuple[dict, dict, dict]:
+    """The errors on the regions techniques are about: (metrics, noise floors,
+    relmse_by_object). mirror_relmse / mirror_flip over the pixels whose primary hit is a
+    planar mirror (absent when none is seen); relmse_by_object: object name → relMSE over
+    the pixels that see it."""
+    found, floors = {}, {}
+    mirror = regions.planar_mirror_pixels(scene, orc.object_id)
+    if mirror.any():
+        found["mirror_relmse"] = m.relmse(frame.color, ref.mean, mirror)
+        found["mirror_flip"] = m.flip(frame.color, ref.mean, mirror, precomputed=flip_map)
+        floors["mirror_relmse"] = m.noise_floor(ref.mean, ref.variance, mirror)
+    by_object = {name: m.summarize({"v": m.relmse(frame.color, ref.mean, mask)})["v"]
+                 for name, mask in regions.object_pixels(scene, orc.object_id).items()}
+    return found, floors, by_object
 
 
 def lights_of(scene: Scene, kinds) -> list[int]:
     return [i for i, light in enumerate(scene.lights) if isinstance(light, kinds)]
 
 
-def valid_pixels(frame, orc: Oracles, light: int) -> np.ndarray:
-    """Valid pixels for light l: same object both sides, facing the light, off edges."""
-    return m.valid_mask(frame.object_id, orc.object_id, facing=orc.facing[light])
+def valid_pixels(frame, orc: Oracles, light: int, shows: np.ndarray | None = None) -> np.ndarray:
+    """Valid pixels for light l: same object both sides, facing the light, off edges —
+    and, given `shows` (L, H, W) bool (harness.regions.shows), where that light's shadow
+    can show at all."""
+    valid = m.valid_mask(frame.object_id, orc.object_id, facing=orc.facing[light])
+    return valid if shows is None else valid & shows[light]
 
 
 def pool_metrics(parts: list, root: bool = False) -> m.Metric:
@@ -95,18 +117,22 @@ def pool_metrics(parts: list, root: bool = False) -> m.Metric:
     return m.Metric(float(sum(p.value * p.count for p in parts if p.count) / count), error_map, count)
 
 
-def hard_metrics(scene: Scene, frame, orc: Oracles, band_px: float) -> dict:
-    """acne/leak/edge rates pooled over the point, spot and directional lights (each
-    light with its own valid pixels and boundary band)."""
-    parts = [m.hard_shadow_metrics(frame.shadow[l], np.nan_to_num(orc.hard[l]) > 0.5, valid_pixels(frame, orc, l), band_px)
+def hard_metrics(scene: Scene, frame, orc: Oracles, band_px: float, shows: np.ndarray | None = None) -> dict:
+    """acne/leak rates and mean errors and edge_error pooled over the point, spot and
+    directional lights (each light with its own valid pixels and boundary band). shows:
+    regions.light_shows(scene, orc), computed here when not given."""
+    shows = regions.light_shows(scene, orc) if shows is None else shows
+    parts = [m.hard_shadow_metrics(frame.shadow[l], np.nan_to_num(orc.hard[l]) > 0.5,
+                                   valid_pixels(frame, orc, l, shows), band_px)
              for l in lights_of(scene, HARD_LIGHTS)]
     return {name: pool_metrics([p[name] for p in parts]) for name in m.HARD_SHADOW_NAMES}
 
 
-def soft_metrics(scene: Scene, frame, orc: Oracles) -> dict:
+def soft_metrics(scene: Scene, frame, orc: Oracles, shows: np.ndarray | None = None) -> dict:
     """Penumbra/umbra/lit errors against the area-light visibility fraction, pooled over
-    the area lights."""
-    parts = [m.soft_shadow_metrics(frame.shadow[l], np.nan_to_num(orc.area[l]), valid_pixels(frame, orc, l))
+    the area lights. shows: as for `hard_metrics`."""
+    shows = regions.light_shows(scene, orc) if shows is None else shows
+    parts = [m.soft_shadow_metrics(frame.shadow[l], np.nan_to_num(orc.area[l]), valid_pixels(frame, orc, l, shows))
              for l in lights_of(scene, AREA_LIGHTS)]
     return {name: pool_metrics([p[name] for p in parts], root=name.endswith("rmse")) for name in m.SOFT_SHADOW_NAMES}
 
@@ -116,12 +142,12 @@ def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, sha
             maps: dict | None = None):
     """Render the technique, get (or reuse) the reference and oracles, and measure.
     memo: a rasterizer PassMemo shared by the records of one scene (a sweep); maps: a
-    dict that receives the error maps measured on the way ("flip": (H, W) float32), for
-    reports.
+    dict that receives the maps measured on the way, for reports ("flip": (H, W)
+    float32; "shows": (L, H, W) bool, where each light's shadow can show).
+    Every record of a scene is measured against the same reference (the settings alone
+    decide it; planar mirrors are covered to the technique's deepest recursion).
     Returns (record dict, frame, reference, oracles) — the arrays for reports."""
     frame = render(scene, technique, params, shading, memo)
-    if technique == "mirror":  # the path depth must cover the recursion being measured
-        settings = dataclasses.replace(settings, mirror_recursion=int(frame.params["depth"]))
     ref = reference(mi, scene, settings, cache)
     orc = oracles(mi, scene, settings, cache)
     passes = list(frame.passes)
@@ -130,16 +156,25 @@ def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, sha
 
     flip_map, flip_cached = cached_flip_map(cache, frame.color, ref.mean)
     _flip_pass(passes, "metrics:flip", flip_cached)
+    emitters = regions.emitter_pixels(scene, orc.object_id)
+    counted = ~emitters
+    shows = regions.light_shows(scene, orc)
     if maps is not None:
-        maps["flip"] = flip_map
-    found = image_metrics(frame, ref, flip_map)
-    floors = {"relmse": ref.meta["noise_floor"]}
+        maps["flip"], maps["shows"] = flip_map, shows
+    found = image_metrics(frame, ref, counted, flip_map)
+    floor = m.noise_floor(ref.mean, ref.variance, counted)
+    floors = {"relmse": floor}
+    more, more_floors, by_object = region_metrics(scene, frame, ref, orc, flip_map)
+    found.update(more)
+    floors.update(more_floors)
+    if "mirror_relmse" not in found:
+        _skip(passes, "metrics:mirror", "no planar mirror in view")
     if lights_of(scene, HARD_LIGHTS):
-        found.update(hard_metrics(scene, frame, orc, band_px))
+        found.update(hard_metrics(scene, frame, orc, band_px, shows))
     else:
         _skip(passes, "metrics:hard_shadow", "no point, spot or directional light")
     if lights_of(scene, AREA_LIGHTS):
-        found.update(soft_metrics(scene, frame, orc))
+        found.update(soft_metrics(scene, frame, orc, shows))
         sigma = orc.meta.get("area_sigma_mean")
         if sigma is not None:
             floors.update({name: sigma for name in m.SOFT_SHADOW_NAMES})
@@ -156,7 +191,7 @@ def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, sha
         _skip(passes, "metrics:environment", reason)
 
     values = m.summarize(found)
-    values["noise_floor"] = ref.meta["noise_floor"]
+    values["noise_floor"] = floor
     record = {
         "scene": scene_name,
         "technique": technique,
@@ -164,13 +199,23 @@ def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, sha
         "params_set": dict(params or {}),
         "shading": shading,
         "metrics": m.with_noise_flags(values, floors),
+        "relmse_by_object": by_object,
+        "regions": {
+            "image": "every pixel but visible emitters (area-light geometry, the environment seen directly)",
+            "pixels": int(counted.sum()), "emitter_pixels": int(emitters.sum()),
+            "mirror_pixels": int(regions.planar_mirror_pixels(scene, orc.object_id).sum()),
+            "shadow": f"valid pixels where the light's direct radiance > {regions.SHOW_REL:g} × its 99th percentile",
+        },
         "time_s": dict(frame.time_s),
         "passes": passes,
         "reference": {
-            "variant": ref.meta["variant"], "spp": ref.meta["spp"], "seeds": len(ref.meta["seeds"]),
-            "integrator": ref.meta["integrator"], "noise_floor": ref.meta["noise_floor"],
+            "key": ref.path.name, "variant": ref.meta["variant"], "spp": ref.meta["spp"],
+            "seeds": len(ref.meta["seeds"]), "integrator": ref.meta["integrator"], "noise_floor": floor,
             "cached": ref.cached, "oracles_cached": orc.cached, "area_samples": orc.meta.get("area_samples"),
             "area_sigma_mean": orc.meta.get("area_sigma_mean"), "mitsuba_version": ref.meta["mitsuba_version"],
         },
     }
+    reasons = degenerate.reasons(scene, ref.mean, ref.variance, orc, shows)
+    if reasons:
+        record["degenerate"] = "; ".join(reasons)
     return record, frame, ref, orc

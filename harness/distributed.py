@@ -223,25 +223,11 @@ def _keys(scene, settings, variant: str, version: str) -> dict:
             "oracles": oracles_key(scene, settings, variant, version)}
 
 
-def case_settings(unit, case):
-    """The reference settings compare.compare uses for `case`: a mirror case's path depth
-    covers its (resolved) recursion depth."""
-    if case.technique != "mirror":
-        return unit.settings
-    from rasterizer.techniques import registry
-
-    depth = registry()["mirror"].resolve(dict(case.params))["depth"]
-    return dataclasses.replace(unit.settings, mirror_recursion=int(depth))
-
-
 def ground_truth_needs(unit, variant: str, version: str) -> dict:
-    """{dask key: (part, settings)} of the ground truth the unit's cases read."""
-    needs = {}
-    for _, case in unit.cases:
-        settings = case_settings(unit, case)
-        for part, key in _keys(unit.scene, settings, variant, version).items():
-            needs.setdefault(f"{part}-{key}", (part, settings))
-    return needs
+    """{dask key: (part, settings)} of the ground truth the unit's cases read: one
+    reference and one oracle set, whatever the cases (records of a scene share them)."""
+    return {f"{part}-{key}": (part, unit.settings)
+            for part, key in _keys(unit.scene, unit.settings, variant, version).items()}
 
 
 def _client_variant() -> tuple[str, str]:

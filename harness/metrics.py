@@ -31,7 +31,7 @@ RELMSE_EPS = 1e-2
 # Soft-shadow classes by area-light visibility fraction V.
 UMBRA_MAX_V = 0.02  # umbra: V <= 0.02
 LIT_MIN_V = 0.98  # fully lit: V >= 0.98; penumbra: 0.02 < V < 0.98
-HARD_SHADOW_NAMES = ("acne_rate", "leak_rate", "edge_error")
+HARD_SHADOW_NAMES = ("acne_rate", "leak_rate", "acne_mae", "leak_mae", "edge_error")
 SOFT_SHADOW_NAMES = ("penumbra_mae", "penumbra_rmse", "umbra_error", "lit_error")
 ENV_NAMES = ("env_rmse", "env_relmse", "env_de2000_mean", "env_de2000_p95", "env_flip")
 
@@ -215,12 +215,34 @@ def edge_error(shadow, reference_lit, valid=None, band_px: float = 2.0) -> Metri
     return _rate(wrong, ok & band)
 
 
+def acne_mae(shadow, reference_lit, valid=None, band_px: float = 2.0) -> Metric:
+    """`acne_mae`: mean darkening 1 − s over the pixels `acne_rate` counts (reference-lit,
+    valid, outside the band). Unlike the rate it sees partial darkening (a PCF or
+    filtered map's 0.7 on a lit floor). Arguments as `acne_rate`; error map: 1 − s."""
+    s = _field(shadow, "shadow")
+    _, lit, ok, band = _hard_inputs(s, reference_lit, valid, band_px)
+    return _mean_metric(np.clip(1.0 - s, 0.0, 1.0), ok & ~band & lit)
+
+
+def leak_mae(shadow, reference_lit, valid=None, band_px: float = 2.0) -> Metric:
+    """`leak_mae`: mean light s over the pixels `leak_rate` counts (reference-shadowed,
+    valid, outside the band). Arguments as `acne_rate`; error map: s."""
+    s = _field(shadow, "shadow")
+    _, lit, ok, band = _hard_inputs(s, reference_lit, valid, band_px)
+    return _mean_metric(np.clip(s, 0.0, 1.0), ok & ~band & ~lit)
+
+
 def hard_shadow_metrics(shadow, reference_lit, valid=None, band_px: float = 2.0) -> dict[str, Metric]:
-    """`acne_rate`, `leak_rate`, `edge_error` with one band computation."""
-    wrong, lit, ok, band = _hard_inputs(shadow, reference_lit, valid, band_px)
+    """`acne_rate`, `leak_rate`, `acne_mae`, `leak_mae`, `edge_error` with one band
+    computation."""
+    s = _field(shadow, "shadow")
+    wrong, lit, ok, band = _hard_inputs(s, reference_lit, valid, band_px)
+    lit_out, dark_out = ok & ~band & lit, ok & ~band & ~lit
     return {
-        "acne_rate": _rate(wrong, ok & ~band & lit),
-        "leak_rate": _rate(wrong, ok & ~band & ~lit),
+        "acne_rate": _rate(wrong, lit_out),
+        "leak_rate": _rate(wrong, dark_out),
+        "acne_mae": _mean_metric(np.clip(1.0 - s, 0.0, 1.0), lit_out),
+        "leak_mae": _mean_metric(np.clip(s, 0.0, 1.0), dark_out),
         "edge_error": _rate(wrong, ok & band),
     }
 

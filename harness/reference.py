@@ -15,15 +15,16 @@ from pathlib import Path
 
 import numpy as np
 
+from rasterizer.geometry import camera_rays
 from scenes.model import Scene
 
-from . import oracle
+from . import oracle, transport
 from .cache import ReferenceCache, cache_key
 from .metrics import noise_floor
 from .mitsuba_scene import integrator_depth, to_mitsuba
 
 ORACLE_VERSION = 2  # bump when an oracle's definition changes: old entries stop matching
-REFERENCE_VERSION = 1
+REFERENCE_VERSION = 2  # 2: pixel centres, mirror chains ending in direct light (CENTRE)
 
 
 @dataclass(frozen=True)
@@ -31,16 +32,30 @@ class ReferenceSettings:
     """spp: samples per pixel in all; seeds: independent renders (≥ 2, for the variance);
     max_depth: path depth (None: what the scene needs); area_samples: stratified light
     samples per pixel for the area-light oracle; mirror_recursion: the recursion the
-    path depth must cover for planar mirrors."""
+    path depth must cover for planar mirrors (None: `mirror_reference_recursion()`, the
+    deepest the mirror technique draws, so every record of a scene — a depth sweep
+    included — is measured against one reference)."""
 
     spp: int = 256
     seeds: int = 4
     max_depth: int | None = None
     area_samples: int = 256
-    mirror_recursion: int = 1
+    mirror_recursion: int | None = None
 
     def depth_for(self, scene: Scene) -> int:
-        return self.max_depth or integrator_depth(scene, self.mirror_recursion)
+        recursion = self.mirror_recursion or mirror_reference_recursion()
+        return self.max_depth or integrator_depth(scene, recursion)
+
+
+def mirror_reference_recursion() -> int:
+    """The planar-mirror recursion every reference covers: the mirror technique's
+    deepest `depth`. Records of one scene are compared with each other (sweeps, studies,
+    tune, suite grids), so they must share one reference deep enough for the deepest of
+    them; a reference per record's depth made deeper recursion look worse (it added
+    bounces to the reference as fast as to the image)."""
+    from rasterizer.techniques import get
+
+    return int(get("mirror").params["depth"].maximum)
 
 
 def scene_payload(scene: Scene) -> dict:
@@ -75,14 +90,41 @@ class Reference:
     cached: bool
 
 
+#: How a reference pixel is sampled and what light it carries. JIT variants: every
+#: path starts on the camera ray through the pixel centre (the rasterizer's own sample
+#: point, as the oracles'), so the reference is the radiance the rasterizer estimates,
+#: not its average over the pixel's area (which would count the missing antialiasing at
+#: every edge and every small reflected detail as technique error), and it carries the
+#: transport the techniques model: mirror chains ending in direct light, no diffuse
+#: interreflection (harness.transport). Scalar variants trace one ray per Python call,
+#: far too slow for that: they fall back to Mitsuba's own film (box-filtered pixel
+#: area) and `path` integrator (which adds interreflection in mirror scenes), and the
+#: reference's meta says so.
+CENTRE = {"pixel_sampling": "centre", "transport": "direct light at the end of mirror chains"}
+SCALAR_FALLBACK = {"pixel_sampling": "area", "transport": "path (includes diffuse interreflection)"}
+
+
+def sampling(variant: str) -> dict:
+    """How a reference of `variant` is made (see CENTRE)."""
+    return dict(SCALAR_FALLBACK if variant.startswith("scalar") else CENTRE)
+
+
+def _one_render(mi, mi_scene, scene: Scene, spp: int, seed: int, depth: int) -> np.ndarray:
+    """(H, W, 3) float32: one independent estimate of the reference (see CENTRE)."""
+    if sampling(mi.variant()) != CENTRE:
+        return np.asarray(mi.render(mi_scene, spp=spp, seed=seed), np.float32)
+    cam = scene.camera
+    rgb = transport.centre_render(mi, mi_scene, camera_rays(cam).reshape(-1, 3), cam.origin, spp, seed, depth)
+    return rgb.reshape(cam.height, cam.width, 3)
+
+
 def _render_reference(mi, scene: Scene, settings: ReferenceSettings, work_dir: Path):
     """Independent renders → (arrays, meta)."""
     depth = settings.depth_for(scene)
     per_seed = max(1, settings.spp // settings.seeds)
     start = time.perf_counter()
     mi_scene = to_mitsuba(mi, scene, work_dir, max_depth=depth, spp=per_seed)
-    images = np.stack([np.asarray(mi.render(mi_scene, spp=per_seed, seed=s), np.float32)
-                       for s in range(settings.seeds)])
+    images = np.stack([_one_render(mi, mi_scene, scene, per_seed, s, depth) for s in range(settings.seeds)])
     seconds = time.perf_counter() - start
     mean = images.mean(axis=0)
     variance = images.var(axis=0, ddof=1) / settings.seeds
@@ -91,7 +133,8 @@ def _render_reference(mi, scene: Scene, settings: ReferenceSettings, work_dir: P
     meta = {
         "kind": "reference", "spp": total, "seeds": list(range(settings.seeds)), "spp_per_seed": per_seed,
         "variant": mi.variant(), "mitsuba_version": _version(mi),
-        "integrator": {"type": "path", "max_depth": depth}, "time_s": seconds,
+        "integrator": {"type": "path" if sampling(mi.variant()) == SCALAR_FALLBACK else "mirror_chains_direct",
+                       "max_depth": depth}, **sampling(mi.variant()), "time_s": seconds,
         "samples_per_s": total * h * w / seconds, "noise_floor": noise_floor(mean, variance),
         "width": w, "height": h,
     }
@@ -104,7 +147,7 @@ def reference_key(scene: Scene, settings: ReferenceSettings, variant: str, versi
     return cache_key({
         "kind": "reference", "version": REFERENCE_VERSION, "scene": scene_payload(scene),
         "spp": settings.spp, "seeds": settings.seeds, "max_depth": settings.depth_for(scene),
-        "variant": variant, "mitsuba": version,
+        "variant": variant, "mitsuba": version, **sampling(variant),
     })
 
 

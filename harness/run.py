@@ -35,22 +35,29 @@ from pathlib import Path
 
 import numpy as np
 
-from .suite import Case, Suite, case_key, display_name, fingerprint, unique
+from .suite import Case, Suite, case_key, fingerprint, unique
 
-#: Which scene features a technique needs (any of them); None: every scene.
+#: The lights a hard-shadow technique casts from: every kind (a rect or sphere area light
+#: as a point at its centre).
+LIGHTS = ("point_light", "spot_light", "directional_light", "area_light")
+
+#: What a technique needs of a scene's features (scenes.features.infer_features, which
+#: the loader puts on the Scene): every group, each met by any one of its features.
+#: () : every scene.
 NEEDS = {
-    "forward": None,
-    "planar": ("planar_receiver",),
-    "shadow_texture": ("point_light", "spot_light", "directional_light", "area_light"),
-    "shadow_volume": ("point_light", "spot_light", "directional_light", "area_light"),
-    "shadow_map": ("point_light", "spot_light", "directional_light", "area_light"),
-    "multi_light": ("area_light",),
-    "plateaus": ("area_light",),
-    "pcss": ("area_light",),
-    "mirror": ("mirror",),
-    "cubemap": ("reflective_curved",),
-    "spheremap": ("reflective_curved",),
-    "equirect": ("reflective_curved",),
+    "forward": (),
+    "planar": (("planar_receiver",), LIGHTS),  # a plane to project onto, a light to project from
+    "shadow_texture": (LIGHTS,),
+    "shadow_volume": (LIGHTS,),
+    "shadow_map": (LIGHTS,),
+    "multi_light": (("area_light",),),
+    "plateaus": (("planar_receiver",), ("area_light",)),  # soft *planar* shadows
+    "pcss": (("area_light",),),
+    "mirror": (("mirror",),),
+    # environment mapping: a curved mirror, and an environment for it to reflect
+    "cubemap": (("reflective_curved",), ("environment",)),
+    "spheremap": (("reflective_curved",), ("environment",)),
+    "equirect": (("reflective_curved",), ("environment",)),
 }
 
 #: The sweeps of the default suite: (scene, technique, base params, param, values).
@@ -82,11 +89,14 @@ PARTIAL = ".partial"
 
 
 def applies(technique: str, features) -> str | None:
-    """None when `technique` applies to a scene with `features`, else the reason."""
-    needs = NEEDS.get(technique)
-    if needs is None or set(needs) & set(features):
+    """None when `technique` applies to a scene with `features`, else the reason, naming
+    each unmet group of NEEDS: "the scene has none of: a, b; and none of: c". A
+    technique without an entry applies everywhere."""
+    have = set(features)
+    unmet = [", ".join(group) for group in NEEDS.get(technique, ()) if not have & set(group)]
+    if not unmet:
         return None
-    return f"the scene has none of: {', '.join(needs)}"
+    return "the scene has none of: " + "; and none of: ".join(unmet)
 
 
 def default_suite(quick: bool = False) -> Suite:
@@ -140,26 +150,31 @@ class Unit:
 
 def plan(suite: Suite) -> tuple[list[Unit], list[tuple[int, dict]]]:
     """(units to run, [(case index, skip record)]): every scene loaded once at the suite
-    size; techniques that do not apply to a scene become skip records."""
+    size; a record's scene is the scene's `name`; techniques that do not apply to a scene
+    (its inferred features, `applies`) become skip records. Two different scenes with one
+    name are a SuiteError naming both files, before any work."""
     from scenes import load
 
     from .reference import ReferenceSettings
+    from .suite import check_names
 
     settings = ReferenceSettings(spp=suite.spp, seeds=suite.seeds, area_samples=suite.area_samples)
     scenes: dict = {}
+    for case in suite.cases:
+        if case.scene not in scenes:
+            scenes[case.scene] = load(case.scene, width=suite.size, height=suite.size)
+    check_names(scenes.values())
     groups: dict = {}
     skips = []
     for index, case in enumerate(suite.cases):
-        if case.scene not in scenes:
-            scenes[case.scene] = load(case.scene, width=suite.size, height=suite.size)
         scene = scenes[case.scene]
         reason = applies(case.technique, scene.features)
         if reason:
-            skips.append((index, {"scene": display_name(case.scene), "technique": case.technique,
+            skips.append((index, {"scene": scene.name, "technique": case.technique,
                                   "params": dict(case.params), "skipped": reason}))
             continue
         groups.setdefault((case.scene, case.technique, case.shading), []).append((index, case))
-    units = [Unit(display_name(s), scenes[s], t, sh, tuple(members), settings)
+    units = [Unit(scenes[s].name, scenes[s], t, sh, tuple(members), settings)
              for (s, t, sh), members in groups.items()]
     return units, skips
 
@@ -183,9 +198,8 @@ def execute(unit: Unit, cache_root: str | None = None) -> list[tuple[int, dict, 
     PassMemo for all its cases (the reuse shows in each record's passes)."""
     from rasterizer import PassMemo
 
-    from . import metrics as m
     from .cache import ReferenceCache
-    from .compare import compare
+    from .compare import compare, valid_pixels
     from .variant import activate, choose_variant
 
     mi = activate(choose_variant())  # once per process: later calls reuse the import
@@ -204,7 +218,7 @@ def execute(unit: Unit, cache_root: str | None = None) -> list[tuple[int, dict, 
             hard = orc.hard[light]
             images["shadow"] = frame.shadow[light]
             images["visibility"] = np.nan_to_num(orc.area[light] if np.isnan(hard).all() else hard).astype(np.float32)
-            images["valid"] = m.valid_mask(frame.object_id, orc.object_id, facing=orc.facing[light])
+            images["valid"] = valid_pixels(frame, orc, light, maps["shows"])
         out.append((index, record, images))
     return out
 

@@ -58,6 +58,7 @@ import numpy as np
 
 from . import metrics as m
 from .compare import lights_of, pool_metrics, valid_pixels, soft_metrics
+from .regions import light_shows
 from .oracle import AREA_LIGHTS, HARD_LIGHTS
 
 #: The three bias parameters of shadow_map and their coarse grids (0 included,
@@ -201,7 +202,9 @@ class BiasProblem:
                               self.memo)
         if self._masks is None:
             frame = sw.frame(0)
-            self._masks = [(valid_pixels(frame, self.orc, l), np.nan_to_num(self.orc.hard[l]) > 0.5) for l in self.lights]
+            shows = light_shows(self.scene, self.orc)
+            self._masks = [(valid_pixels(frame, self.orc, l, shows), np.nan_to_num(self.orc.hard[l]) > 0.5)
+                           for l in self.lights]
         h, w = self.scene.camera.height, self.scene.camera.width
         pixels = sw.surface.frags.pixels
         for setting, shadow in zip(todo, sw.shadows):
@@ -516,7 +519,7 @@ def cmd_tune(args) -> int:
             result = tune_samples(scene, orc, args.technique, target, params, args.shading, args.max_value)
     except (TuneError, TechniqueError) as exc:
         raise UserError(f"tune: {args.scene}: {exc}") from None
-    result = {"scene": args.scene, **result}
+    result = {"scene": scene.name, **result}
     result["time_s"].update(oracles=oracle_s, oracles_cached=orc.cached, total=time.perf_counter() - start)
     if out is not None:
         _write(out / "tune.json", result, UserError)

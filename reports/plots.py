@@ -344,15 +344,30 @@ def plot_study(records, study: Study, title: str | None = None) -> str | None:
 _BIAS_UNITS = {"bias": "window-depth units", "slope_bias": "polygon-offset factor",
                "normal_offset": "shadow-map texels"}
 _SHARE = "share of pixels (0–1)"
+_SHARE_OR_MEAN = "share of pixels / mean error (0–1)"
+_HARD = ("acne_rate", "leak_rate", "acne_mae", "leak_mae")
+_HARD_NOTE = ("acne_rate: reference-lit pixels outside the boundary band that the technique darkens (s < 0.5); "
+              "acne_mae: their mean darkening 1 − s; leak_rate: reference-shadowed pixels outside the band that "
+              "it lights (s ≥ 0.5); leak_mae: their mean s. Pixels where the light's shadow cannot show "
+              "(no direct light from it) count for neither.")
 
-#: The report's studies (issue 7): shadow-map bias, soft-shadow samples, env-map resolution.
+#: The report's studies: shadow-map bias and PCF, soft-shadow samples, env-map resolution,
+#: mirror recursion.
 DEFAULT_STUDIES = (
     Study("shadow_bias", "Shadow-map bias: acne and light leaking", ("shadow_map",),
-          tuple(Panel(kind, ("acne_rate", "leak_rate"), f"vs {kind}", f"{kind} ({unit})", _SHARE)
+          tuple(Panel(kind, _HARD, f"vs {kind}", f"{kind} ({unit})", _SHARE_OR_MEAN)
                 for kind, unit in _BIAS_UNITS.items()),
-          "acne_rate: reference-lit pixels outside the boundary band that the shadow map darkens; "
-          "leak_rate: reference-shadowed pixels outside the band that it lights. Each panel varies one "
-          "bias kind with every other parameter fixed."),
+          _HARD_NOTE + " Each panel varies one bias kind with every other parameter fixed."),
+    Study("shadow_pcf", "Shadow-map PCF: filtered acne and light leaking", ("shadow_map",),
+          (Panel("pcf", _HARD, "vs pcf", "pcf (kernel width, texels)", _SHARE_OR_MEAN),
+           Panel("pcf", (TIME_MS,), "time", "pcf (kernel width, texels)", "total time (ms)")),
+          _HARD_NOTE + " A filtered shadow darkens partially (s between 0 and 1): the rates, which count a "
+          "pixel only when s crosses 0.5, miss it; the mean errors see it."),
+    Study("mirror_depth", "Planar mirrors: error vs recursion depth", ("mirror",),
+          (Panel("depth", ("mirror_relmse",), "on the mirrors", "depth (recursion levels)", "relMSE"),
+           Panel("depth", ("relmse",), "whole image", "depth (recursion levels)", "relMSE")),
+          "mirror_relmse: relMSE over the pixels whose primary hit is a planar mirror, against one "
+          "reference that covers the deepest recursion the technique draws."),
     Study("soft_samples", "Soft shadows: penumbra error and time vs samples", ("multi_light",),
           (Panel("samples", ("penumbra_rmse", "penumbra_mae"), "penumbra error", "samples (point lights per area light)",
                  "error in visibility (0–1)"),

@@ -179,6 +179,7 @@ def _row(record: dict, key: str, metrics: list[str], thresholds: list[dict], anc
         "time": format_number(ms), "time_title": _time_title(record),
         "skipped": len(skipped),
         "skipped_title": "; ".join(f"{p.get('name')}: {p.get('reason', '')}" for p in skipped),
+        "degenerate": str(record.get("degenerate") or ""),
         "verdict": verdict, "verdict_text": _status_text(verdict) if mine else DASH,
         "verdict_title": "; ".join(f"{t.get('metric')}: {_status_text(t.get('status'))}" for t in mine),
     }
@@ -200,11 +201,11 @@ def _json_safe(x):
 
 def _default_sweep_metrics(records) -> list[str]:
     have = [m for m in metric_names(records) if any(metric_value(r, m) is not None for r in records)]
-    for group in (("acne_rate", "leak_rate", "edge_error"), ("penumbra_mae", "umbra_error", "lit_error"),
-                  ("env_rmse", "env_de2000_mean"), ("relmse", "flip")):
+    for group in (("acne_mae", "leak_mae", "acne_rate", "leak_rate"), ("penumbra_mae", "umbra_error", "lit_error"),
+                  ("env_rmse", "env_de2000_mean"), ("mirror_relmse", "relmse"), ("relmse", "flip")):
         chosen = [m for m in group if m in have]
         if chosen:
-            return chosen[:3] + [TIME_MS]
+            return chosen[:4] + [TIME_MS]
     return [TIME_MS]
 
 
@@ -243,10 +244,25 @@ def _study_figures(records: list[dict], scene_names: list[str], studies, scene_s
                     line = f"{label}: {_fixed_text(ser, study)}"
                     if line not in lines:
                         lines.append(line)
+            drawn = {id(r) for _, series in study_panels(srecs, study) for ser in series for r in ser.records}
+            lines.append(_references_text([r for r in srecs if id(r) in drawn]))
             out.append({"title": study.title, "scene": s, "slug": scene_slug[s], "anchor": f"study-{study.key}-{scene_slug[s]}",
                         "svg": Markup(svg), "note": study.note, "series": lines,
                         "params": {p.x_param for p, _ in study_panels(srecs, study)}})
     return out
+
+
+def _references_text(records: list[dict]) -> str:
+    """Which reference(s) the records were measured against: its key (short), path depth
+    and spp; a warning when they are not one."""
+    refs = {}
+    for r in records:
+        ref = r.get("reference") or {}
+        key = str(ref.get("key") or "?")[:12]
+        depth = (ref.get("integrator") or {}).get("max_depth")
+        refs[key] = f"{key} (path depth {depth}, {ref.get('spp')} spp)"
+    text = "reference: " + "; ".join(refs[k] for k in sorted(refs))
+    return text if len(refs) <= 1 else text + " — NOT one reference: these records are not comparable"
 
 
 #: Technique-specific error metrics that get their own error-vs-time plot where a scene has them.
@@ -367,7 +383,12 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
         sdir = img_dir / scene_slug[s]
         rel = f"images/{scene_slug[s]}"
         scene_rows = [_row(records[i], keys[i], sm, thresholds, anchors[i]) for i in idx]  # this scene's columns
+        objects = list(dict.fromkeys(o for r in srecs for o in (r.get("relmse_by_object") or {})))
+        object_rows = [{"technique": row["technique"], "params": row["params"], "anchor": row["anchor"],
+                        "cells": [format_number((r.get("relmse_by_object") or {}).get(o)) for o in objects]}
+                       for r, row in zip(srecs, scene_rows)]
         ctx = {"name": s, "slug": scene_slug[s], "rows": scene_rows, "metrics": sm,
+               "objects": objects, "object_rows": object_rows,
                "reference": None, "techniques": [], "plots": [], "sweeps": [], "ref_info": None, "studies": []}
         ref_meta = next((r.get("reference") for r in srecs if r.get("reference")), None)
         if ref_meta:
@@ -402,11 +423,13 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
                                  "caption": f"shadow classes (band {format_number(si.band_px)} px; colours above)",
                                  "legend": True})
                     v = t.visibility
-                    if np.any((v > 0.02) & (v < 0.98)):
-                        im.write_png(sdir / f"{f}-shadow_error.png",
-                                     im.false_colour(im.shadow_error(t.shadow, v, t.valid), 1.0))
-                        figs.append({"src": f"{rel}/{f}-shadow_error.png",
-                                     "caption": "|shadow − visibility|", "bar": bar, "vmax": "1"})
+                    soft = bool(np.any((v > 0.02) & (v < 0.98)))
+                    im.write_png(sdir / f"{f}-shadow_error.png",
+                                 im.false_colour(im.shadow_error(t.shadow, v, t.valid), 1.0))
+                    figs.append({"src": f"{rel}/{f}-shadow_error.png",
+                                 "caption": "|shadow − visibility|" if soft else
+                                 "acne / leak error: 1 − s where lit, s where shadowed (acne_mae, leak_mae)",
+                                 "bar": bar, "vmax": "1"})
                 ctx["has_legend"] = ctx.get("has_legend") or any(f.get("legend") for f in figs)
                 ctx["techniques"].append({
                     "key": k, "anchor": anchors[match[0]] if match else f"{scene_slug[s]}--img-{f}",

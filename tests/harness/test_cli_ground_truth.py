@@ -27,13 +27,13 @@ def test_doctor_json_names_the_variant_and_why(penumbra):
 
 
 def test_reference_json_and_a_second_call_is_cached(penumbra, tmp_path):
-    first = penumbra("reference", "box_on_plane", *SMALL, "--json")
+    first = penumbra("reference", "area_light", *SMALL, "--json")  # an area light: a noisy reference
     assert first.rc == 0, first.err
     a = first.json()
     assert set(a) == {"path", "variance_path", "cached", "time_s", "variant", "spp", "noise_floor"}
     assert not a["cached"] and a["spp"] == 8 and a["noise_floor"] > 0
     assert a["path"].startswith(str(tmp_path / "cache"))
-    b = penumbra("reference", "box_on_plane", *SMALL, "--json").json()
+    b = penumbra("reference", "area_light", *SMALL, "--json").json()
     assert b["cached"] and b["path"] == a["path"]
     info = penumbra("cache", "info", "--json").json()
     assert info["entries"] == 1 and info["bytes"] > 0

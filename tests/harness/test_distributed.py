@@ -31,7 +31,7 @@ SUITE = Suite((Case("box_on_plane", "shadow_volume"),
                Case("two_mirrors", "mirror", {"depth": 1}),
                Case("two_mirrors", "mirror", {"depth": 2})),
               size=32, spp=4, seeds=2, area_samples=4)
-REFERENCES, ORACLES, UNITS = 3, 2, 4
+REFERENCES, ORACLES, UNITS = 2, 2, 4  # one reference per scene: mirror depths share theirs
 
 
 @pytest.fixture(scope="module")

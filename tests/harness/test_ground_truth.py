@@ -20,6 +20,10 @@ from scenes.model import Camera, DirectionalLight, Environment, Material, Object
 pytestmark = pytest.mark.mitsuba
 
 FLOAT32_RELMSE = (4 * 2.0**-24) ** 2  # relMSE of a 4-ulp relative difference in float32
+# The same formulas evaluated in float32 (Mitsuba) and float64 (the rasterizer) at the same
+# pixel centre: ~30 ulp relative (spot falloff's acos, normalized vectors). A point light
+# at pixel centres is deterministic (noise floor 0), so this is the bound then.
+FLOAT32_RENDER_RELMSE = (30 * 2.0**-24) ** 2
 
 
 @pytest.fixture(scope="module")
@@ -84,7 +88,7 @@ def test_units_diffuse_plane_under_point_light(mi, tmp_path):
     # Rasterizer vs the path-traced reference: within 2× the reference's noise floor.
     floor = metrics.noise_floor(ref.mean, ref.variance)
     error = metrics.relmse(frame.color, ref.mean).value
-    assert error <= 2 * floor, (error, floor)
+    assert error <= 2 * floor + FLOAT32_RENDER_RELMSE, (error, floor)
     # Oracle side: the closed form at Mitsuba's own hit points equals the rasterizer.
     ms = to_mitsuba(mi, scene, tmp_path)
     hit = primary(mi, ms, scene)
@@ -105,7 +109,11 @@ def test_blinn_phong_bsdf_matches_the_rasterizer_within_noise(mi, tmp_path):
     assert inner.sum() > 1000
     floor = metrics.noise_floor(ref.mean, ref.variance, inner)
     error = metrics.relmse(frame.color, ref.mean, inner).value
-    assert error <= 2 * floor, (error, floor)
+    # Pixel centres under a point light: no noise. Elsewhere the two agree to ~1e-11, but
+    # on the shading terminator (interpolated normal facing the light, geometric surface
+    # not) Mitsuba's shadow ray starts below the surface and is blocked: a handful of
+    # pixels at ~0.1 % of the peak radiance, relMSE ~3e-7 over the ball. 1e-6 bounds that.
+    assert error <= 2 * floor + 1e-6, (error, floor)
     assert frame.color[inner].max() > 3 * np.median(frame.color[inner])  # a real highlight is compared
 
 
@@ -210,8 +218,8 @@ def test_units_spot_and_directional_lights_match_mitsuba(mi, tmp_path, light):
     frame = render(scene)
     floor = metrics.noise_floor(ref.mean, ref.variance)
     error = metrics.relmse(frame.color, ref.mean).value
-    # A uniformly lit plane has no noise at all: then float32 resolution (4 ulp) is the bound.
-    assert error <= 2 * floor + FLOAT32_RELMSE, (error, floor)
+    # Pixel centres under a point-like light: no noise at all; float32 evaluation is the bound.
+    assert error <= 2 * floor + FLOAT32_RENDER_RELMSE, (error, floor)
     assert frame.color.max() > 0.05  # the light reaches the plane
 
 

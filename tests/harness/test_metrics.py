@@ -139,6 +139,25 @@ def test_hard_shadow_known_counts():
         assert single.value == got[name].value and single.count == got[name].count
 
 
+def test_mean_errors_see_partial_darkening_the_rates_miss():
+    """A PCF-like 0.7 on lit pixels and 0.3 on shadowed ones never crosses 0.5: the
+    rates say 0, the mean errors say how much."""
+    lit = half_lit()
+    shadow = lit.astype(float)
+    shadow[:5, :8] = 0.7  # 40 of the 160 lit pixels outside the band, partly darkened
+    shadow[:10, 12:] = 0.3  # 80 of the 160 shadowed pixels outside the band, partly lit
+    shadow[15, 9] = 0.0  # inside the band: neither mean counts it
+    got = M.hard_shadow_metrics(shadow, lit)
+    assert got["acne_rate"].value == 0 and got["leak_rate"].value == 0
+    assert got["acne_mae"].value == pytest.approx(40 * 0.3 / 160) and got["acne_mae"].count == 160
+    assert got["leak_mae"].value == pytest.approx(80 * 0.3 / 160) and got["leak_mae"].count == 160
+    assert got["acne_mae"].error_map[0, 0] == pytest.approx(0.3) and got["acne_mae"].error_map[0, 12] == 0
+    assert got["leak_mae"].error_map[0, 12] == pytest.approx(0.3) and got["leak_mae"].error_map[15, 9] == 0
+    for name, fn in [("acne_mae", M.acne_mae), ("leak_mae", M.leak_mae)]:
+        single = fn(shadow, lit)
+        assert single.value == got[name].value and single.count == got[name].count
+
+
 def test_hard_shadow_respects_valid_and_band_px():
     shadow, lit = hard_case()
     valid = np.ones_like(lit)
@@ -398,7 +417,8 @@ def test_summarize_is_json_safe():
     recs["psnr"] = M.psnr(np.ones((2, 2)), np.ones((2, 2)))
     recs["leak_rate"] = M.leak_rate(np.ones((3, 3)), np.ones((3, 3), bool))
     out = M.summarize(recs)
-    assert out == {"acne_rate": 3 / 160, "edge_error": 2 / 80, "psnr": None, "leak_rate": None}
+    assert out == {"acne_rate": 3 / 160, "edge_error": 2 / 80, "psnr": None, "leak_rate": None,
+                   "acne_mae": pytest.approx(3 * 0.8 / 160), "leak_mae": pytest.approx((0.7 + 0.5) / 160)}
     json.dumps(out, allow_nan=False)
 
 

@@ -177,7 +177,8 @@ def _rec(scene, technique, params, relmse, t, **extra):
     return {"scene": scene, "technique": technique, "params": params, "shading": "blinn_phong",
             "metrics": metrics, "time_s": {"shadow": t / 2, "total": t},
             "passes": [{"name": "shadow", "status": "ran", "reason": ""}],
-            "reference": {"variant": "llvm_ad_rgb", "spp": 64, "noise_floor": 0.001, "cached": True}}
+            "reference": {"key": f"ref-{scene}", "variant": "llvm_ad_rgb", "spp": 64, "noise_floor": 0.001,
+                          "cached": True, "integrator": {"type": "mirror_chains_direct", "max_depth": 2}}}
 
 
 def test_plot_sweep_svg_is_inline_and_self_contained():
@@ -311,7 +312,7 @@ def test_report_exists_and_images_resolve(built):
     assert sum(s.endswith("-abs_error.png") for s in srcs) == 4
     assert sum(s.endswith("-flip.png") for s in srcs) == 2
     assert sum(s.endswith("-shadow_classes.png") for s in srcs) == 4
-    assert sum(s.endswith("-shadow_error.png") for s in srcs) == 2   # soft scene only
+    assert sum(s.endswith("-shadow_error.png") for s in srcs) == 4   # hard (acne/leak error) and soft
     # the PNG of a technique matches the image's sRGB encoding
     rec = built["records"][0]
     t = built["scenes"][rec["scene"]].techniques[record_key(rec)]
@@ -483,6 +484,11 @@ def _study_records():
             recs.append(_rec("e", tech, {"resolution": res, "per": "pixel"}, 0.05, 0.001,
                              env_rmse=(1 + k) / res, env_de2000_mean=(10 + k) / res))
     recs.append(_rec("e", "equirect", {"per": "pixel"}, 0.05, 0.001, env_rmse=0.001))
+    for k in (1, 3, 5, 7):  # a PCF sweep: the rates stay 0, the mean errors grow
+        recs.append(_rec("p", "shadow_map", _full(pcf=k), 0.1, 0.01 * k, acne_rate=0.0, leak_rate=0.0,
+                         acne_mae=0.01 * (k - 1), leak_mae=0.001 * k))
+    for d in (1, 2, 3):
+        recs.append(_rec("m", "mirror", {"depth": d}, 0.2, 0.01 * d, mirror_relmse=0.3 / d))
     return recs
 
 
@@ -520,6 +526,12 @@ def test_report_studies_section(tmp_path):
     # each study is drawn for its scene only, with its axes labelled and units stated
     assert 'id="study-shadow_bias-g"' in studies and 'id="study-soft_samples-a"' in studies
     assert 'id="study-env_resolution-e"' in studies
+    assert 'id="study-shadow_pcf-p"' in studies and 'id="study-mirror_depth-m"' in studies
+    pcf = studies[studies.index('id="study-shadow_pcf-p"'):studies.index('id="study-mirror_depth-m"')]
+    assert "acne_mae" in pcf and "leak_mae" in pcf and "acne_rate" in pcf
+    # each study names the one reference its records were measured against
+    assert "reference: ref-p (path depth 2, 64 spp)" in pcf
+    assert "reference: ref-m (path depth 2, 64 spp)" in studies and "NOT one reference" not in studies
     for label in ("slope_bias (polygon-offset factor)", "bias (window-depth units)", "acne_rate", "leak_rate",
                   "total time (ms)", "env_rmse (linear radiance)", "cubemap", "spheremap", "penumbra_rmse"):
         assert label in studies, label
@@ -530,6 +542,13 @@ def test_report_studies_section(tmp_path):
     assert html.count("sweep over slope_bias") == 0 and html.count("sweep over samples") == 0
     assert '<a href="#study-shadow_bias-g">' in html
     assert not re.search(r"https?://", html) and "<script" not in html.lower()
+
+
+def test_a_study_over_two_references_says_so(tmp_path):
+    recs = [r for r in _study_records() if r["scene"] == "m"]
+    recs[-1]["reference"] = dict(recs[-1]["reference"], key="other-reference")
+    html = write_report(tmp_path, recs).read_text(encoding="utf-8")
+    assert "NOT one reference: these records are not comparable" in html
 
 
 def test_report_without_study_data_has_no_studies_section(tmp_path):
