@@ -1,4 +1,4 @@
-"""Content-addressed cache of Mitsuba reference renders (DESIGN.md, "Ground truth").
+"""Content-addressed cache of Mitsuba reference renders (docs/conventions.md, "The reference").
 
 An entry is a directory ``root/<key[:2]>/<key>/`` holding one EXR file per array and a
 ``meta.json`` sidecar. Writers build the entry in ``root/tmp/`` and ``os.rename`` it into

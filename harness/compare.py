@@ -1,6 +1,6 @@
 """One record: a rasterizer technique against the ground truth of its scene.
 
-A record (DESIGN.md) is `{scene, technique, params, metrics, time_s, passes,
+A record (docs/metrics.md) is `{scene, technique, params, metrics, time_s, passes,
 reference}` (`params`: every parameter as resolved; `params_set`: those the caller set): `metrics` holds every metric that applies to the scene (plus
 `within_noise` flags), `time_s` the technique's passes, `passes` what ran, was reused
 or was skipped and why (metric groups that do not apply to the scene are listed as

@@ -1,6 +1,6 @@
 """Error metrics: a rasterizer technique against Mitsuba ground truth.
 
-The names and definitions are those of DESIGN.md, section "Metrics". Every metric
+The names and definitions are those of docs/metrics.md. Every metric
 function is pure and returns a `Metric`: the value (NaN when no pixel qualifies;
 empty sets never raise or warn), a float32 (H, W) map of each pixel's contribution
 (0 where the pixel is not counted) and the number of pixels counted.

@@ -1,7 +1,7 @@
 """A `scenes.Scene` as a Mitsuba 3 scene: the very same triangles, camera, lights,
 materials and environment pixels as the rasterizer draws.
 
-Conventions (DESIGN.md): meshes are built from the scene's own world-space arrays;
+Conventions (docs/conventions.md): meshes are built from the scene's own world-space arrays;
 the camera is a perspective sensor with a vertical field of view and a box filter
 (each sample lands in its own pixel); point → `point`, spot → `spot` (to_world's +z
 is the spot axis), directional → `directional`, rect → a `rectangle` with an `area`

@@ -4,7 +4,7 @@ singular planar shadow matrix, and the eye inside / on a shadow volume.
 Every case builds its scene in code (a library scene changed with dataclasses.replace,
 or model objects), renders it, measures it against the exact oracles
 (`harness.reference.oracles`: primary hit and hard visibility at the rasterizer's pixel
-centres) with the hard-shadow metrics of DESIGN.md (`acne_rate`, `leak_rate`,
+centres) with the hard-shadow metrics of docs/metrics.md (`acne_rate`, `leak_rate`,
 `edge_error`, band 2 px), and states its bound. Groups (`GROUP_*`):
 
 - depth range — shadow maps: a spot light's perspective frustum forced to near 1e-3

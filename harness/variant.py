@@ -1,6 +1,6 @@
 """Which Mitsuba variant renders the ground truth on this machine, and why.
 
-Preference order (DESIGN.md, "Ground truth"): ``cuda_ad_rgb`` where a GPU works, else
+Preference order (docs/conventions.md, "The reference"): ``cuda_ad_rgb`` where a GPU works, else
 ``llvm_ad_rgb`` with a libLLVM of version 17 or newer, else ``scalar_rgb``;
 ``PENUMBRA_VARIANT`` overrides. Dr.Jit compiles with whatever libLLVM it loads, and an old
 one (Debian's LLVM 15) aborts the whole process with "Cannot select fminimum" on the

@@ -1,7 +1,7 @@
 """Reflection vectors and mirror shading shared by the environment-map techniques.
 
 R = I − 2N(N·I) with I the unit view direction (eye → surface) and N the unit shading
-normal (DESIGN.md). `per = "pixel"` evaluates it per fragment (Phong-style); `per =
+normal (docs/conventions.md). `per = "pixel"` evaluates it per fragment (Phong-style); `per =
 "vertex"` evaluates it at the vertices and interpolates it (Gouraud-style), which shows
 the lecture's non-linearity problem on coarse meshes.
 """

@@ -1,5 +1,5 @@
 """Phong illumination (ambient + diffuse + normalized Blinn-Phong specular) in the
-physical units of DESIGN.md, evaluated per fragment, per vertex or per face.
+physical units of docs/conventions.md, evaluated per fragment, per vertex or per face.
 
 Lights become *emitters*: point-like samples that each belong to one scene light, so
 per-light shadow factors can multiply each light's direct term:

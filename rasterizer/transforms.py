@@ -1,7 +1,7 @@
 """4×4 matrices in OpenGL conventions (column vectors, p' = M @ p).
 
 Eye space looks down −z with +y up; clip space is GL's (−w ≤ x, y, z ≤ w); window
-space has row 0 at the top (DESIGN.md), depth in [0, 1].
+space has row 0 at the top (docs/conventions.md), depth in [0, 1].
 All functions return (4, 4) float64 arrays.
 """
 from __future__ import annotations

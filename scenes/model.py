@@ -1,6 +1,6 @@
 """The renderer-neutral scene model: frozen data, no behaviour beyond derived values.
 
-Conventions (DESIGN.md): world is right-handed, +y up, metres; colours are linear
+Conventions (docs/conventions.md): world is right-handed, +y up, metres; colours are linear
 Rec.709 RGB triples; a point light's intensity is in W/sr, a directional light's
 irradiance in W/m², area lights' radiance in W/(m² sr). Both renderers read these
 objects and nothing else.

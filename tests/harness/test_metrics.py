@@ -1,4 +1,4 @@
-"""harness.metrics: known answers for every metric in DESIGN.md "Metrics"."""
+"""harness.metrics: known answers for every metric in docs/metrics.md."""
 from __future__ import annotations
 
 import json

@@ -1,7 +1,7 @@
 """Bad input (issue 8), property-based: mutated scene, mesh and thresholds files
 through the `penumbra` command line.
 
-The contract (DESIGN.md, "Command line"): a user's mistake is one line on stderr,
+The contract (README, "Command line"): a user's mistake is one line on stderr,
 ``penumbra: error: FILE: key.path: problem`` (no key for syntax / encoding errors),
 exit code 2, nothing on stdout and nothing written (no output, no temp file); never a
 traceback. Input that is still valid must run and write a complete output.

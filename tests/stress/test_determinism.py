@@ -3,8 +3,8 @@ counts and processes, and the same `penumbra run` twice gives the same results.j
 
 The rasterizer's numba kernels run `prange` over tiles, pixels, vertices and triangles;
 tiles own disjoint pixels and every per-element loop writes only its own element, so the
-result must not depend on how the work is split (DESIGN.md, "Measured on this kind of
-machine": incremental edge stepping broke exactly this once). Images are 160 px wide so
+result must not depend on how the work is split (edge functions are evaluated directly per
+pixel: incremental edge stepping rounds differently by row start and broke exactly this once). Images are 160 px wide so
 that the camera pass has two 128-px tiles to share out; shadow and cube maps are larger.
 """
 from __future__ import annotations
