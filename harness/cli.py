@@ -511,7 +511,7 @@ def cmd_run(args) -> int:
 
 
 SWEEP_METRICS = ("acne_rate", "leak_rate", "acne_mae", "leak_mae", "edge_error", "penumbra_rmse", "env_rmse",
-                 "mirror_relmse", "relmse", "flip")
+                 "mirror_relmse", "mirror_lit_relmse", "relmse", "flip")
 
 
 def _sweep_suite(args):

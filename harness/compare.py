@@ -80,14 +80,21 @@ def image_metrics(frame, ref: Reference, counted: np.ndarray, flip_map: np.ndarr
 def region_metrics(scene: Scene, frame, ref: Reference, orc: Oracles, flip_map: np.ndarray) -> tuple[dict, dict, dict]:
     """The errors on the regions techniques are about: (metrics, noise floors,
     relmse_by_object). mirror_relmse / mirror_flip over the pixels whose primary hit is a
-    planar mirror (absent when none is seen); relmse_by_object: object name → relMSE over
-    the pixels that see it."""
+    planar mirror (absent when none is seen); mirror_lit_relmse over those of them whose
+    reflection chain ends on a surface every hard light reaches — the reflection itself,
+    where shadows (which `mirror` alone does not draw) make no difference; scenes with
+    area lights have no such binary region and skip it. relmse_by_object: object name →
+    relMSE over the pixels that see it."""
     found, floors = {}, {}
     mirror = regions.planar_mirror_pixels(scene, orc.object_id)
     if mirror.any():
         found["mirror_relmse"] = m.relmse(frame.color, ref.mean, mirror)
         found["mirror_flip"] = m.flip(frame.color, ref.mean, mirror, precomputed=flip_map)
         floors["mirror_relmse"] = m.noise_floor(ref.mean, ref.variance, mirror)
+        lit_end = mirror & orc.chain_lit
+        if lit_end.any() and not lights_of(scene, AREA_LIGHTS):
+            found["mirror_lit_relmse"] = m.relmse(frame.color, ref.mean, lit_end)
+            floors["mirror_lit_relmse"] = m.noise_floor(ref.mean, ref.variance, lit_end)
     by_object = {name: m.summarize({"v": m.relmse(frame.color, ref.mean, mask)})["v"]
                  for name, mask in regions.object_pixels(scene, orc.object_id).items()}
     return found, floors, by_object

@@ -246,6 +246,61 @@ def area_visibility(mi, mi_scene, scene: Scene, hit: PrimaryHit, light_index: in
             np.where(hit.hit, sigma, np.nan).astype(np.float32))
 
 
+@dataclass(frozen=True, eq=False)
+class MirrorChains:
+    """Camera rays followed through planar and curved mirrors at the pixel centres.
+    reflections (H, W) int32: mirror bounces before the chain ends; end_object (H, W)
+    int32: the object it ends on (−1: nothing, the environment); lit (L, H, W) bool:
+    that end point sees point, spot or directional light l unoccluded (False for area
+    lights and where the chain ends on nothing)."""
+
+    reflections: np.ndarray
+    end_object: np.ndarray
+    lit: np.ndarray
+
+
+def mirror_chains(mi, mi_scene, scene: Scene, max_reflections: int) -> MirrorChains:
+    """Follow each camera ray through up to `max_reflections` perfect reflections
+    (R = I − 2N(N·I), the geometric normal; Mitsuba's offsets) and test the lights at
+    the point it ends on: which mirror pixels show a lit surface, whatever the depth of
+    the chain (a technique that draws no shadows in its reflections is judged on those)."""
+    cam = scene.camera
+    shape = (cam.height, cam.width)
+    mirror = np.array([scene.material_of(o).is_mirror for o in scene.objects] + [False] * len(scene.lights))
+    d = camera_rays(cam).reshape(-1, 3).astype(np.float64)
+    o = np.broadcast_to(np.asarray(cam.origin, np.float64), d.shape).copy()
+    k = len(d)
+    bounces = np.zeros(k, np.int32)
+    end = np.full(k, -1, np.int32)
+    p_end, n_end = np.zeros((k, 3)), np.zeros((k, 3))
+    going = np.arange(k)
+    for step in range(max_reflections + 1):
+        if not len(going):
+            break
+        obj, p, n, _ = _cast(mi, mi_scene, o[going], d[going], len(scene.objects))
+        on_mirror = (obj >= 0) & mirror[np.clip(obj, 0, None)] & (step < max_reflections)
+        stop = going[~on_mirror]
+        end[stop], p_end[stop], n_end[stop] = obj[~on_mirror], p[~on_mirror], n[~on_mirror]
+        going, p, n = going[on_mirror], p[on_mirror], n[on_mirror]
+        i = d[going]
+        d[going] = i - 2 * n * np.einsum("kc,kc->k", n, i)[:, None]
+        side = np.sign(np.einsum("kc,kc->k", n, d[going]))[:, None]
+        o[going] = p + n * side * ((1 + np.abs(p).max(axis=1)) * RAY_EPSILON)[:, None]
+        bounces[going] += 1
+    lit = np.zeros((len(scene.lights), k), bool)
+    ends = end >= 0
+    for index, light in enumerate(scene.lights):
+        if not isinstance(light, HARD_LIGHTS) or not ends.any():
+            continue
+        p, n = p_end[ends], n_end[ends]
+        if isinstance(light, DirectionalLight):
+            rays = _shadow_rays(p, n, direction=-np.asarray(light.direction, float))
+        else:
+            rays = _shadow_rays(p, n, target=np.broadcast_to(np.asarray(light.position, float), p.shape))
+        lit[index][ends] = ~_blocked(mi, mi_scene, *rays)
+    return MirrorChains(bounces.reshape(shape), end.reshape(shape), lit.reshape((len(scene.lights),) + shape))
+
+
 def reflective_mask(scene: Scene, hit: PrimaryHit) -> np.ndarray:
     """(H, W) bool: the visible surface has a mirror material."""
     mirror = np.array([scene.material_of(o).is_mirror for o in scene.objects] + [False] * len(scene.lights))

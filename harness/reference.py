@@ -23,7 +23,7 @@ from .cache import ReferenceCache, cache_key
 from .metrics import noise_floor
 from .mitsuba_scene import integrator_depth, to_mitsuba
 
-ORACLE_VERSION = 2  # bump when an oracle's definition changes: old entries stop matching
+ORACLE_VERSION = 3  # bump when an oracle's definition changes: old entries stop matching (3: chain_lit)
 REFERENCE_VERSION = 2  # 2: pixel centres, mirror chains ending in direct light (CENTRE)
 
 
@@ -165,7 +165,10 @@ class Oracles:
     position, normal (H, W, 3), depth (H, W)); per light l: facing (L, H, W) bool,
     hard visibility (L, H, W) float32 (point/spot/directional; NaN otherwise), area
     visibility fraction and its σ (L, H, W) float32 (rect/sphere; NaN otherwise);
-    env_reflection (H, W, 3) float32 and reflective (H, W) bool; meta."""
+    env_reflection (H, W, 3) float32 and reflective (H, W) bool; chain_lit (H, W) bool:
+    the pixel's mirror chain (oracle.mirror_chains, to the reference's recursion) ends on
+    a surface that every point, spot and directional light reaches (False without
+    such lights); meta."""
 
     object_id: np.ndarray
     position: np.ndarray
@@ -177,6 +180,7 @@ class Oracles:
     area_sigma: np.ndarray
     env_reflection: np.ndarray
     reflective: np.ndarray
+    chain_lit: np.ndarray
     meta: dict
     cached: bool
 
@@ -201,7 +205,13 @@ def _render_oracles(mi, scene: Scene, settings: ReferenceSettings, work_dir: Pat
     t = time.perf_counter()
     env = oracle.environment_reflection(mi, mi_scene, scene, hit)
     times["environment"] = time.perf_counter() - t
+    t = time.perf_counter()
+    chains = oracle.mirror_chains(mi, mi_scene, scene, mirror_reference_recursion())
+    hard_lights = [i for i, light in enumerate(scene.lights) if isinstance(light, oracle.HARD_LIGHTS)]
+    chain_lit = hit.hit & bool(hard_lights) & chains.lit[hard_lights].all(axis=0)
+    times["mirror_chains"] = time.perf_counter() - t
     arrays = {
+        "chain_lit": chain_lit.astype(np.float32),
         "object_id": hit.object_id.astype(np.float32), "position": hit.position, "normal": hit.normal,
         "depth": hit.depth, "env_reflection": env, "reflective": oracle.reflective_mask(scene, hit).astype(np.float32),
     }
@@ -240,5 +250,5 @@ def oracles(mi, scene: Scene, settings: ReferenceSettings, cache: ReferenceCache
         object_id=np.rint(a["object_id"]).astype(np.int32), position=a["position"], normal=a["normal"],
         depth=a["depth"], facing=stack("facing") > 0.5, hard=stack("hard"), area=stack("area"),
         area_sigma=stack("area_sigma"), env_reflection=a["env_reflection"], reflective=a["reflective"] > 0.5,
-        meta=dict(entry.meta), cached=not created,
+        chain_lit=a["chain_lit"] > 0.5, meta=dict(entry.meta), cached=not created,
     )

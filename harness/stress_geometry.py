@@ -42,6 +42,8 @@ from scenes.model import DirectionalLight, PointLight, RectLight, SphereLight, S
 
 from . import metrics as m
 from .compare import compare, hard_metrics
+from .mitsuba_scene import to_mitsuba
+from .oracle import mirror_chains
 from .reference import ReferenceSettings, oracles, reference
 from .stress import StressContext, StressResult
 
@@ -546,8 +548,8 @@ def _interpolate(pos, tris, vis) -> np.ndarray:
 
 
 def facing_mirrors_case(ctx: StressContext, depth: int = 8) -> list[StressResult]:
-    """two_mirrors (mirrors at x = ±2, parallel, facing) at recursion `depth` against a
-    path-traced reference of depth `depth` + 2 (harness.compare sets it)."""
+    """two_mirrors (mirrors at x = ±2, parallel, facing) at recursion `depth` against
+    the scene's reference (mirror chains to the technique's deepest recursion)."""
     g = "mirrors"
     px = size(ctx)
     scene = scenes.load("two_mirrors", width=px, height=px)
@@ -561,28 +563,38 @@ def facing_mirrors_case(ctx: StressContext, depth: int = 8) -> list[StressResult
                   bad == 0 and int(levels.max()) == depth, deepest_level=int(levels.max()),
                   pixels_at_deepest=int(np.count_nonzero(levels == depth)),
                   integrator_depth=rec["reference"]["integrator"]["max_depth"])]
-    # The technique draws no shadows and no indirect light (mirror.py's doc); the path
-    # tracer has both, so the whole image errs (relMSE ~0.15 on the floor alone). What
-    # recursion must get right: (1) mirror pixels err no more than the surfaces they
-    # reflect — relMSE(mirrors) ≤ MIRROR_RATIO × relMSE(other pixels), the same shading
-    # error seen through a mirror chain (0.9 reflectance per bounce) plus noise margin;
-    # (2) depth 8 is closer to the depth-10 reference than depth 1 is.
+    # The technique draws no shadows in its reflected worlds (mirror.py's doc); the
+    # reference has them, and each deeper level adds reflected floor that the mirrors
+    # themselves shadow — so over all mirror pixels deeper is not closer. What recursion
+    # must get right: (1) mirror pixels err no more than the surfaces they reflect —
+    # relMSE(mirrors) ≤ MIRROR_RATIO × relMSE(other pixels), the same shading error seen
+    # through a mirror chain (0.9 reflectance per bounce) plus a margin; (2) over the
+    # mirror pixels whose reflection chain ends on a lit surface (oracle.mirror_chains:
+    # where the missing shadows do not matter), depth 8 is closer to the reference than
+    # depth 1.
     mirror_ids = [i for i, o in enumerate(scene.objects) if scene.material_of(o).is_mirror]
     on_mirror = np.isin(frame.object_id, mirror_ids)
     others = (frame.object_id >= 0) & ~on_mirror
     err = m.relmse(frame.color, ref.mean, mask=on_mirror).value
     err_others = m.relmse(frame.color, ref.mean, mask=others).value
     shallow = render(scene, "mirror", {"depth": 1}, "phong")
-    err_shallow = m.relmse(shallow.color, ref.mean, mask=on_mirror).value
+    chains = mirror_chains(ctx.mi, to_mitsuba(ctx.mi, scene, ctx.cache.root / "work"), scene,
+                           rec["reference"]["integrator"]["max_depth"] - 2)
+    lit_end = on_mirror & (chains.reflections > 0) & chains.lit.all(axis=0)
+    err_lit = m.relmse(frame.color, ref.mean, mask=lit_end).value
+    err_lit_shallow = m.relmse(shallow.color, ref.mean, mask=lit_end).value
     ratio = err / err_others
-    common = dict(relmse_mirrors=err, relmse_others=err_others, relmse_mirrors_depth1=err_shallow,
+    common = dict(relmse_mirrors=err, relmse_others=err_others,
+                  relmse_mirrors_depth1=m.relmse(shallow.color, ref.mean, mask=on_mirror).value,
+                  relmse_lit_ends=err_lit, relmse_lit_ends_depth1=err_lit_shallow, lit_end_pixels=int(lit_end.sum()),
                   relmse_image=mm.get("relmse"), noise_floor_mirrors=m.noise_floor(ref.mean, ref.variance, mask=on_mirror),
                   mirror_pixels=int(on_mirror.sum()), spp=rec["reference"]["spp"])
     out.append(at_most(g, f"parallel facing mirrors, recursion {depth}: mirror pixels vs the rest",
                        "relMSE(mirror pixels) / relMSE(other pixels)", ratio, MIRROR_RATIO, **common))
     out.append(result(g, f"parallel facing mirrors: recursion {depth} closer to the truth than recursion 1",
-                      f"relMSE(mirrors, depth {depth}) < relMSE(mirrors, depth 1), both vs the depth-{depth + 2} reference",
-                      err, err_shallow, err < err_shallow, **common))
+                      f"relMSE(depth {depth}) < relMSE(depth 1) over the mirror pixels whose chain ends lit, "
+                      f"both vs the one depth-{depth + 2} reference", err_lit, err_lit_shallow,
+                      err_lit < err_lit_shallow, **common))
     return out
 
 

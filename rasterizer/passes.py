@@ -1,5 +1,6 @@
 """Passes shared by the techniques: the camera's visibility pass, the surface
-(G-buffer) pass, Phong lighting per shading mode, the background, and frame assembly."""
+(G-buffer) pass, Phong lighting and image-based lighting (rasterizer.ibl) per shading
+mode, the background, and frame assembly."""
 from __future__ import annotations
 
 import dataclasses
@@ -10,6 +11,7 @@ import numpy as np
 
 from scenes.model import Scene
 
+from . import ibl
 from .frame import Frame, PassLog, PassMemo
 from .framebuffer import Framebuffer
 from .geometry import SceneGeometry, camera_matrices, camera_rays, scene_geometry
@@ -25,7 +27,8 @@ SHADING_MODES = ("flat", "gouraud", "phong")
 @dataclass(frozen=True, eq=False)
 class View:
     """The scene prepared for rendering from its camera. memo: the pass results shared
-    with other renders of the same scene (a sweep), or None."""
+    with other renders of the same scene (a sweep), or None; probe: the environment's
+    image-based lighting (None without an environment)."""
 
     scene: Scene
     geo: SceneGeometry
@@ -33,6 +36,7 @@ class View:
     proj: np.ndarray
     emitters: Emitters
     memo: Optional[PassMemo] = None
+    probe: Optional[ibl.Probe] = None
 
     @property
     def view_proj(self) -> np.ndarray:
@@ -48,8 +52,9 @@ class Surface:
     """The camera's visible surfaces, per covered pixel (K fragments, row-major).
 
     position, normal (K, 3) float64 world (normal: unit shading normal); object (K,) int32;
-    ambient (K, 3) and emission (K, 3) float32; direct (K, L, 3) float32 unshadowed
-    radiance per scene light, computed with the selected shading mode."""
+    ambient (K, 3) float32 unshadowed radiance: scene.ambient × albedo + the
+    environment's image-based lighting; emission (K, 3) float32; direct (K, L, 3) float32
+    unshadowed radiance per scene light; all computed with the selected shading mode."""
 
     frags: Fragments
     position: np.ndarray
@@ -61,9 +66,9 @@ class Surface:
 
 
 def prepare(scene: Scene, log: PassLog, area_samples: int = 16, memo: Optional[PassMemo] = None) -> View:
-    """Camera matrices, the scene's world-space geometry and its emitters. With a memo
-    (which must belong to this scene) the passes below reuse what an earlier render of the
-    scene computed from the same inputs."""
+    """Camera matrices, the scene's world-space geometry, its emitters and (pass "ibl")
+    its environment's lighting probe. With a memo (which must belong to this scene) the
+    passes below reuse what an earlier render of the scene computed from the same inputs."""
     if memo is not None and memo.scene is not scene:
         raise ValueError("the pass memo belongs to another scene")
 
@@ -73,13 +78,31 @@ def prepare(scene: Scene, log: PassLog, area_samples: int = 16, memo: Optional[P
 
     if memo is None:
         with log.run("setup"):
-            return build()
-    return dataclasses.replace(memo.pass_result(log, "setup", (area_samples,), build), memo=memo)
+            v = build()
+    else:
+        v = dataclasses.replace(memo.pass_result(log, "setup", (area_samples,), build), memo=memo)
+    return dataclasses.replace(v, probe=_probe(v, log))
+
+
+def _probe(v: View, log: PassLog) -> Optional[ibl.Probe]:
+    """The environment's SH irradiance and prefiltered maps (for the exponents of the
+    scene's Blinn-Phong materials), once per scene with a memo; None without one."""
+    env = v.scene.environment
+    if env is None:
+        log.skip("ibl", "scene has no environment")
+        return None
+    build = lambda: ibl.build_probe(env.image, ibl.specular_exponents(v.geo.specular, v.geo.exponent))  # noqa: E731
+    if v.memo is not None:
+        return v.memo.pass_result(log, "ibl", (), build, ibl.REASON)
+    with log.run("ibl"):
+        probe = build()
+    log.passes[-1]["reason"] = ibl.REASON
+    return probe
 
 
 def _view_key(v: View) -> tuple:
-    """What a camera-side pass depends on besides the scene: the matrices and emitters."""
-    return (v.view.tobytes(), v.proj.tobytes(), v.emitters.n_lights, id(v.emitters))
+    """What a camera-side pass depends on besides the scene: the matrices, emitters and probe."""
+    return (v.view.tobytes(), v.proj.tobytes(), v.emitters.n_lights, id(v.emitters), id(v.probe))
 
 
 def camera_pass(v: View, log: PassLog) -> tuple[Framebuffer, VisBuffer]:
@@ -100,25 +123,51 @@ def camera_pass(v: View, log: PassLog) -> tuple[Framebuffer, VisBuffer]:
     return Framebuffer(fb.color.copy(), fb.depth.copy(), fb.stencil.copy()), vis
 
 
-def _lighting(v: View, frags: Fragments, pos, nrm, obj, shading: str) -> np.ndarray:
-    """(K, L, 3) direct radiance with flat (per face), Gouraud (per vertex) or Phong (per
-    fragment) evaluation of the same illumination model."""
+def _per_mode(v: View, frags: Fragments, pos, nrm, obj, shading: str, evaluate) -> np.ndarray:
+    """(K, ...) values of evaluate(positions, unit normals, material rows) → (N, ...),
+    per fragment (Phong), per vertex and interpolated (Gouraud) or per face (flat)."""
     g = v.geo
     if shading == "phong":
-        return direct_radiance(pos, nrm, v.eye, obj, g.albedo, g.specular, g.exponent, v.emitters)
+        return evaluate(pos, nrm, obj)
     if shading == "gouraud":
-        per_vertex = direct_radiance(g.positions, g.normals, v.eye, g.vertex_object, g.albedo, g.specular,
-                                     g.exponent, v.emitters)
-        return frags.interpolate(g.triangles, per_vertex)
-    centroids = g.positions[g.triangles].mean(axis=1)
-    per_face = direct_radiance(centroids, g.face_normals, v.eye, g.tri_object, g.albedo, g.specular,
-                               g.exponent, v.emitters)
-    return frags.per_triangle(per_face)
+        return frags.interpolate(g.triangles, evaluate(g.positions, g.normals, g.vertex_object))
+    return frags.per_triangle(evaluate(g.positions[g.triangles].mean(axis=1), g.face_normals, g.tri_object))
+
+
+def _lighting(v: View, frags: Fragments, pos, nrm, obj, shading: str, eye=None) -> np.ndarray:
+    """(K, L, 3) direct radiance towards `eye` (default the camera) with flat (per face),
+    Gouraud (per vertex) or Phong (per fragment) evaluation of the same illumination model."""
+    g, eye = v.geo, v.eye if eye is None else eye
+    return _per_mode(v, frags, pos, nrm, obj, shading, lambda p, n, m: direct_radiance(
+        p, n, eye, m, g.albedo, g.specular, g.exponent, v.emitters))
+
+
+def _ibl(v: View, frags: Fragments, pos, nrm, obj, shading: str, eye) -> np.ndarray:
+    """(K, 3) float32 image-based radiance towards `eye` in the shading mode (zeros
+    without an environment)."""
+    if v.probe is None:
+        return np.zeros((len(pos), 3), np.float32)
+    g = v.geo
+    return _per_mode(v, frags, pos, nrm, obj, shading, lambda p, n, m: ibl.radiance(
+        v.probe, p, n, eye, m, g.albedo, g.specular, g.exponent))
+
+
+def shade_terms(v: View, frags: Fragments, pos, nrm, obj, shading: str, eye: np.ndarray):
+    """The unshadowed terms towards `eye` (3,) (the camera, or a mirror's virtual eye) of
+    fragments at pos, nrm (K, 3) with material rows obj (K,): ambient (K, 3) (scene
+    ambient × albedo + image-based lighting), emission (K, 3) and direct (K, L, 3) float32."""
+    g = v.geo
+    direct = _lighting(v, frags, pos, nrm, obj, shading, eye)
+    ambient = (np.asarray(v.scene.ambient) * g.albedo[obj] + _ibl(v, frags, pos, nrm, obj, shading, eye))
+    facing = np.einsum("kc,kc->k", g.face_normals[frags.tri], eye - pos) > 0
+    emission = (g.emission[obj] * facing[:, None]).astype(np.float32)
+    return ambient.astype(np.float32), emission, direct
 
 
 def surface(v: View, vis: VisBuffer, shading: str, log: PassLog) -> Surface:
-    """Interpolate the G-buffer and evaluate unshadowed lighting (passes "interpolate"
-    and "shade"; with a memo both are reused for the same view, emitters and shading)."""
+    """Interpolate the G-buffer and evaluate unshadowed lighting, direct and image-based
+    (passes "interpolate" and "shade"; with a memo both are reused for the same view,
+    emitters, probe and shading)."""
     if v.memo is None:
         return _surface(v, vis, shading, log)
     key = (id(vis), shading) + _view_key(v)
@@ -139,12 +188,7 @@ def _gbuffer(v: View, vis: VisBuffer, shading: str):
 
 
 def _shade(v: View, frags: Fragments, pos, nrm, obj, shading: str) -> Surface:
-    g = v.geo
-    direct = _lighting(v, frags, pos, nrm, obj, shading)
-    ambient = (np.asarray(v.scene.ambient) * g.albedo[obj]).astype(np.float32)
-    facing = np.einsum("kc,kc->k", g.face_normals[frags.tri], v.eye - pos) > 0
-    emission = (g.emission[obj] * facing[:, None]).astype(np.float32)
-    return Surface(frags, pos, nrm, obj, ambient, emission, direct)
+    return Surface(frags, pos, nrm, obj, *shade_terms(v, frags, pos, nrm, obj, shading, v.eye))
 
 
 def _surface(v: View, vis: VisBuffer, shading: str, log: PassLog) -> Surface:
@@ -195,5 +239,6 @@ def assemble(v: View, s: Surface, radiance: np.ndarray, bg: np.ndarray, depth: n
 
 
 def lit(s: Surface, shadow: np.ndarray | None = None) -> np.ndarray:
-    """(K, 3) float32 radiance: ambient + emission + shadowed direct light."""
+    """(K, 3) float32 radiance: ambient (with the unshadowed image-based lighting) +
+    emission + shadowed direct light."""
     return combine(s.ambient + s.emission, s.direct, shadow)

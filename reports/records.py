@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 
 #: Preferred order of metric columns; other names follow alphabetically.
-METRIC_ORDER = ("relmse", "flip", "psnr", "mirror_relmse", "mirror_flip",
+METRIC_ORDER = ("relmse", "flip", "psnr", "mirror_relmse", "mirror_lit_relmse", "mirror_flip",
                 "acne_rate", "leak_rate", "acne_mae", "leak_mae", "edge_error",
                 "penumbra_mae", "penumbra_rmse", "umbra_error", "lit_error",
                 "env_rmse", "env_relmse", "env_de2000_mean", "env_de2000_p95", "env_flip",

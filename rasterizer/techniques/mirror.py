@@ -19,7 +19,8 @@ levels):
       flipped at every reflection (front_ccw = even number of reflections) and a
       world-space clip plane at the mirror that keeps only what lies behind it;
    d. shade the reflected draw: positions and normals of the *real* world point
-      (interpolated from the untransformed vertices), lit by the real lights and seen
+      (interpolated from the untransformed vertices), lit by the real lights and the
+      environment's image-based lighting (rasterizer.ibl, unoccluded), and seen
       from the virtual eye M'⁻¹·eye — the same as shading the reflected geometry with
       the reflected lights R·l from the real eye; add it, weighted by the product of
       the reflectances along the chain, into the reflected-radiance accumulation
@@ -44,10 +45,9 @@ import numpy as np
 from ..frame import PassLog
 from ..geometry import camera_rays
 from ..interpolate import Fragments
-from ..passes import View, assemble, background, camera_pass, prepare, surface
+from ..passes import View, assemble, background, camera_pass, prepare, shade_terms, surface
 from ..pipeline import blend, draw
 from ..reflect import mirror_fragments, reflected_image, shade_with_reflection
-from ..shading import direct_radiance
 from ..state import (Blend, Cull, DepthState, Func, PipelineState, StencilFace, StencilOp, StencilState)
 from ..textures import sample_equirect
 from .. import transforms
@@ -71,26 +71,17 @@ def planar_mirrors(scene) -> list[tuple[int, np.ndarray]]:
 
 def reflected_shading(v: View, frags: Fragments, eye: np.ndarray, shading: str) -> np.ndarray:
     """(K, 3) float32 unshadowed radiance of the real-world points of a reflected draw's
-    fragments towards the virtual eye `eye` (3,) (world): ambient + emission + Σ direct,
-    with the flat / Gouraud / Phong evaluation of passes.surface."""
+    fragments towards the virtual eye `eye` (3,) (world): ambient (with image-based
+    lighting) + emission + Σ direct, with the flat / Gouraud / Phong evaluation of
+    passes.surface."""
     g = v.geo
     pos = frags.interpolate(g.triangles, g.positions, np.float64)
     obj = g.tri_object[frags.tri]
-    if shading == "phong":
-        nrm = frags.interpolate(g.triangles, g.normals, np.float64, unit=True)
-        direct = direct_radiance(pos, nrm, eye, obj, g.albedo, g.specular, g.exponent, v.emitters)
-    elif shading == "gouraud":
-        per_vertex = direct_radiance(g.positions, g.normals, eye, g.vertex_object, g.albedo, g.specular,
-                                     g.exponent, v.emitters)
-        direct = frags.interpolate(g.triangles, per_vertex)
+    if shading == "flat":
+        nrm = g.face_normals[frags.tri]
     else:
-        centroids = g.positions[g.triangles].mean(axis=1)
-        per_face = direct_radiance(centroids, g.face_normals, eye, g.tri_object, g.albedo, g.specular,
-                                   g.exponent, v.emitters)
-        direct = frags.per_triangle(per_face)
-    ambient = np.asarray(v.scene.ambient) * g.albedo[obj]
-    facing = np.einsum("kc,kc->k", g.face_normals[frags.tri], eye - pos) > 0
-    emission = g.emission[obj] * facing[:, None]
+        nrm = frags.interpolate(g.triangles, g.normals, np.float64, unit=True)
+    ambient, emission, direct = shade_terms(v, frags, pos, nrm, obj, shading, eye)
     return (ambient + emission + direct.sum(axis=1)).astype(np.float32)
 
 
