@@ -352,14 +352,20 @@ def _warn_degenerate(records: list) -> None:
 def _print_record(record: dict) -> None:
     ref = record["reference"]
     print(f"{record['scene']} · {record['technique']} {record['params']} · {record['shading']} shading")
-    print(f"reference: {ref['variant']}, {ref['spp']} spp ({'cached' if ref['cached'] else 'rendered'}), "
+    print(f"reference {ref['key'][:12]}: {ref['variant']}, {ref['spp']} spp, path depth "
+          f"{ref['integrator']['max_depth']} ({'cached' if ref['cached'] else 'rendered'}), "
           f"noise floor {ref['noise_floor']:.2e}")
     flags = record["metrics"].get("within_noise", {})
     for name, value in record["metrics"].items():
         if name == "within_noise":
             continue
         shown = "n/a" if value is None else f"{value:.4g}"
-        print(f"  {name:<16} {shown}{'  (within noise)' if flags.get(name) else ''}")
+        print(f"  {name:<18} {shown}{'  (within noise)' if flags.get(name) else ''}")
+    by_object = record.get("relmse_by_object") or {}
+    if by_object:
+        print("  relmse by object: " + ", ".join(f"{k} {'n/a' if v is None else f'{v:.4g}'}" for k, v in by_object.items()))
+    if record.get("degenerate"):
+        print(f"  DEGENERATE: {record['degenerate']}")
     print(f"time: {record['time_s']['total'] * 1e3:.1f} ms")
     for p in record["passes"]:
         if p["status"] != "ran":

@@ -22,10 +22,11 @@ import math
 import sys
 from collections import defaultdict
 
-GUARDED = ("relmse", "flip", "acne_rate", "leak_rate", "edge_error", "penumbra_rmse", "umbra_error",
-           "lit_error", "env_rmse", "env_de2000_mean")
+GUARDED = ("relmse", "flip", "acne_rate", "leak_rate", "acne_mae", "leak_mae", "edge_error", "penumbra_rmse",
+           "umbra_error", "lit_error", "env_rmse", "env_de2000_mean", "mirror_relmse", "mirror_lit_relmse")
 FACTOR = 1.25
-MARGIN = {"relmse": 0.01, "flip": 0.01, "acne_rate": 0.01, "leak_rate": 0.01, "edge_error": 0.05,
+MARGIN = {"relmse": 0.01, "flip": 0.01, "acne_rate": 0.01, "leak_rate": 0.01, "acne_mae": 0.01, "leak_mae": 0.01,
+          "mirror_relmse": 0.01, "mirror_lit_relmse": 0.01, "edge_error": 0.05,
           "penumbra_rmse": 0.01, "umbra_error": 0.01, "lit_error": 0.01, "env_rmse": 0.01,
           "env_de2000_mean": 0.5}
 
@@ -71,7 +72,7 @@ def main(path: str) -> None:
     for r in records:
         if r["technique"] in swept:
             continue  # a mean over a technique's records only where they share one setting
-        for metric in ("acne_rate", "leak_rate", "edge_error"):
+        for metric in ("acne_rate", "leak_rate", "acne_mae", "leak_mae", "edge_error"):
             value = r["metrics"].get(metric)
             if value is not None:
                 by_tech[r["technique"]][metric].append(value)

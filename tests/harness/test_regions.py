@@ -157,3 +157,33 @@ def test_records_break_the_error_down_by_object(mi, tmp_path):
     assert set(by_object) == {"floor", "box"}
     # forward draws no shadow: the floor (where the box's shadow falls) carries the error
     assert by_object["floor"] > 10 * by_object["box"]
+
+
+@pytest.mark.mitsuba
+def test_a_mirror_depth_sweep_shares_one_reference_and_converges_where_shadows_do_not_matter(mi, tmp_path):
+    """Every depth is measured against one reference (the deepest recursion's); over the
+    mirror pixels whose reflection ends on a lit surface the error falls strictly with
+    depth. (Over all mirror pixels it does not: `mirror` draws no shadows in its
+    reflected worlds, and each level adds reflected floor that the mirrors shadow.)"""
+    scene = load("two_mirrors", width=64, height=64)
+    cache = ReferenceCache(tmp_path / "c")
+    records = [compare(mi, scene, scene.name, "mirror", {"depth": d}, "phong", SETTINGS, cache)[0] for d in (1, 2, 3, 4)]
+    assert len({r["reference"]["key"] for r in records}) == 1
+    assert records[0]["reference"]["integrator"]["max_depth"] == 10
+    lit = [r["metrics"]["mirror_lit_relmse"] for r in records]
+    assert all(a > b for a, b in zip(lit, lit[1:])), lit
+    assert lit[-1] < 0.25 * lit[0], lit
+    assert all(r["metrics"]["mirror_relmse"] >= r["metrics"]["mirror_lit_relmse"] for r in records)
+
+
+@pytest.mark.mitsuba
+def test_pcf_partial_darkening_shows_in_acne_mae(mi, tmp_path):
+    """box_on_plane at its tuned bias: a 7×7 PCF kernel darkens a wedge of the lit floor
+    (and the box's lit face) partly — acne_rate stays 0, acne_mae sees it."""
+    scene = load("box_on_plane", width=128, height=128)
+    cache = ReferenceCache(tmp_path / "c")
+    base = {"bias": 0.00115, "normal_offset": 0.25}
+    one, seven = (compare(mi, scene, scene.name, "shadow_map", {**base, "pcf": k}, "phong", SETTINGS, cache)[0]
+                  for k in (1, 7))
+    assert seven["metrics"]["acne_rate"] < 0.005
+    assert seven["metrics"]["acne_mae"] >= max(0.01, 5 * one["metrics"]["acne_mae"]), (one["metrics"], seven["metrics"])
