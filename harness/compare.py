@@ -77,16 +77,17 @@ def image_metrics(frame, ref: Reference, counted: np.ndarray, flip_map: np.ndarr
             "psnr": m.psnr(frame.color, ref.mean, counted)}
 
 
-def region_metrics(scene: Scene, frame, ref: Reference, orc: Oracles, flip_map: np.ndarray) -> tuple[dict, dict, dict]:
+def region_metrics(scene: Scene, frame, ref: Reference, orc: Oracles, flip_map: np.ndarray,
+                   mirror: np.ndarray) -> tuple[dict, dict, dict]:
     """The errors on the regions techniques are about: (metrics, noise floors,
     relmse_by_object). mirror_relmse / mirror_flip over the pixels whose primary hit is a
     planar mirror (absent when none is seen); mirror_lit_relmse over those of them whose
     reflection chain ends on a surface every hard light reaches — the reflection itself,
     where shadows (which `mirror` alone does not draw) make no difference; scenes with
     area lights have no such binary region and skip it. relmse_by_object: object name →
-    relMSE over the pixels that see it."""
+    relMSE over the pixels that see it. mirror: (H, W) bool planar-mirror pixels
+    (regions.planar_mirror_pixels)."""
     found, floors = {}, {}
-    mirror = regions.planar_mirror_pixels(scene, orc.object_id)
     if mirror.any():
         found["mirror_relmse"] = m.relmse(frame.color, ref.mean, mirror)
         found["mirror_flip"] = m.flip(frame.color, ref.mean, mirror, precomputed=flip_map)
@@ -171,7 +172,8 @@ def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, sha
     found = image_metrics(frame, ref, counted, flip_map)
     floor = m.noise_floor(ref.mean, ref.variance, counted)
     floors = {"relmse": floor}
-    more, more_floors, by_object = region_metrics(scene, frame, ref, orc, flip_map)
+    mirror = regions.planar_mirror_pixels(scene, orc.object_id)
+    more, more_floors, by_object = region_metrics(scene, frame, ref, orc, flip_map, mirror)
     found.update(more)
     floors.update(more_floors)
     if "mirror_relmse" not in found:
@@ -210,7 +212,7 @@ def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, sha
         "regions": {
             "image": "every pixel but visible emitters (area-light geometry, the environment seen directly)",
             "pixels": int(counted.sum()), "emitter_pixels": int(emitters.sum()),
-            "mirror_pixels": int(regions.planar_mirror_pixels(scene, orc.object_id).sum()),
+            "mirror_pixels": int(mirror.sum()),
             "shadow": f"valid pixels where the light's direct radiance > {regions.SHOW_REL:g} × its 99th percentile",
         },
         "time_s": dict(frame.time_s),

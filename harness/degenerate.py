@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from rasterizer.geometry import camera_rays
+from scenes.features import segment_crossings
 from scenes.model import Scene
 
 from .oracle import AREA_LIGHTS
@@ -46,22 +47,6 @@ def dark_lights(scene: Scene, shows: np.ndarray, hard: np.ndarray, area: np.ndar
     return out
 
 
-def _crossings(origin: np.ndarray, direction: np.ndarray, tris: np.ndarray) -> int:
-    """How many triangles (M, 3, 3) the ray origin + t·direction (t > 0) crosses
-    (Möller–Trumbore, both sides)."""
-    e1, e2 = tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]
-    p = np.cross(direction, e2)
-    det = np.einsum("ij,ij->i", e1, p)
-    ok = np.abs(det) > 1e-12
-    inv = np.divide(1.0, det, out=np.zeros_like(det), where=ok)
-    s = origin - tris[:, 0]
-    u = np.einsum("ij,ij->i", s, p) * inv
-    q = np.cross(s, e1)
-    v = (q @ direction) * inv
-    t = np.einsum("ij,ij->i", e2, q) * inv
-    return int(np.count_nonzero(ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-9)))
-
-
 def camera_inside(scene: Scene, object_id: np.ndarray, normal: np.ndarray, direction: np.ndarray) -> str | None:
     """A reason when the camera is inside a closed mesh that it sees from behind: every
     parity ray from the eye crosses the mesh an odd number of times, and most of the
@@ -74,7 +59,7 @@ def camera_inside(scene: Scene, object_id: np.ndarray, normal: np.ndarray, direc
         if not seen.any() or obj.plane is not None:
             continue
         tris = obj.mesh.positions[obj.mesh.triangles]
-        if all(_crossings(eye, d, tris) % 2 for d in _PARITY_DIRECTIONS) and back[seen].mean() > 0.5:
+        if all(segment_crossings(eye, d, tris, eps=1e-9) % 2 for d in _PARITY_DIRECTIONS) and back[seen].mean() > 0.5:
             return f"the camera is inside the closed mesh {obj.name!r} (it sees its back faces)"
     return None
 

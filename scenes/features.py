@@ -77,7 +77,14 @@ def _eye_in_shadow(scene: Scene) -> bool:
 
 def segment_hits(origin: np.ndarray, direction: np.ndarray, tris: np.ndarray, t_max: float, eps: float = 1e-6) -> bool:
     """Does the ray origin + t·direction, eps < t < t_max·(1 − eps), hit any triangle
-    of `tris` (M, 3, 3) float64 (either side)? Möller–Trumbore, vectorized."""
+    of `tris` (M, 3, 3) float64 (either side)?"""
+    return segment_crossings(origin, direction, tris, t_max, eps) > 0
+
+
+def segment_crossings(origin: np.ndarray, direction: np.ndarray, tris: np.ndarray, t_max: float = np.inf,
+                      eps: float = 1e-6) -> int:
+    """How many triangles of `tris` (M, 3, 3) float64 the ray origin + t·direction,
+    eps < t < t_max·(1 − eps), crosses (either side). Möller–Trumbore, vectorized."""
     e1, e2 = tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]
     p = np.cross(direction, e2)
     det = np.einsum("ij,ij->i", e1, p)
@@ -89,7 +96,7 @@ def segment_hits(origin: np.ndarray, direction: np.ndarray, tris: np.ndarray, t_
     w = (q @ direction) * inv
     t = np.einsum("ij,ij->i", e2, q) * inv
     hit = ok & (u >= 0) & (w >= 0) & (u + w <= 1) & (t > eps) & (t < t_max * (1 - eps))
-    return bool(hit.any())
+    return int(np.count_nonzero(hit))
 
 
 def _false_shadow(scene: Scene, receivers, planar) -> bool:
