@@ -113,7 +113,8 @@ def bench_ground_truth(mi, res: int = 512, spp: int = 64, area_samples: int = 25
     from scenes import load
 
     from . import oracle
-    from .mitsuba_scene import to_mitsuba
+    from .mitsuba_scene import integrator_depth, to_mitsuba
+    from .reference import estimate
 
     rows = []
     with tempfile.TemporaryDirectory() as work:
@@ -122,8 +123,8 @@ def bench_ground_truth(mi, res: int = 512, spp: int = 64, area_samples: int = 25
         hard_mi = to_mitsuba(mi, hard_scene, work, spp=spp)
         area_mi = to_mitsuba(mi, area_scene, work)
 
-        def reference():
-            np.asarray(mi.render(hard_mi, spp=spp))
+        def reference():  # one estimate, as references are made (pixel centres, harness.transport)
+            estimate(mi, hard_mi, hard_scene, spp, 0, integrator_depth(hard_scene))
 
         def hard():
             hit = oracle.primary(mi, hard_mi, hard_scene)

@@ -109,7 +109,7 @@ def sampling(variant: str) -> dict:
     return dict(SCALAR_FALLBACK if variant.startswith("scalar") else CENTRE)
 
 
-def _one_render(mi, mi_scene, scene: Scene, spp: int, seed: int, depth: int) -> np.ndarray:
+def estimate(mi, mi_scene, scene: Scene, spp: int, seed: int, depth: int) -> np.ndarray:
     """(H, W, 3) float32: one independent estimate of the reference (see CENTRE)."""
     if sampling(mi.variant()) != CENTRE:
         return np.asarray(mi.render(mi_scene, spp=spp, seed=seed), np.float32)
@@ -124,7 +124,7 @@ def _render_reference(mi, scene: Scene, settings: ReferenceSettings, work_dir: P
     per_seed = max(1, settings.spp // settings.seeds)
     start = time.perf_counter()
     mi_scene = to_mitsuba(mi, scene, work_dir, max_depth=depth, spp=per_seed)
-    images = np.stack([_one_render(mi, mi_scene, scene, per_seed, s, depth) for s in range(settings.seeds)])
+    images = np.stack([estimate(mi, mi_scene, scene, per_seed, s, depth) for s in range(settings.seeds)])
     seconds = time.perf_counter() - start
     mean = images.mean(axis=0)
     variance = images.var(axis=0, ddof=1) / settings.seeds
