@@ -16,8 +16,9 @@
 - "degenerate triangles": rasterizer.pipeline.draw with zero-area, 1e-7-wide, duplicate
   vertex, behind-the-eye, near-crossing and 1e6-unit triangles: no NaN, and tiled
   meshes still cover each pixel exactly once.
-- "mirrors": two parallel facing mirrors at recursion 8 against a path-traced reference
-  of matching depth, and a mirror seen exactly edge-on.
+- "mirrors": two parallel facing mirrors at recursion 8 against the scene's reference
+  (mirror chains to the deepest recursion, harness.transport), judged where the chain
+  ends lit (the technique draws no shadows in mirrors), and a mirror seen exactly edge-on.
 
 The case functions take what they stress as arguments (a lookup, a draw), so tests can
 feed a deliberately broken one and see the bound break.
