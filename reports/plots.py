@@ -23,10 +23,24 @@ def _figure(width_in: float, height_in: float, ncols: int = 1):
     return fig, list(axes)
 
 
+def _plain_log_labels(fig) -> None:
+    """Log and symlog axes labelled as plain numbers (1e-14, 0.01, 100) instead of
+    mathtext powers: the same ticks, without matplotlib's mathtext parser, which took
+    most of a report's plotting time on axes spanning many decades."""
+    from matplotlib.ticker import FuncFormatter, NullFormatter
+
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            if axis.get_scale() in ("log", "symlog"):
+                axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+                axis.set_minor_formatter(NullFormatter())
+
+
 def svg_text(fig) -> str:
     """A matplotlib Figure → SVG text ready for inline HTML."""
     import matplotlib
     from matplotlib.backends.backend_svg import FigureCanvasSVG
+    _plain_log_labels(fig)
     buf = io.StringIO()
     with matplotlib.rc_context(_SVG_RC):
         FigureCanvasSVG(fig)
