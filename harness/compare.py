@@ -219,7 +219,9 @@ def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, sha
         "passes": passes,
         "reference": {
             "key": ref.path.name, "variant": ref.meta["variant"], "spp": ref.meta["spp"],
-            "seeds": len(ref.meta["seeds"]), "integrator": ref.meta["integrator"], "noise_floor": floor,
+            "seeds": len(ref.meta["seeds"]), "integrator": ref.meta["integrator"],
+            "pixel_sampling": ref.meta.get("pixel_sampling"), "transport": ref.meta.get("transport"),
+            "noise_floor": floor,
             "cached": ref.cached, "oracles_cached": orc.cached, "area_samples": orc.meta.get("area_samples"),
             "area_sigma_mean": orc.meta.get("area_sigma_mean"), "mitsuba_version": ref.meta["mitsuba_version"],
         },

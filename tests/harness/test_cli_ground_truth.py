@@ -108,3 +108,5 @@ def test_scalar_fallback_gives_the_same_record_shape(tmp_path):
     record = json.loads(done.stdout)
     assert record["reference"]["variant"] == "scalar_rgb"
     assert record["metrics"]["acne_rate"] == 0.0
+    # scalar variants cannot trace pixel centres at speed: the record says what it got instead
+    assert record["reference"]["pixel_sampling"] == "area" and record["reference"]["transport"].startswith("path")

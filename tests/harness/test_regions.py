@@ -170,6 +170,9 @@ def test_a_mirror_depth_sweep_shares_one_reference_and_converges_where_shadows_d
     records = [compare(mi, scene, scene.name, "mirror", {"depth": d}, "phong", SETTINGS, cache)[0] for d in (1, 2, 3, 4)]
     assert len({r["reference"]["key"] for r in records}) == 1
     assert records[0]["reference"]["integrator"]["max_depth"] == 10
+    if not mi.variant().startswith("scalar"):
+        assert records[0]["reference"]["pixel_sampling"] == "centre"
+        assert records[0]["reference"]["transport"] == "direct light at the end of mirror chains"
     lit = [r["metrics"]["mirror_lit_relmse"] for r in records]
     assert all(a > b for a, b in zip(lit, lit[1:])), lit
     assert lit[-1] < 0.25 * lit[0], lit
