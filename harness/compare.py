@@ -145,19 +145,34 @@ def soft_metrics(scene: Scene, frame, orc: Oracles, shows: np.ndarray | None = N
     return {name: pool_metrics([p[name] for p in parts], root=name.endswith("rmse")) for name in m.SOFT_SHADOW_NAMES}
 
 
+def _ground_truth(mi, scene: Scene, settings: ReferenceSettings, cache: ReferenceCache, truth: dict | None):
+    """(reference, oracles, shows) of the scene; with `truth` (a dict kept by the caller for
+    the records of one scene) read from the cache once and kept there."""
+    key = repr(settings)
+    if truth is not None and key in truth:
+        return truth[key]
+    ref = reference(mi, scene, settings, cache)
+    orc = oracles(mi, scene, settings, cache)
+    found = (ref, orc, regions.light_shows(scene, orc))
+    if truth is not None:
+        truth[key] = found
+    return found
+
+
 def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, shading: str,
             settings: ReferenceSettings, cache: ReferenceCache, band_px: float = 2.0, memo=None,
-            maps: dict | None = None):
+            maps: dict | None = None, truth: dict | None = None):
     """Render the technique, get (or reuse) the reference and oracles, and measure.
     memo: a rasterizer PassMemo shared by the records of one scene (a sweep); maps: a
     dict that receives the maps measured on the way, for reports ("flip": (H, W)
-    float32; "shows": (L, H, W) bool, where each light's shadow can show).
+    float32; "shows": (L, H, W) bool, where each light's shadow can show); truth: a dict
+    shared by the records of one scene, like memo, that keeps the reference and oracles
+    read from the cache once (records still say they came from the cache).
     Every record of a scene is measured against the same reference (the settings alone
     decide it; planar mirrors are covered to the technique's deepest recursion).
     Returns (record dict, frame, reference, oracles) — the arrays for reports."""
     frame = render(scene, technique, params, shading, memo)
-    ref = reference(mi, scene, settings, cache)
-    orc = oracles(mi, scene, settings, cache)
+    ref, orc, shows = _ground_truth(mi, scene, settings, cache, truth)
     passes = list(frame.passes)
     _ground_truth_pass(passes, "reference", ref.cached, ref.meta.get("time_s", 0.0))
     _ground_truth_pass(passes, "oracles", orc.cached, sum(orc.meta.get("time_s", {}).values()))
@@ -166,7 +181,6 @@ def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, sha
     _flip_pass(passes, "metrics:flip", flip_cached)
     emitters = regions.emitter_pixels(scene, orc.object_id)
     counted = ~emitters
-    shows = regions.light_shows(scene, orc)
     if maps is not None:
         maps["flip"], maps["shows"] = flip_map, shows
     found = image_metrics(frame, ref, counted, flip_map)

@@ -205,13 +205,14 @@ def execute(unit: Unit, cache_root: str | None = None) -> list[tuple[int, dict, 
     mi = activate(choose_variant())  # once per process: later calls reuse the import
     cache = ReferenceCache(cache_root) if cache_root else ReferenceCache()
     memo = PassMemo(unit.scene)
+    truth: dict = {}  # the unit's reference and oracles, read once
     scene = unit.scene
     _warm_up(unit)
     out = []
     for index, case in unit.cases:
         maps: dict = {}
         record, frame, ref, orc = compare(mi, scene, unit.scene_name, case.technique, dict(case.params), case.shading,
-                                          unit.settings, cache, memo=memo, maps=maps)
+                                          unit.settings, cache, memo=memo, maps=maps, truth=truth)
         images = {"reference": ref.mean, "image": frame.color, "flip": maps["flip"]}
         if scene.lights:
             light = 0
