@@ -5,7 +5,9 @@ Two modes, chosen by the technique and by whether `--target` is given:
 
 * **Bias** (`shadow_map` without `--target`): search `slope_bias`, `normal_offset` and
   `bias` for the setting that minimizes
-      objective = w_acne·acne_rate + w_leak·leak_rate (+ w_edge·edge_error, default 0)
+      objective = w_acne·acne_rate + w_leak·leak_rate (+ w_acne_mae·acne_mae
+                  + w_leak_mae·leak_mae + w_edge·edge_error, default 0: the means are the
+                  objective to weigh with PCF, whose partial darkening the rates miss)
   measured against the exact hard-shadow oracle (no path tracing, no FLIP). Hand-tuned
   bias trades acne against peter-panning (godot#38932, panda3d#547); this finds the
   trade-off's best point. The search is a coarse grid over the three (log-spaced, 0
@@ -71,8 +73,9 @@ COARSE = {
     "bias": (0.0,) + tuple(float(f"{10.0 ** (e / 2):.3g}") for e in range(-12, -1)),
 }
 #: Weight names (--weights) → the metric each weighs.
-WEIGHTS = {"acne": "acne_rate", "leak": "leak_rate", "edge": "edge_error"}
-DEFAULT_WEIGHTS = {"acne": 1.0, "leak": 1.0, "edge": 0.0}
+WEIGHTS = {"acne": "acne_rate", "leak": "leak_rate", "acne_mae": "acne_mae", "leak_mae": "leak_mae",
+           "edge": "edge_error"}
+DEFAULT_WEIGHTS = {"acne": 1.0, "leak": 1.0, "acne_mae": 0.0, "leak_mae": 0.0, "edge": 0.0}
 DEFAULT_ROUNDS = 3
 
 
@@ -574,6 +577,7 @@ def _setting(s: dict) -> str:
 
 def _rates(v: dict) -> str:
     return (f"acne_rate {_fmt(v['acne_rate'])}  leak_rate {_fmt(v['leak_rate'])}  "
+            f"acne_mae {_fmt(v['acne_mae'])}  leak_mae {_fmt(v['leak_mae'])}  "
             f"edge_error {_fmt(v['edge_error'])}  objective {_fmt(v['objective'])}")
 
 

@@ -212,3 +212,23 @@ def test_cli_unmet_target_exits_1_with_the_best_reached(penumbra, user_cache):
     assert result["best"]["edge_error"] == min(c["edge_error"] for c in result["candidates"]) > 0
     [line] = r.err.splitlines()
     assert "not met" in line and "best edge_error" in line and "Traceback" not in r.err
+
+
+def test_the_mean_errors_are_weights_too():
+    assert tune.parse_weights("acne=0,leak=0,acne_mae=1,leak_mae=2") == {
+        "acne": 0.0, "leak": 0.0, "acne_mae": 1.0, "leak_mae": 2.0, "edge": 0.0}
+    assert tune.parse_weights(None)["acne_mae"] == 0.0  # the default objective is the rates'
+
+
+@pytest.mark.mitsuba
+def test_tuning_the_mean_errors_removes_pcfs_partial_acne(mi, cache):
+    """box_on_plane with a 7×7 PCF kernel at the bias tuned for pcf 1: the rates are ~0, so
+    they barely see it; acne_mae does, and tuning it removes the darkening."""
+    scene = load("box_on_plane", width=96, height=96)
+    orc = oracles(mi, scene, ReferenceSettings(area_samples=4), cache)
+    base = {**BASE, "pcf": 7}
+    start = hard_metrics(scene, render(scene, "shadow_map", {**base, "bias": 0.00115, "normal_offset": 0.25}), orc, 2.0)
+    assert start["acne_rate"].value < 0.002 and start["acne_mae"].value > 0.01
+    result = tune.tune_bias(scene, orc, base, weights={"acne": 0, "leak": 0, "acne_mae": 1, "leak_mae": 1, "edge": 0},
+                            rounds=1)
+    assert result["metrics"]["acne_mae"] + result["metrics"]["leak_mae"] < 0.25 * start["acne_mae"].value, result["metrics"]
