@@ -64,3 +64,54 @@ def write_scene(path: Path, name: str = "floor_and_box", *, features: list | Non
     )
     path.write_text(text)
     return path
+
+
+FLOOR_BOX = """\
+name = "{name}"
+purpose = "a box over a floor under one light (test)"
+
+[camera]
+origin = {eye}
+target = [0, 0.5, 0]
+fov_y = 50
+near = 0.05
+far = 100
+width = {size}
+height = {size}
+
+[materials.floor]
+albedo = {floor_albedo}
+mirror = {floor_mirror}
+
+[materials.grey]
+albedo = {box_albedo}
+
+[[lights]]
+name = "key"
+{light}
+
+[[objects]]
+name = "floor"
+shape = "plane"
+material = "floor"
+size = [10, 10]
+
+[[objects]]
+name = "box"
+shape = "box"
+material = "grey"
+size = [{box}, {box}, {box}]
+translate = [0, {box_y}, 0]
+"""
+
+
+def write_floor_box(path: Path, name: str, light: str, *, eye: str = "[0, 3, 5]", size: int = 48,
+                    floor_albedo: str = "[0.8, 0.8, 0.8]", floor_mirror: str = "[0, 0, 0]",
+                    box_albedo: str = "[0.7, 0.5, 0.3]", box: float = 1.0, box_y: float = 1.0) -> Path:
+    """Write a floor (a 10 m plane, its own material) and a box (edge `box`, centre at
+    height `box_y`) lit by the light whose TOML lines are `light` (named "key"), seen
+    from `eye` towards (0, 0.5, 0); returns the path."""
+    path = Path(path)
+    path.write_text(FLOOR_BOX.format(name=name, light=light, eye=eye, size=size, floor_albedo=floor_albedo,
+                                     floor_mirror=floor_mirror, box_albedo=box_albedo, box=box, box_y=box_y))
+    return path

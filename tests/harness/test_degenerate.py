@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from scenefiles import write_floor_box
 
 from harness import check
 from harness.cache import ReferenceCache
@@ -13,39 +14,6 @@ from harness.compare import compare
 from harness.reference import ReferenceSettings
 from scenes import load
 
-SCENE = """\
-name = "{name}"
-purpose = "degenerate test"
-
-[camera]
-origin = {eye}
-target = [0, 0.5, 0]
-fov_y = 50
-near = 0.05
-far = 100
-width = 32
-height = 32
-
-[materials.grey]
-albedo = [0.7, 0.7, 0.7]
-
-[[lights]]
-name = "key"
-{light}
-
-[[objects]]
-name = "floor"
-shape = "plane"
-material = "grey"
-size = [10, 10]
-
-[[objects]]
-name = "box"
-shape = "box"
-material = "grey"
-size = [1.5, 1.5, 1.5]
-translate = [0, 0.75, 0]
-"""
 POINT_ABOVE = 'type = "point"\nposition = [1, 4, 1]\nintensity = [20, 20, 20]'
 CASES = {
     "fine": ("[0, 3, 5]", POINT_ABOVE, None),
@@ -67,10 +35,11 @@ def mi():
 
 
 def scene_file(tmp_path, name):
+    """A grey floor and a 1.5 m box standing on it, lit and seen as CASES[name] says."""
     eye, light, _ = CASES[name]
-    path = tmp_path / f"{name}.toml"
-    path.write_text(SCENE.format(name=name, eye=eye, light=light))
-    return path
+    grey = "[0.7, 0.7, 0.7]"
+    return write_floor_box(tmp_path / f"{name}.toml", name, light, eye=eye, size=32, floor_albedo=grey,
+                           box_albedo=grey, box=1.5, box_y=0.75)
 
 
 @pytest.mark.mitsuba

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scenefiles import write_floor_box
 
 from harness import regions
 from harness.cache import ReferenceCache
@@ -11,52 +12,14 @@ from harness.compare import compare
 from harness.reference import ReferenceSettings
 from scenes import load
 
-SCENE = """\
-name = "{name}"
-purpose = "regions test"
-
-[camera]
-origin = [0, 3, 5]
-target = [0, 0.5, 0]
-fov_y = 50
-near = 0.05
-far = 100
-width = {size}
-height = {size}
-
-[materials.floor]
-albedo = {floor_albedo}
-mirror = {floor_mirror}
-
-[materials.grey]
-albedo = [0.7, 0.5, 0.3]
-
-[[lights]]
-name = "key"
-{light}
-
-[[objects]]
-name = "floor"
-shape = "plane"
-material = "floor"
-size = [10, 10]
-
-[[objects]]
-name = "box"
-shape = "box"
-material = "grey"
-size = [1, 1, 1]
-translate = [0, 1.0, 0]
-"""
 POINT = 'type = "point"\nposition = [1, 4, 1]\nintensity = [20, 20, 20]'
 RECT = 'type = "rect"\nposition = [0, 2.2, -1.8]\nu = [1.2, 0, 0]\nv = [0, 0.85, 0.85]\nradiance = [8, 8, 8]'
 
 
 def scene_file(tmp_path, name, light=POINT, floor_albedo="[0.8, 0.8, 0.8]", floor_mirror="[0, 0, 0]", size=48):
-    path = tmp_path / f"{name}.toml"
-    path.write_text(SCENE.format(name=name, light=light, floor_albedo=floor_albedo, floor_mirror=floor_mirror,
-                                 size=size))
-    return load(path)
+    """A floor and a 1 m box floating 0.5 m above it (scenefiles.write_floor_box), loaded."""
+    return load(write_floor_box(tmp_path / f"{name}.toml", name, light, size=size, floor_albedo=floor_albedo,
+                                floor_mirror=floor_mirror))
 
 
 def flat_hits(scene, object_id, normal=(0.0, 1.0, 0.0)):
