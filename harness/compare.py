@@ -146,14 +146,16 @@ def soft_metrics(scene: Scene, frame, orc: Oracles, shows: np.ndarray | None = N
 
 
 def _ground_truth(mi, scene: Scene, settings: ReferenceSettings, cache: ReferenceCache, truth: dict | None):
-    """(reference, oracles, shows) of the scene; with `truth` (a dict kept by the caller for
-    the records of one scene) read from the cache once and kept there."""
+    """(reference, oracles, shows, degenerate reasons) of the scene — all the scene's, not
+    a record's; with `truth` (a dict kept by the caller for the records of one scene)
+    read from the cache and derived once, and kept there."""
     key = repr(settings)
     if truth is not None and key in truth:
         return truth[key]
     ref = reference(mi, scene, settings, cache)
     orc = oracles(mi, scene, settings, cache)
-    found = (ref, orc, regions.light_shows(scene, orc))
+    shows = regions.light_shows(scene, orc)
+    found = (ref, orc, shows, degenerate.reasons(scene, ref.mean, ref.variance, orc, shows))
     if truth is not None:
         truth[key] = found
     return found
@@ -172,7 +174,7 @@ def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, sha
     decide it; planar mirrors are covered to the technique's deepest recursion).
     Returns (record dict, frame, reference, oracles) — the arrays for reports."""
     frame = render(scene, technique, params, shading, memo)
-    ref, orc, shows = _ground_truth(mi, scene, settings, cache, truth)
+    ref, orc, shows, reasons = _ground_truth(mi, scene, settings, cache, truth)
     passes = list(frame.passes)
     _ground_truth_pass(passes, "reference", ref.cached, ref.meta.get("time_s", 0.0))
     _ground_truth_pass(passes, "oracles", orc.cached, sum(orc.meta.get("time_s", {}).values()))
@@ -240,7 +242,6 @@ def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, sha
             "area_sigma_mean": orc.meta.get("area_sigma_mean"), "mitsuba_version": ref.meta["mitsuba_version"],
         },
     }
-    reasons = degenerate.reasons(scene, ref.mean, ref.variance, orc, shows)
     if reasons:
         record["degenerate"] = "; ".join(reasons)
     return record, frame, ref, orc
