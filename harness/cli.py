@@ -6,6 +6,7 @@ stderr and exit with code 2; nothing is written. Every command takes `--json`.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -502,6 +503,10 @@ def cmd_run(args) -> int:
     out = _out_dir(args.out)
     _jobs(args)
     suite = _suite_from_targets(args.targets, args.quick)
+    if args.reference_seed is not None:
+        if not 0 <= args.reference_seed < 1 << 15:
+            raise UserError(f"--reference-seed {args.reference_seed}: must be between 0 and {(1 << 15) - 1}")
+        suite = dataclasses.replace(suite, reference_seed=args.reference_seed)
     if args.list:
         return _list_suite(args, suite)
     result = _execute_suite(args, suite, out)
@@ -638,13 +643,13 @@ def cmd_check(args) -> int:
     from .check import CheckError, run_check, format_lines
 
     try:
-        code, results = run_check(args.results, args.thresholds, args.junit)
+        code, results = run_check(args.results, args.thresholds, args.junit, args.fail_percent, args.strict)
     except CheckError as exc:
         raise UserError(str(exc)) from None
     if args.json:
         print(json.dumps({"exit_code": code, "checks": results}, indent=2, default=str))
     else:
-        for line in format_lines(results):
+        for line in format_lines(results, args.fail_percent, args.strict):
             print(line)
     return code
 
@@ -742,6 +747,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     p.add_argument("--list", action="store_true", help="check the suite and list its cases; run nothing")
     p.add_argument("--thresholds", help="thresholds TOML: the report shows each verdict")
+    p.add_argument("--reference-seed", type=int, dest="reference_seed",
+                   help="another realization of the reference noise (default: the suite's, 0); "
+                        "scripts/make_thresholds.py uses it for the seed-to-seed spread")
     p.add_argument("--scheduler", help="Dask scheduler address (tcp://HOST:8786): run on that cluster")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_run)
@@ -776,6 +784,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("results", help="results.json of a run")
     p.add_argument("--thresholds", required=True, help="thresholds TOML")
     p.add_argument("--junit", help="also write JUnit XML here")
+    p.add_argument("--fail-percent", type=float, default=0.0, dest="fail_percent", metavar="P",
+                   help="exit 0 while at most P %% of the checks fail (default 0: any failure exits 1)")
+    p.add_argument("--strict", action="store_true", help="warns count as failures")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_check)
 

@@ -225,6 +225,8 @@ def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, sha
         "shading": shading,
         "metrics": m.with_noise_flags(values, floors),
         "relmse_by_object": by_object,
+        "counts": {name: int(metric.count) for name, metric in found.items()},
+        "noise_floors": {name: float(f) for name, f in floors.items() if name in found and f is not None},
         "regions": {
             "image": "every pixel but visible emitters (area-light geometry, the environment seen directly)",
             "pixels": int(counted.sum()), "emitter_pixels": int(emitters.sum()),
@@ -235,7 +237,7 @@ def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, sha
         "passes": passes,
         "reference": {
             "key": ref.path.name, "variant": ref.meta["variant"], "spp": ref.meta["spp"],
-            "seeds": len(ref.meta["seeds"]), "integrator": ref.meta["integrator"],
+            "seeds": len(ref.meta["seeds"]), "seed": settings.seed, "integrator": ref.meta["integrator"],
             "pixel_sampling": ref.meta.get("pixel_sampling"), "transport": ref.meta.get("transport"),
             "noise_floor": floor,
             "cached": ref.cached, "oracles_cached": orc.cached, "area_samples": orc.meta.get("area_samples"),

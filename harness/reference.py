@@ -34,13 +34,30 @@ class ReferenceSettings:
     samples per pixel for the area-light oracle; mirror_recursion: the recursion the
     path depth must cover for planar mirrors (None: `mirror_reference_recursion()`, the
     deepest the mirror technique draws, so every record of a scene — a depth sweep
-    included — is measured against one reference)."""
+    included — is measured against one reference); seed: which realization of the
+    reference's and the area oracle's noise (0: the default; another seed gives an
+    independent one, for the seed-to-seed spread scripts/make_thresholds.py measures)."""
 
     spp: int = 256
     seeds: int = 4
     max_depth: int | None = None
     area_samples: int = 256
     mirror_recursion: int | None = None
+    seed: int = 0
+
+    def render_seeds(self) -> list[int]:
+        """The Mitsuba seeds of the independent renders: 0..seeds-1 for seed 0; disjoint
+        ranges of 2^16 for the others."""
+        return [(self.seed << 16) + i for i in range(self.seeds)]
+
+    def oracle_seed(self, light: int) -> int:
+        """The area oracle's random stream for light `light` (its index)."""
+        return (self.seed << 16) + light
+
+    def key_fields(self) -> dict:
+        """The seed for a cache key: nothing for seed 0 (the keys of the default
+        realization stay what they were), {"seed": seed} otherwise."""
+        return {"seed": self.seed} if self.seed else {}
 
     def depth_for(self, scene: Scene) -> int:
         recursion = self.mirror_recursion or mirror_reference_recursion()
@@ -124,14 +141,15 @@ def _render_reference(mi, scene: Scene, settings: ReferenceSettings, work_dir: P
     per_seed = max(1, settings.spp // settings.seeds)
     start = time.perf_counter()
     mi_scene = to_mitsuba(mi, scene, work_dir, max_depth=depth, spp=per_seed)
-    images = np.stack([estimate(mi, mi_scene, scene, per_seed, s, depth) for s in range(settings.seeds)])
+    seeds = settings.render_seeds()
+    images = np.stack([estimate(mi, mi_scene, scene, per_seed, s, depth) for s in seeds])
     seconds = time.perf_counter() - start
     mean = images.mean(axis=0)
     variance = images.var(axis=0, ddof=1) / settings.seeds
     total = per_seed * settings.seeds
     h, w = mean.shape[:2]
     meta = {
-        "kind": "reference", "spp": total, "seeds": list(range(settings.seeds)), "spp_per_seed": per_seed,
+        "kind": "reference", "spp": total, "seeds": seeds, "spp_per_seed": per_seed,
         "variant": mi.variant(), "mitsuba_version": _version(mi),
         "integrator": {"type": "path" if sampling(mi.variant()) == SCALAR_FALLBACK else "mirror_chains_direct",
                        "max_depth": depth}, **sampling(mi.variant()), "time_s": seconds,
@@ -147,7 +165,7 @@ def reference_key(scene: Scene, settings: ReferenceSettings, variant: str, versi
     return cache_key({
         "kind": "reference", "version": REFERENCE_VERSION, "scene": scene_payload(scene),
         "spp": settings.spp, "seeds": settings.seeds, "max_depth": settings.depth_for(scene),
-        "variant": variant, "mitsuba": version, **sampling(variant),
+        "variant": variant, "mitsuba": version, **sampling(variant), **settings.key_fields(),
     })
 
 
@@ -200,7 +218,8 @@ def _render_oracles(mi, scene: Scene, settings: ReferenceSettings, work_dir: Pat
     for index, light in enumerate(scene.lights):
         if isinstance(light, oracle.AREA_LIGHTS):
             area[index], sigma[index] = oracle.area_visibility(mi, mi_scene, scene, hit, index,
-                                                               settings.area_samples, seed=index)
+                                                               settings.area_samples,
+                                                               seed=settings.oracle_seed(index))
     times["area"] = time.perf_counter() - t
     t = time.perf_counter()
     env = oracle.environment_reflection(mi, mi_scene, scene, hit)
@@ -231,7 +250,7 @@ def oracles_key(scene: Scene, settings: ReferenceSettings, variant: str, version
     """The cache key of the oracles (computable without Mitsuba, like reference_key)."""
     return cache_key({
         "kind": "oracles", "version": ORACLE_VERSION, "scene": scene_payload(scene),
-        "area_samples": settings.area_samples, "variant": variant, "mitsuba": version,
+        "area_samples": settings.area_samples, "variant": variant, "mitsuba": version, **settings.key_fields(),
     })
 
 

@@ -158,7 +158,8 @@ def plan(suite: Suite) -> tuple[list[Unit], list[tuple[int, dict]]]:
     from .reference import ReferenceSettings
     from .suite import check_names
 
-    settings = ReferenceSettings(spp=suite.spp, seeds=suite.seeds, area_samples=suite.area_samples)
+    settings = ReferenceSettings(spp=suite.spp, seeds=suite.seeds, area_samples=suite.area_samples,
+                                 seed=suite.reference_seed)
     scenes: dict = {}
     for case in suite.cases:
         if case.scene not in scenes:

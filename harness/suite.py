@@ -8,6 +8,7 @@ A suite file is TOML; every key is checked (unknown keys, wrong types, bad value
     spp = 64                      # path-traced samples per pixel per seed
     seeds = 4                     # independent reference renders (≥ 2: the noise estimate)
     area_samples = 256            # stratified rays per pixel of the area-light oracle
+    reference_seed = 0            # which realization of the reference noise (0 … 32767)
 
     [[case]]                      # one or more; each expands to scenes × techniques × grid
     scenes = ["box_on_plane", "my/scene.toml"]   # library names or paths (relative to
@@ -36,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 SUITE_KEYS = {"size": (int, 8, 4096), "spp": (int, 1, 1 << 20), "seeds": (int, 2, 64),
-              "area_samples": (int, 1, 1 << 16)}
+              "area_samples": (int, 1, 1 << 16), "reference_seed": (int, 0, (1 << 15) - 1)}
 CASE_KEYS = {"scenes", "techniques", "shading", "params", "grid"}
 RANGE_KEYS = {"start", "stop", "num", "log"}
 MAX_GRID = 10_000  # parameter sets per case: a typo like num = 1e9 is an error, not a hang
@@ -65,7 +66,7 @@ class Case:
 @dataclass(frozen=True)
 class Suite:
     """cases; size (width = height) of every image; reference spp/seeds; oracle area
-    samples; name (for the report)."""
+    samples; reference_seed (ReferenceSettings.seed); name (for the report)."""
 
     cases: tuple
     size: int = 256
@@ -73,6 +74,7 @@ class Suite:
     seeds: int = 4
     area_samples: int = 256
     name: str = "default"
+    reference_seed: int = 0
 
 
 def case_key(case: Case) -> tuple:
@@ -300,7 +302,8 @@ def fingerprint(suite: Suite) -> str:
     import json
 
     body = json.dumps({"cases": [list(map(str, case_key(c))) for c in suite.cases], "size": suite.size,
-                       "spp": suite.spp, "seeds": suite.seeds, "area_samples": suite.area_samples},
+                       "spp": suite.spp, "seeds": suite.seeds, "area_samples": suite.area_samples,
+                       **({"reference_seed": suite.reference_seed} if suite.reference_seed else {})},
                       sort_keys=True)
     return hashlib.sha256(body.encode()).hexdigest()[:16]
 

@@ -97,8 +97,9 @@ def centre_render(mi, mi_scene, directions: np.ndarray, origin, spp: int, seed: 
         direction = dr.gather(mi.Vector3f, mi.Vector3f(dirs[:, 0], dirs[:, 1], dirs[:, 2]), pixel)
         ray = mi.Ray3f(mi.Point3f(*map(float, origin)), direction)
         sampler = mi.load_dict({"type": "independent"})
-        # one seed stream per (seed, chunk); opaque, so every chunk reuses the compiled kernels
-        sampler.seed(dr.opaque(mi.UInt32, seed * 65521 + chunk), lanes)
+        # one seed stream per (seed, chunk), folded into 32 bits (the sampler's seed is
+        # a UInt32); opaque, so every chunk reuses the compiled kernels
+        sampler.seed(dr.opaque(mi.UInt32, (seed * 65521 + chunk) % (1 << 32)), lanes)
         value = dr.block_sum(estimator(mi, mi_scene, sampler, ray, max_depth), n)
         dr.eval(value)
         total += np.stack([np.asarray(value[c], np.float64) for c in range(3)], axis=-1)

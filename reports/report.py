@@ -22,7 +22,7 @@ from .plots import (DEFAULT_STUDIES, Study, error_vs_time, plot_study, plot_swee
 from .records import (DASH, TIME_MS, format_number, metric_names, metric_value, params_text,
                       record_key, skipped_passes, within_noise)
 
-STATUS_RANK = {"pass": 0, "cannot_resolve": 1, "fail": 2}
+STATUS_RANK = {"pass": 0, "warn": 1, "cannot_resolve": 2, "fail": 3}
 NOISE_TITLE = "within 2× the reference's noise floor: not distinguishable from the ground truth's own noise"
 
 
@@ -333,7 +333,7 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
 
     records: result records (plain dicts). scenes: scene name → SceneImages (may
     miss scenes: their records still get tables and plots). thresholds_result:
-    `{scene, technique, metric, value, limit, status: pass|fail|cannot_resolve}`
+    `{scene, technique, metric, value, limit, status: pass|warn|fail|cannot_resolve}`
     as harness.check.evaluate returns them (optional "form": max|mean|p95 — only
     `max` results mark a record's row; "params" (the record's full params), "key"/"id"
     or "shading" narrow the match to one record).
@@ -469,7 +469,9 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
                        "form": str(t.get("form") or "max"),
                        "records": "" if t.get("records") is None else str(t.get("records")),
                        "metric": str(t.get("metric", "")), "value": format_number(t.get("value")),
-                       "limit": format_number(t.get("limit")), "status": t.get("status"),
+                       "warn": DASH if t.get("warn") is None else format_number(t.get("warn")),
+                       "limit": DASH if t.get("limit") is None else format_number(t.get("limit")),
+                       "status": t.get("status"),
                        "status_text": _status_text(t.get("status"))} for t in thresholds]
 
     (out / "records.json").write_text(json.dumps(_json_safe(records), indent=1, ensure_ascii=False), encoding="utf-8")

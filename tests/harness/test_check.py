@@ -69,6 +69,12 @@ BAD = [
     ('[[threshold]]\nscene="a"\ntechnique="b"\nmetric="m"\np95=inf\n', "threshold[0].p95", "must be finite"),
     ('[[threshold]]\nscene="a"\ntechnique="b"\nmetric="m"\nmax=-0.1\n', "threshold[0].max", "must be >= 0"),
     ('[[threshold]]\nscene="a"\ntechnique="b"\nmetric="m"\n', "threshold[0]", "needs a limit"),
+    ('[[threshold]]\nscene="a"\ntechnique="b"\nmetric="m"\nmax={warn=0.2, fail=0.1}\n', "threshold[0].max.warn",
+     "must be <= fail"),
+    ('[[threshold]]\nscene="a"\ntechnique="b"\nmetric="m"\nmax={warm=0.2}\n', "threshold[0].max.warm", "unknown key"),
+    ('[[threshold]]\nscene="a"\ntechnique="b"\nmetric="m"\nmean={}\n', "threshold[0].mean", "needs a level"),
+    ('[[threshold]]\nscene="a"\ntechnique="b"\nmetric="m"\nmax={fail=nan}\n', "threshold[0].max.fail", "must be finite"),
+    ('[[threshold]]\nscene="a"\ntechnique="b"\nmetric="m"\nmax={warn=-1}\n', "threshold[0].max.warn", "must be >= 0"),
     ('[[threshold]]\nscene="a"\nmetric="m"\nmax=1\n', "threshold[0]", "missing required key 'technique'"),
     ('[[threshold]]\nscene=3\ntechnique="b"\nmetric="m"\nmax=1\n', "threshold[0].scene", "non-empty string"),
     ('[[threshold]]\nscene="a"\ntechnique="b"\nmetric="m"\nmax=1\nparams={bias=[1,2]}\n',
@@ -289,14 +295,14 @@ def test_main_check_exit_codes(tmp_path):
     assert code == 0
     assert lines[0].startswith("PASS box_on_plane/shadow_volume edge_error = 0.0100 <= max 0.0200 (-50.0 %)")
     assert lines[1].startswith("PASS */shadow_map {slope_bias=1.0} acne_rate mean over 2 records = 0.0030")
-    assert lines[-1] == "2 checks: 2 passed, 0 failed, 0 cannot resolve"
+    assert lines[-1] == "2 checks: 2 passed, 0 warned, 0 failed, 0 cannot resolve"
 
     bad = [dict(good[0], metrics={"edge_error": 0.05, "within_noise": {}})] + good[1:]
     junit = tmp_path / "out.xml"
     code, lines = main_check(results_file(tmp_path, bad, "bad.json"), thresholds, junit)
     assert code == 1
     assert lines[0] == "FAIL box_on_plane/shadow_volume edge_error = 0.0500 > max 0.0200 (+150.0 %)"
-    assert lines[-1] == "2 checks: 1 passed, 1 failed, 0 cannot resolve"
+    assert lines[-1] == "2 checks: 1 passed, 0 warned, 1 failed, 0 cannot resolve"
     assert len(ET.parse(junit).getroot().findall(".//failure")) == 1
 
     code, results = run_check(results_file(tmp_path, bad, "bad.json"), thresholds)
@@ -321,3 +327,81 @@ def test_main_check_errors_write_nothing(tmp_path):
 def test_nan_in_limits_never_slips_through():
     with pytest.raises(CheckError, match="must be finite"):
         parse_thresholds({"threshold": [{"scene": "*", "technique": "*", "metric": "m", "max": math.nan}]}, "f")
+
+
+# ----------------------------------------------------------------- warn / fail levels
+
+LEVELS = """
+[[threshold]]
+scene = "*"
+technique = "*"
+metric = "acne_rate"
+max = { warn = 0.01, fail = 0.02 }
+"""
+
+
+def test_levels_parse_into_warn_and_fail(tmp_path):
+    (t,) = load_thresholds(write(tmp_path, "t.toml", LEVELS))
+    assert t.warns == {"max": 0.01} and t.limits == {"max": 0.02} and t.forms() == ["max"]
+    (only_warn,) = parse_thresholds({"threshold": [{"scene": "*", "technique": "*", "metric": "m",
+                                                    "mean": {"warn": 0.5}}]})
+    assert only_warn.warns == {"mean": 0.5} and only_warn.limits == {} and only_warn.forms() == ["mean"]
+
+
+@pytest.mark.parametrize("value, status", [(0.005, "pass"), (0.01, "pass"), (0.015, "warn"), (0.02, "warn"),
+                                           (0.0201, "fail")])
+def test_a_value_between_warn_and_fail_warns(tmp_path, value, status):
+    (r,) = evaluate([record(acne_rate=value)], load_thresholds(write(tmp_path, "t.toml", LEVELS)))
+    assert r["status"] == status and r["warn"] == 0.01 and r["limit"] == 0.02
+    assert r["margin_pct"] == pytest.approx((value - 0.02) / 0.02 * 100)
+    assert format_result(r).startswith(f"{status.upper()} box_on_plane/shadow_map acne_rate")
+    assert "warn 0.0100 / fail 0.0200" in format_result(r)
+
+
+def test_warns_exit_0_unless_strict(tmp_path):
+    results = evaluate([record(acne_rate=0.015)], load_thresholds(write(tmp_path, "t.toml", LEVELS)))
+    assert exit_code(results) == 0 and exit_code(results, strict=True) == 1
+
+
+def test_a_warn_within_noise_passes_and_an_only_warn_level_never_fails(tmp_path):
+    ts = load_thresholds(write(tmp_path, "t.toml", LEVELS))
+    (noisy,) = evaluate([record(acne_rate=0.015, noisy=("acne_rate",))], ts)
+    assert noisy["status"] == "pass" and "within the reference noise" in noisy["detail"]
+    warn_only = parse_thresholds({"threshold": [{"scene": "*", "technique": "*", "metric": "acne_rate",
+                                                 "max": {"warn": 0.01}}]})
+    (r,) = evaluate([record(acne_rate=0.9)], warn_only)
+    assert r["status"] == "warn" and r["limit"] is None and exit_code([r]) == 0
+    assert r["margin_pct"] == pytest.approx(8900.0)
+
+
+def test_aggregate_levels(tmp_path):
+    ts = parse_thresholds({"threshold": [{"scene": "*", "technique": "*", "metric": "acne_rate",
+                                          "mean": {"warn": 0.01, "fail": 0.03}}]})
+    recs = [record(acne_rate=0.01), record(scene="stairs", acne_rate=0.03)]
+    (r,) = evaluate(recs, ts)
+    assert r["status"] == "warn" and r["value"] == pytest.approx(0.02) and r["records"] == 2
+    (r,) = evaluate(recs + [record(scene="x", acne_rate=0.2)], ts)
+    assert r["status"] == "fail"
+
+
+def test_fail_percent_tolerates_that_share_of_failing_checks(tmp_path):
+    ts = parse_thresholds({"threshold": [{"scene": "*", "technique": "*", "metric": "acne_rate", "max": 0.01}]})
+    recs = [record(scene=f"s{i}", acne_rate=0.02 if i < 2 else 0.0) for i in range(10)]
+    results = evaluate(recs, ts)
+    assert sum(r["status"] == "fail" for r in results) == 2
+    assert exit_code(results) == 1
+    assert exit_code(results, fail_percent=19.9) == 1  # 1.99 of 10 checks: 1 may fail
+    assert exit_code(results, fail_percent=20) == 0
+    path = results_file(tmp_path, recs)
+    tpath = write(tmp_path, "t.toml", '[[threshold]]\nscene="*"\ntechnique="*"\nmetric="acne_rate"\nmax=0.01\n')
+    code, lines = main_check(path, tpath, fail_percent=25)
+    assert code == 0 and lines[-1].endswith("(2 failed: within --fail-percent 25)")
+    with pytest.raises(CheckError, match="--fail-percent: must be a number from 0 to 100"):
+        run_check(path, tpath, fail_percent=101)
+
+
+def test_junit_marks_a_warn_in_system_out(tmp_path):
+    results = evaluate([record(acne_rate=0.015)], load_thresholds(write(tmp_path, "t.toml", LEVELS)))
+    root = ET.parse(write_junit(results, tmp_path / "j.xml")).getroot()
+    (case,) = root.iter("testcase")
+    assert case.find("failure") is None and case.find("system-out").text.startswith("WARN ")

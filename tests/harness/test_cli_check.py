@@ -31,3 +31,14 @@ def test_check_passes_fails_and_writes_junit(penumbra, tmp_path):
 def test_check_bad_input_is_one_line(penumbra, tmp_path):
     results, _ = write(tmp_path, 0.02)
     assert_user_error(penumbra("check", results, "--thresholds", tmp_path / "missing.toml"), "missing.toml")
+
+
+def test_check_fail_percent_and_strict(penumbra, tmp_path):
+    results, thresholds = write(tmp_path, 0.0001)
+    assert penumbra("check", results, "--thresholds", thresholds, "--fail-percent", "100").rc == 0
+    assert_user_error(penumbra("check", results, "--thresholds", thresholds, "--fail-percent", "-1"), "--fail-percent")
+    thresholds.write_text('[[threshold]]\nscene = "box_on_plane"\ntechnique = "shadow_volume"\n'
+                          'metric = "edge_error"\nmax = { warn = 0.0005, fail = 0.002 }\n')
+    warned = penumbra("check", results, "--thresholds", thresholds)
+    assert warned.rc == 0 and "WARN box_on_plane/shadow_volume edge_error" in warned.out
+    assert penumbra("check", results, "--thresholds", thresholds, "--strict").rc == 1

@@ -266,3 +266,26 @@ def test_library_torus_really_shadows_itself(mi, tmp_path):
     torus = hit.object_id == 1
     assert (torus & lit_side & (vis == 0)).sum() > 0.1 * torus.sum()
     assert ((hit.object_id == 0) & (vis == 0)).sum() > 100
+
+
+def test_another_reference_seed_is_an_independent_realization_of_the_noise(mi, tmp_path):
+    """seed 1 renders the same scene with other random streams: a different cache entry
+    and a different image, whose difference from seed 0's is the two estimates' noise
+    (mean of diff² / (var₀ + var₁) ≈ 1: neither the same samples nor another scene)."""
+    cam = Camera((0.0, 3.0, 3.0), (0.0, 0.0, 0.0), (0, 1, 0), 60.0, 0.05, 50.0, 32, 32)
+    mats = {"w": Material("w", (0.5, 0.5, 0.5))}
+    light = RectLight((0.0, 4.0, 0.0), (2.0, 0.0, 0.0), (0.0, 0.0, 2.0), (4.0, 4.0, 4.0))
+    box = place("box", shapes.box((1.0, 1.0, 1.0)), "w", (0.0, 0.5, 0.0))
+    scene = Scene("seeded", "test", (), cam, (light,), mats, (place("floor", shapes.plane((20.0, 20.0)), "w"), box))
+    cache = ReferenceCache(tmp_path / "cache")
+    a = reference(mi, scene, ReferenceSettings(spp=32, seeds=4), cache)
+    b = reference(mi, scene, ReferenceSettings(spp=32, seeds=4, seed=1), cache)
+    assert a.path != b.path and not b.cached
+    assert b.meta["seeds"] == ReferenceSettings(seeds=4, seed=1).render_seeds()
+    assert not set(b.meta["seeds"]) & set(a.meta["seeds"])
+    noisy = (a.variance + b.variance) > 1e-8
+    assert noisy.sum() > 300
+    ratio = float(((a.mean - b.mean) ** 2)[noisy].mean() / (a.variance + b.variance)[noisy].mean())
+    assert 0.5 < ratio < 2.0, ratio
+    seeds = [set(ReferenceSettings(seeds=64, seed=s).render_seeds()) for s in range(4)]
+    assert all(not seeds[i] & seeds[j] for i in range(4) for j in range(i))
