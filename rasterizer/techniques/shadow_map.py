@@ -108,8 +108,10 @@ FACE_SC = np.array([[0, 0, -1], [0, 0, 1], [1, 0, 0], [1, 0, 0], [1, 0, 0], [-1,
 FACE_TC = np.array([[0, -1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1], [0, -1, 0], [0, -1, 0]], np.float64)
 FACE_MA = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.float64)
 
-#: 16-sample Poisson disc in the unit disc (opengl-tutorial.org, tutorial 16).
-POISSON_16 = np.array([
+#: 16-sample Poisson disc (the point set of opengl-tutorial.org, tutorial 16, which lies in
+#: [−1, 1]², radius up to 1.23), moved so its centroid is 0: the set as published is off
+#: centre by (−0.006, −0.020), which would shift every filtered shadow edge.
+_POISSON_16_PUBLISHED = np.array([
     [-0.94201624, -0.39906216], [0.94558609, -0.76890725], [-0.094184101, -0.92938870],
     [0.34495938, 0.29387760], [-0.91588581, 0.45771432], [-0.81544232, -0.87912464],
     [-0.38277543, 0.27676845], [0.97484398, 0.75648379], [0.44323325, -0.97511554],
@@ -117,6 +119,8 @@ POISSON_16 = np.array([
     [-0.24188840, 0.99706507], [-0.81409955, 0.91437590], [0.19984126, 0.78641367],
     [0.14383161, -0.14100790],
 ], np.float64)
+POISSON_16 = _POISSON_16_PUBLISHED - _POISSON_16_PUBLISHED.mean(axis=0)
+POISSON_16.flags.writeable = False
 
 KIND_PERSPECTIVE, KIND_ORTHO, KIND_CUBE = 0, 1, 2
 _KIND_NAMES = {KIND_PERSPECTIVE: "perspective", KIND_ORTHO: "ortho", KIND_CUBE: "cube"}
@@ -496,7 +500,8 @@ def _lookup(pos, nrm, kind, vp, depth, origin, texel_scale, biases, normal_offse
 
 def pcf_offsets(pcf: int, poisson: bool = False) -> np.ndarray:
     """(S, 2) float64 sample offsets in texels: the pcf×pcf grid of integer offsets, or
-    the 16 Poisson-disc samples scaled to radius pcf/2 (pcf = 1: the one centre sample)."""
+    the 16 Poisson-disc samples (centroid 0) scaled by pcf/2 (pcf = 1: the one centre
+    sample). Both are centred: their mean is 0."""
     if pcf < 1 or pcf % 2 == 0:
         raise TechniqueError(f"parameter 'pcf': must be odd and ≥ 1, got {pcf}")
     if pcf == 1:

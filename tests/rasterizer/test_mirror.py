@@ -111,6 +111,91 @@ def test_mirror_seen_from_behind_draws_nothing():
     assert not frame.reflected.any()
 
 
+
+# A hall of mirrors with a closed-form answer: two facing vertical mirrors x = ±HALL_X
+# (reflectance RHO, albedo 0), a Lambertian floor (albedo HALL_ALBEDO) under a directional
+# light straight down (irradiance HALL_E): every floor point has the same radiance
+# L = albedo·E/π towards every eye, and nothing else is in the scene.
+HALL_X, HALL_HEIGHT, HALL_LENGTH = 2.0, 6.0, 40.0
+RHO, HALL_ALBEDO, HALL_E = 0.9, 0.7, 3.0
+
+
+def hall(size=96):
+    from scenes import shapes
+    from scenes.model import Camera, DirectionalLight, Material, Object, Scene
+
+    def place(name, mesh, material, translate=(0.0, 0.0, 0.0), rotate=(0.0, 0.0, 0.0)):
+        m = shapes.compose_transform(translate, rotate, (1, 1, 1))
+        return Object(name, "mesh", {}, m, material, shapes.transform_mesh(mesh, m))
+
+    cam = Camera((1.0, 4.0, 0.0), (-2.0, 3.2, 0.3), (0, 1, 0), 40.0, 0.1, 100.0, size, size)
+    materials = {"floor": Material("floor", albedo=(HALL_ALBEDO,) * 3),
+                 "mirror": Material("mirror", albedo=(0.0,) * 3, mirror=(RHO,) * 3)}
+    objects = (place("floor", shapes.plane((2 * HALL_X + 4, HALL_LENGTH)), "floor"),
+               place("left", shapes.plane((HALL_HEIGHT, HALL_LENGTH)), "mirror", (-HALL_X, HALL_HEIGHT / 2, 0), (0, 0, -90)),
+               place("right", shapes.plane((HALL_HEIGHT, HALL_LENGTH)), "mirror", (HALL_X, HALL_HEIGHT / 2, 0), (0, 0, 90)))
+    return Scene("hall", "test", (), cam, (DirectionalLight((0.0, -1.0, 0.0), (HALL_E,) * 3),), materials, objects)
+
+
+def hall_truth(cam):
+    """Closed form per pixel centre: (on the left mirror (H, W) bool, reflections before
+    the floor k (H, W) int, 0 where the ray never reaches the floor). The mirrors unfold
+    the ray into a straight line: travelling |d_x| per unit length towards −x from o_x it
+    meets a mirror after o_x + X, then every 2X, and reaches the floor at t = o_y/(−d_y)."""
+    eye = np.asarray(cam.origin, np.float64)
+    f = np.asarray(cam.target, np.float64) - eye
+    f /= np.linalg.norm(f)
+    r = np.cross(f, cam.up)
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    tan = np.tan(np.radians(cam.fov_y) / 2)
+    xs = ((np.arange(cam.width) + 0.5) / cam.width * 2 - 1) * tan * cam.width / cam.height
+    ys = (1 - (np.arange(cam.height) + 0.5) / cam.height * 2) * tan
+    d = f + xs[None, :, None] * r + ys[:, None, None] * u
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    assert (d[..., 0] < 0).all()  # every ray heads for the left mirror
+    first = (eye[0] + HALL_X) / -d[..., 0]  # ray length to the left mirror's plane
+    down = d[..., 1] < 0
+    floor_t = np.where(down, eye[1] / np.where(down, -d[..., 1], 1.0), np.inf)
+    on_left = (first < floor_t) & (eye[1] + first * d[..., 1] < HALL_HEIGHT)
+    travel = np.where(down, floor_t * -d[..., 0], 0.0)  # x distance to the floor, unfolded
+    k = np.where(down & on_left, np.floor((travel - (eye[0] + HALL_X)) / (2 * HALL_X)) + 1, 0).astype(int)
+    return on_left, k
+
+
+def test_reflection_at_depth_d_is_within_the_geometric_tail_of_the_infinite_recursion():
+    """An absolute ceiling beside the ordering test against the path tracer. In the hall
+    the reflected radiance at a left-mirror pixel whose ray meets k mirrors before the
+    floor is, with infinite recursion, I∞ = ρ^(k−1)·L (0 for a ray that never reaches the
+    floor: no environment); at depth d the recursion stops after d levels, so exactly
+    I_d = I∞ for k ≤ d and 0 beyond, and |I_d − I∞| ≤ ρ^d·L — the geometric tail — with
+    equality where k = d + 1. Checked on every mirror pixel whose 8 neighbours have the
+    same k (where a level boundary crosses a pixel, the rasterized edge may fall either
+    side)."""
+    scene = hall()
+    on_left, k = hall_truth(scene.camera)
+    left = [i for i, o in enumerate(scene.objects) if o.name == "left"][0]
+    radiance = HALL_ALBEDO * HALL_E / np.pi
+    core = on_left.copy()
+    hh, ww = k.shape
+    pad = np.pad(k, 1, mode="edge")
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            core &= pad[1 + di:1 + di + hh, 1 + dj:1 + dj + ww] == k
+    assert all(((k == j) & core).sum() > 20 for j in range(1, 6))  # levels 1 … 5 seen, away from their edges
+    assert ((k == 0) & core).sum() > 20  # and rays that never reach the floor
+    infinite = np.where(k > 0, RHO ** (np.maximum(k, 1) - 1.0) * radiance, 0.0)
+    for depth in (1, 2, 3, 4):
+        frame = render(scene, "mirror", {"depth": depth})
+        np.testing.assert_array_equal(frame.object_id[core] == left, True)
+        got = frame.reflected[core].astype(np.float64)  # (n, 3): grey, every channel alike
+        want = np.where((k[core] >= 1) & (k[core] <= depth), infinite[core], 0.0)
+        np.testing.assert_allclose(got, np.repeat(want[:, None], 3, axis=1), rtol=1e-5, atol=1e-6 * radiance)
+        tail = np.abs(got - infinite[core][:, None]).max()
+        assert tail <= RHO ** depth * radiance * (1 + 1e-5)
+        assert tail >= RHO ** depth * radiance * (1 - 1e-5)
+
+
 def test_depth_parameter_is_checked():
     from rasterizer.techniques import TechniqueError, get
 

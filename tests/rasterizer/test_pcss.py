@@ -111,6 +111,56 @@ def test_contact_hardening():
     assert widths[0] < 0.4 * widths[1]
 
 
+
+def ks_discrepancy(u: np.ndarray) -> float:
+    """sup over τ of |#{u_i > τ}/N − (1 − τ)/2|: how far the share of offsets u (N,) in
+    [−1, 1] beyond any threshold can be from that of the uniform distribution (the
+    Kolmogorov–Smirnov distance of the pattern's projection)."""
+    x = np.sort((np.asarray(u, np.float64) + 1.0) / 2.0)
+    i = np.arange(1, len(x) + 1)
+    return float(max(np.max(i / len(x) - x), np.max(x - (i - 1) / len(x))))
+
+
+@pytest.mark.parametrize("h", [1.0, 3.0])
+def test_penumbra_profile_is_the_similar_triangles_visibility_within_the_pattern_discrepancy(h):
+    """Absolute ceiling for the penumbra. A thin plate |x| < c (long in z) at height h
+    under a square light of side a at height H, its edge parallel to a light side; floor
+    points across the edge x = c. Exact visibility: the light points ℓ (along x) whose
+    ray meets the plate are [x − (c + x)·H/h, x + (c − x)·H/h], V = 1 − |that ∩
+    [−a/2, a/2]| / a. PCSS here is exact but for sampling: the blocker depth is the
+    plate's (d_b = H − h, d_r = H), and a filter tap at offset u·(a/2)·(d_r − d_b)/d_b
+    is lit exactly when the light point u·a/2 sees the receiver (similar triangles), so
+        |f − V| ≤ D + 1/(2·k),
+    D the largest KS discrepancy (`ks_discrepancy`) of the filter's and the blocker
+    search's x offsets (a search that finds no blocker leaves f = 1, where 1 − V is at
+    most the blocker pattern's discrepancy), k the kernel's half width in texels (the
+    plate's edge is placed to within one texel of the 2k-texel kernel)."""
+    a, big_h, c = 1.0, 5.0, 1.0
+    light = RectLight((0.0, big_h, 0.0), (a, 0.0, 0.0), (0.0, 0.0, a), (10.0, 10.0, 10.0))
+    floor = place("floor", shapes.plane((20.0, 20.0), 4))
+    plate = place("plate", shapes.plane((2 * c, 6.0)), (0.0, h, 0.0))
+    cam = Camera((0.0, 8.0, 6.0), (0.0, 0.0, 0.0), (0, 1, 0), 60.0, 0.1, 100.0, 16, 16)
+    scene = Scene("plate", "test", (), cam, (light,), {"m": Material("m")}, (floor, plate))
+    receivers = np.array([[x, 0.0, z] for x in (-6.0, 6.0) for z in (-6.0, 6.0)])
+    sm, outside = pcss.area_depth(scene_geometry(scene), scene, 0, 1024, 2.0, receivers)
+    assert outside == 0
+    w = a * h / (big_h - h)  # the penumbra's width, centred on the edge's shadow from the light's centre
+    xs = np.linspace(c - w, c + 2 * w, 1201)
+    pts = np.stack([xs, np.zeros_like(xs), np.zeros_like(xs)], axis=1)
+    nrm = np.broadcast_to([0.0, 1.0, 0.0], pts.shape)
+    n_blocker, n_filter = 16, 32  # the technique's defaults
+    assert (get("pcss").resolve({})["blocker_samples"], get("pcss").resolve({})["filter_samples"]) == (n_blocker, n_filter)
+    f = pcss.pcss_lookup(sm, pts, nrm, (a, a), False, 1e-4, n_blocker, n_filter).astype(np.float64)
+    lo, hi = xs - (c + xs) * big_h / h, xs + (c - xs) * big_h / h
+    v = 1.0 - np.clip(np.minimum(hi, a / 2) - np.maximum(lo, -a / 2), 0.0, None) / a
+    d_r, d_b = big_h, big_h - h
+    k = (a / 2) * (d_r - d_b) / (d_b * d_r) / sm.texel_scale  # texel_scale: tan units per texel
+    disc = max(ks_discrepancy(pcss.pattern(n_filter, "poisson", False)[:, 0]),
+               ks_discrepancy(pcss.blocker_pattern(n_blocker, "poisson", False)[:, 0]))
+    assert ((v > 0.05) & (v < 0.95)).sum() > 200 and (v == 0).any() and (v == 1).any()
+    assert np.abs(f - v).max() <= disc + 1.0 / (2.0 * k), (np.abs(f - v).max(), disc, k)
+
+
 def test_parameters():
     tech = get("pcss")
     p = tech.resolve({})

@@ -125,6 +125,72 @@ def test_shadow_factor_is_one_far_from_occluders(tmp_path):
     assert (frame.shadow[0][near] < 1.0).any()
 
 
+
+#: The plate test's light height, light side, plate half-width and half-length.
+PLATE_H, PLATE_A, PLATE_C, PLATE_L = 5.0, 1.5, 1.0, 3.0
+
+
+def plate_scene(h: float, size: int = 96):
+    """A square rect light (side A, facing down, centred over the origin at height H), a
+    floor, and a thin plate |x| < C, |z| < L at height h; the camera looks straight down
+    at the plate's right edge's penumbra."""
+    from scenes import shapes
+    from scenes.model import Camera, Material, Object, RectLight, Scene
+
+    def place(name, mesh, translate=(0.0, 0.0, 0.0)):
+        m = shapes.compose_transform(translate, (0, 0, 0), (1, 1, 1))
+        return Object(name, "mesh", {}, m, "m", shapes.transform_mesh(mesh, m))
+
+    w, edge = PLATE_A * h / (PLATE_H - h), PLATE_C * PLATE_H / (PLATE_H - h)
+    height = max(1.5 * w / np.tan(np.radians(30.0)), h + 1.0)  # sees [edge − w, edge + 2w]
+    cam = Camera((edge + w / 2, height, 0.0), (edge + w / 2, 0.0, 0.0), (0, 0, -1), 60.0, 0.1, 100.0, size, size)
+    light = RectLight((0.0, PLATE_H, 0.0), (PLATE_A, 0.0, 0.0), (0.0, 0.0, PLATE_A), (10.0, 10.0, 10.0))
+    objects = (place("floor", shapes.plane((30.0, 30.0))),
+               place("plate", shapes.plane((2 * PLATE_C, 2 * PLATE_L)), (0.0, h, 0.0)))
+    return Scene("plate", "test", (), cam, (light,), {"m": Material("m")}, objects)
+
+
+
+@pytest.mark.parametrize("h", [0.8, 1.6])
+def test_plateau_width_and_error_against_the_closed_form_visibility_of_a_plate_edge(h):
+    """An absolute ceiling beside the ordering test against the oracle. A plate edge at
+    x = C, height h, parallel to a side of a square light of side A at height H (no
+    Mitsuba: the visibility is closed form). From a floor point x (|z| well inside the
+    plate's length) the light points ℓ (along x) whose ray meets the plate are
+    [x − (C + x)·H/h, x + (C − x)·H/h]; V = 1 − |that ∩ [−A/2, A/2]| / A, which is linear
+    from 0 to 1 over the true penumbra [e − w/2, e + w/2], e = C·H/(H − h) the hard edge
+    from the light's centre, w = A·h/(H − h) (similar triangles).
+    1. Haines' plateau: s = 0 inside the hard edge, then (x − e)/w up to 1 (size = √area
+       = A, radius_scale 1) — to within the texture's discretization, tol = 2 texels / w
+       (one for the edge texel's placement, one for the bilinear lookup; texels of the
+       'occluder' fit: the plate's projection grown by w, over `resolution`).
+    2. So against the truth |s − V| ≤ ½ + tol: inside the hard edge s = 0 and V ≤ ½; on
+       [e, e + w/2] V − s = ½ exactly (the method's known error: its umbra is the whole
+       hard shadow); beyond, V = 1 and s ≥ ½. A wider plateau (or any uniformly larger
+       error) breaks it; the error also reaches ½ there (it is this closed form)."""
+    res = 1024
+    scene = plate_scene(h)
+    frame = render(scene, "plateaus", {"resolution": res})
+    w, edge = PLATE_A * h / (PLATE_H - h), PLATE_C * PLATE_H / (PLATE_H - h)
+    floor = frame.object_id == 0
+    p = frame.position[floor].astype(np.float64)
+    s = frame.shadow[0][floor].astype(np.float64)
+    x = p[:, 0]
+    straight = np.abs(p[:, 2]) < PLATE_L * PLATE_H / (PLATE_H - h) - 2 * w  # clear of the corners' penumbrae
+    lo, hi = x - (PLATE_C + x) * PLATE_H / h, x + (PLATE_C - x) * PLATE_H / h
+    v = 1.0 - np.clip(np.minimum(hi, PLATE_A / 2) - np.maximum(lo, -PLATE_A / 2), 0.0, None) / PLATE_A
+    penumbra = straight & (v > 0) & (v < 1)
+    ramp = straight & (x > edge) & (x < edge + w)
+    assert penumbra.sum() > 300 and ramp.sum() > 300 and (straight & (x < edge - w / 2)).sum() > 300
+    extent = np.array([2 * PLATE_C * PLATE_H / (PLATE_H - h), 2 * PLATE_L * PLATE_H / (PLATE_H - h)]) + 2 * w
+    tol = 2.0 * extent.max() / res / w
+    plateau = np.clip((x - edge) / w, 0.0, 1.0)
+    assert np.abs(s - plateau)[straight].max() <= tol
+    err = np.abs(s - v)[straight]
+    assert err.max() <= 0.5 + tol
+    assert err.max() >= 0.5 - tol
+
+
 # ----------------------------------------------------------------------------- Mitsuba
 
 

@@ -166,6 +166,92 @@ def test_quantize_formats():
     assert np.array_equal(smod.quantize(z, "float32"), z.astype(np.float32))
 
 
+@pytest.mark.parametrize("pcf,poisson", [(1, False), (3, False), (5, False), (7, False), (3, True), (7, True)])
+def test_pcf_offsets_are_centred(pcf, poisson):
+    """The kernel is centred on the lookup: a k×k grid is the k² integer offsets
+    −k//2 … k//2 in both axes (point-symmetric, mean exactly 0); pcf = 1 is the one centre
+    sample. The Poisson disc (16 fixed points, not point-symmetric) is scaled by pcf/2
+    and centred too: its mean is 0 (the published set's centroid is subtracted)."""
+    off = smod.pcf_offsets(pcf, poisson)
+    assert off.ndim == 2 and off.shape[1] == 2 and np.isfinite(off).all()
+    if pcf == 1:
+        np.testing.assert_array_equal(off, np.zeros((1, 2)))
+        return
+    if poisson:
+        r = pcf / 2.0
+        assert len(off) == len(smod.POISSON_16) == 16
+        np.testing.assert_allclose(off, smod.POISSON_16 * r, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(off.mean(axis=0), 0.0, atol=1e-12)
+        return
+    h = pcf // 2
+    mine = {(float(x), float(y)) for x, y in off}
+    assert len(off) == len(mine) == pcf * pcf  # k² offsets, none twice
+    assert mine == {(float(i), float(j)) for i in range(-h, h + 1) for j in range(-h, h + 1)}
+    assert all((-x + 0.0, -y + 0.0) in mine for x, y in mine)  # symmetric: −o is in the set
+    np.testing.assert_allclose(off.mean(axis=0), 0.0, atol=1e-15)
+
+
+@pytest.mark.parametrize("pcf", [3, 5, 7])
+def test_pcf_darkening_is_point_symmetric_about_a_straight_shadow_edge(pcf):
+    """A straight shadow edge in a real depth pass: a directional light straight down, a
+    slab covering x < 0 over the floor. The slab's texels end at an integer column E of
+    the map (texel c covers [c, c + 1) in window units, the lookup takes floor(x + o)).
+    A floor point at window coordinate E + d (d > 0 away from the slab) has, in each row of
+    a centred k×k kernel, the offsets o < −d on the slab's texels: f(E + d) = 1 − #{o < −d}/k.
+    So for every non-integer d
+
+        f(E + d) + f(E − d) = 2 − (#{o < −d} + #{o < d}) / k = 2 − (#{o > d} + #{o < d}) / k = 1
+
+    (o ↦ −o maps the offsets onto themselves): the darkening is point-symmetric about the
+    edge; and f = 1 beyond k//2 texels on the lit side, 0 beyond it on the slab's (the
+    kernel's reach). An off-centre kernel (offsets 0 … k − 1) breaks both."""
+    from scenes.model import DirectionalLight
+
+    light = DirectionalLight((0.0, -1.0, 0.0), (1.0, 1.0, 1.0))
+    slab = place("slab", shapes.box((10.0, 0.2, 10.0)), translate=(-5.0, 2.0, 0.0))
+    scene = floor_scene(light, (slab,))
+    res = 128
+    g = np.linspace(-4.0, 4.0, 9)
+    receivers = np.array([[x, 0.0, z] for x in g for z in g])
+    sm = smod.render_depth(scene_geometry(scene), scene, 0, res, receivers=receivers)
+    assert sm.kind == smod.KIND_ORTHO
+
+    def window(p):
+        clip = np.c_[p, np.ones(len(p))] @ sm.view_proj[0].T
+        return np.stack([(clip[:, 0] / clip[:, 3] + 1) * 0.5 * res, (1 - clip[:, 1] / clip[:, 3]) * 0.5 * res], 1)
+
+    # Which window axis world x runs along (the other one is constant along x).
+    w0, w1 = window(np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]))
+    axis = int(np.argmax(np.abs(w1 - w0)))
+    assert abs((w1 - w0)[1 - axis]) < 1e-9
+    slope, at0 = (w1 - w0)[axis], w0[axis]  # window coordinate = at0 + slope·x
+    # The edge E in the map: on the map's line through the middle, the slab's texels are
+    # the nearer depth; E is the border between the last slab texel and the first floor one.
+    line = sm.depth[0, int(w0[1 - axis])] if axis == 0 else sm.depth[0, :, int(w0[1 - axis])]
+    z_slab, z_floor = float(line.min()), float(line.max())
+    slab_texels = np.flatnonzero(line == z_slab)
+    assert z_slab < z_floor and 0 < len(slab_texels) < res
+    assert np.array_equal(slab_texels, np.arange(slab_texels[0], slab_texels[-1] + 1))  # one run
+    if slope > 0:  # slab (x < 0) at low window coordinates
+        edge, side = float(slab_texels[-1] + 1), 1.0
+    else:
+        edge, side = float(slab_texels[0]), -1.0
+    assert abs(edge - at0) <= 1.0  # the rasterized edge is within a texel of the slab's x = 0
+    bias = 0.5 * (z_floor - z_slab)  # floor vs floor lit, floor vs slab shadowed
+    h = pcf // 2
+    d = np.arange(0.25, h + 1.5, 0.5)  # non-integer texel distances
+    x_of = lambda c: (c - at0) / slope
+    lit_side = np.array([[x_of(edge + side * t), 0.0, 0.3] for t in d])
+    dark_side = np.array([[x_of(edge - side * t), 0.0, 0.3] for t in d])
+    up = np.tile([0.0, 1.0, 0.0], (len(d), 1))
+    f_lit = smod.lookup(sm, lit_side, up, bias=bias, pcf=pcf).astype(np.float64)
+    f_dark = smod.lookup(sm, dark_side, up, bias=bias, pcf=pcf).astype(np.float64)
+    np.testing.assert_allclose(f_lit + f_dark, 1.0, atol=1e-6)
+    assert np.all(f_lit[d > h] == 1.0) and np.all(f_dark[d > h] == 0.0)
+    # The darkening really varies across the kernel (not a hard edge: the test sees PCF).
+    assert len(np.unique(np.round(f_lit[d < h], 6))) == h
+
+
 def test_normal_offset_and_slope_bias_each_remove_acne_on_a_floor():
     light = PointLight((1.0, 3.0, 0.5), (1.0, 1.0, 1.0))
     scene = floor_scene(light)

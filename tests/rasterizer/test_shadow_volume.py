@@ -138,6 +138,84 @@ def test_eye_in_shadow_breaks_zpass_and_auto_picks_zfail():
     assert "slab" in zfail_part and "ball_in_shadow" not in zfail_part
 
 
+
+# A slab under a point light, the eye in its shadow looking steeply down at the floor
+# (so that view directions inside the slab's cone from the light, where z-fail's far
+# cap at infinity is seen, are in the image), and the shadow's far edge in view too.
+SLAB_LIGHT = np.array([0.0, 8.0, 0.0])
+SLAB_CENTRE, SLAB_HALF = np.array([0.0, 4.0, 0.0]), np.array([3.0, 0.15, 3.0])
+
+
+def slab_scene(size=64):
+    cam = Camera((0.3, 2.0, 0.2), (0.0, 0.0, -2.8), (0, 1, 0), 60.0, 0.1, 100.0, size, size)
+    objects = (place("floor", shapes.plane((40.0, 40.0))),
+               place("slab", shapes.box(tuple(2 * SLAB_HALF)), translate=tuple(SLAB_CENTRE)))
+    return Scene("slab", "test", (), cam, (PointLight(tuple(SLAB_LIGHT), (50.0, 50.0, 50.0)),),
+                 {"m": Material("m")}, objects)
+
+
+def pixel_rays(cam):
+    """Eye (3,) and (H, W, 3) unit directions through the pixel centres, from the camera's
+    definition (GL look_at and a symmetric frustum of vertical fov_y)."""
+    eye = np.asarray(cam.origin, np.float64)
+    f = np.asarray(cam.target, np.float64) - eye
+    f /= np.linalg.norm(f)
+    r = np.cross(f, cam.up)
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    t = np.tan(np.radians(cam.fov_y) / 2)
+    xs = ((np.arange(cam.width) + 0.5) / cam.width * 2 - 1) * t * cam.width / cam.height
+    ys = (1 - (np.arange(cam.height) + 0.5) / cam.height * 2) * t
+    d = f + xs[None, :, None] * r + ys[:, None, None] * u
+    return eye, d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def segment_meets_slab(p, q):
+    """(…) bool: the open segment p → q (…, 3) meets the slab (slab test on its box)."""
+    d = q - p
+    lo, hi = SLAB_CENTRE - SLAB_HALF, SLAB_CENTRE + SLAB_HALF
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = (lo - p) / d, (hi - p) / d
+    enter = np.nanmax(np.minimum(t1, t2), axis=-1)
+    leave = np.nanmin(np.maximum(t1, t2), axis=-1)
+    return (enter <= leave) & (leave > 1e-9) & (enter < 1.0)
+
+
+def test_zfail_far_cap_at_the_default_suite_settings_against_ray_cast_visibility():
+    """The default suite runs shadow_volume at its defaults (mode auto, silhouette
+    volumes, extrusion 0: volumes to infinity). With the eye inside the slab's volume,
+    auto counts the slab (and the floor) by z-fail, whose far cap — the back-facing
+    triangles at infinity — is behind every visible point: it is the one volume face
+    those points count wherever the view direction lies in the slab's cone from the
+    light. The shadow factor must equal exact visibility, ray-cast here in closed form
+    (floor y = 0 from the camera's pixel centres, then the segment to the point light
+    against the slab box), on every floor pixel off the 1-px boundary of that visibility
+    (tolerance: only boundary pixels may differ)."""
+    from harness.run import default_suite
+
+    assert all(c.params == {} for c in default_suite().cases if c.technique == "shadow_volume")
+    defaults = registry()["shadow_volume"].resolve({})
+    assert (defaults["mode"], defaults["volumes"], defaults["extrusion"]) == ("auto", "silhouette", 0.0)
+    scene = slab_scene()
+    frame = render(scene, "shadow_volume")
+    assert frame.params == defaults
+    eye, d = pixel_rays(scene.camera)
+    assert segment_meets_slab(eye, SLAB_LIGHT)  # the eye is in the slab's shadow
+    zfail = next(p["reason"] for p in frame.passes if p["name"].startswith("stencil")).split("z-fail:")[1]
+    assert "slab" in zfail
+    t = -eye[1] / d[..., 1]
+    hit = eye + t[..., None] * d
+    floor = (d[..., 1] < 0) & (np.abs(hit[..., 0]) < 20) & (np.abs(hit[..., 2]) < 20)
+    np.testing.assert_array_equal(frame.object_id == 0, floor)
+    lit = ~segment_meets_slab(hit, np.broadcast_to(SLAB_LIGHT, hit.shape))
+    core = off_boundary(lit, floor)
+    # Not vacuous: lit and shadowed floor in view, and many shadowed pixels see the far
+    # cap (their view direction, from the light, passes through the slab).
+    in_cone = segment_meets_slab(np.broadcast_to(SLAB_LIGHT, d.shape), SLAB_LIGHT + 100.0 * d)
+    assert (core & lit).sum() > 200 and (core & ~lit & in_cone).sum() > 200 and (core & ~lit & ~in_cone).sum() > 200
+    np.testing.assert_array_equal(frame.shadow[0][core], lit[core].astype(np.float32))
+
+
 def test_near_clip_volume_rule():
     scene = load("eye_in_shadow", 32, 32)
     v = sv.view_for(prepare(scene, PassLog()), 0.0)

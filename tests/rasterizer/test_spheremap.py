@@ -138,6 +138,47 @@ def test_high_resolution_sphere_map_converges_to_the_equirect_lookup():
     assert err[2] < 0.1 * err[0]
 
 
+
+@pytest.mark.parametrize("res", [32, 64, 128, 256, 512, 1024])
+def test_sphere_map_lookup_error_is_within_the_bilinear_bound_for_its_resolution(res):
+    """An absolute ceiling beside the ordering test: the camera looks along world −y, so
+    eye +z is world +y, and the environment is L(d) = A + B·d_y per channel (rows of the
+    equirect image: A + B·cos θ, exact at the align-corners rows θ_i = π·i/(H − 1)). A
+    texel (s, t) of the sphere map then holds f = A + B·R_z = A + B·(1 − 2x² − 2y²),
+    x = 2s − 1, y = 2t − 1: a quadratic with f_ss = f_tt = −16B and no cross term, whose
+    bilinear interpolation on texels of side h = 1/res errs by at most
+        (h²/8)·|f_ss| + (h²/8)·|f_tt| = 4·B·h²
+    wherever the four taps lie inside the disc. Plus the environment's own bilinear error
+    (linear in θ between rows: B·Δθ²/8 for cos θ) and float32 rounding (a few ulps of
+    |A| + |B|). Directions: seeded, uniform on the sphere, kept where every tap is inside
+    the disc (ρ = |(x, y)| = sin of the ball normal's angle to eye +z, the taps within
+    2√2/res of it). A half-texel offset, a wrong m or a coarser map exceed it."""
+    coeff = np.array([[0.5, 0.5], [1.0, 0.25], [0.2, 1.0]])  # (A, B) per channel
+    rows = 2049
+    theta = np.pi * np.arange(rows) / (rows - 1)
+    env = (coeff[:, 0] + coeff[:, 1] * np.cos(theta)[:, None]).astype(np.float32)
+    env = np.ascontiguousarray(np.broadcast_to(env[:, None, :], (rows, 8, 3)))
+    view = transforms.look_at((0.0, 2.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, -1.0))
+    np.testing.assert_allclose(sm.eye_to_world(view, np.array([0.0, 0.0, 1.0])), [0.0, 1.0, 0.0], atol=1e-15)
+    smap = sm.generate(env, view, res)
+    rng = np.random.default_rng(res)
+    d = rng.normal(size=(20000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    n = d + np.array([0.0, 0.0, 1.0])  # the ball normal reflecting I = −z into d
+    ok = np.linalg.norm(n, axis=1) > 1e-6
+    d, n = d[ok], n[ok] / np.linalg.norm(n[ok], axis=1, keepdims=True)
+    rho = np.sqrt(np.clip(1.0 - n[:, 2] ** 2, 0.0, None))
+    d = d[rho + 2.0 * np.sqrt(2.0) / res < 1.0]
+    assert len(d) > 5000
+    got = sm.lookup(smap, d).astype(np.float64)
+    want = coeff[:, 0] + coeff[:, 1] * d[:, 2:3]
+    h = 1.0 / res
+    bound = 4.0 * coeff[:, 1] * h * h + coeff[:, 1] * (np.pi / (rows - 1)) ** 2 / 8.0 \
+        + 16.0 * np.finfo(np.float32).eps * coeff.sum(axis=1)
+    err = np.abs(got - want).max(axis=0)
+    assert np.all(err <= bound), (err, bound)
+
+
 def test_parameters_are_checked():
     tech = get("spheremap")
     assert tech.resolve({})["resolution"] == 256 and tech.resolve({})["per"] == "pixel"

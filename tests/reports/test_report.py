@@ -167,6 +167,47 @@ def test_shadow_classes_band_ignores_invalid_changes():
         shadow_classes(np.zeros((2, 2)), np.zeros((3, 3)))
 
 
+
+def _painted(out: np.ndarray, colour) -> np.ndarray:
+    return (out == np.asarray(colour, np.uint8)).all(axis=-1)
+
+
+@pytest.mark.parametrize("seed,band_px", [(0, None), (1, 1.0), (2, 1.5), (3, 2.0), (4, 3.0)])
+def test_shadow_classes_paint_exactly_the_pixels_the_hard_metrics_count(seed, band_px):
+    """On random inputs (64², seeded: blocky reference visibility with isolated flipped
+    pixels, random shadow factors with a few NaN/inf, a random valid mask) the picture
+    paints as acne / leak / band-wrong exactly the pixels acne_rate / leak_rate /
+    edge_error count as wrong (so their numbers are value·count), and its lit + acne,
+    shadowed + leak and band + band-wrong pixels are exactly the pixels each metric counts.
+    None: both sides at their default band."""
+    from harness import metrics as M  # the test may import both; reports itself must not
+
+    rng = np.random.default_rng(seed)
+    n = 64
+    lit = np.kron(rng.random((8, 8)) < 0.5, np.ones((8, 8), bool))
+    lit ^= rng.random((n, n)) < 0.02
+    shadow = rng.random((n, n))
+    shadow[rng.random((n, n)) < 0.01] = np.nan
+    shadow[rng.random((n, n)) < 0.005] = np.inf
+    valid = rng.random((n, n)) < 0.9
+    kw = {} if band_px is None else {"band_px": band_px}
+    out = shadow_classes(shadow, lit.astype(np.float32), valid, **kw)
+    found = M.hard_shadow_metrics(shadow, lit, valid, **kw)
+    acne, leak, edge = found["acne_rate"], found["leak_rate"], found["edge_error"]
+    # The band is a proper part of the valid pixels, and every class occurs.
+    assert 0 < edge.count < valid.sum()
+    for name, colour, metric in (("acne", im.ACNE, acne), ("leak", im.LEAK, leak), ("band", im.BAND_WRONG, edge)):
+        painted = _painted(out, colour)
+        assert painted.sum() > 0, name
+        assert painted.sum() == round(metric.value * metric.count), name
+        np.testing.assert_array_equal(painted, metric.error_map > 0, err_msg=name)
+    assert (_painted(out, im.LIT) | _painted(out, im.ACNE)).sum() == acne.count
+    assert (_painted(out, im.SHADOWED) | _painted(out, im.LEAK)).sum() == leak.count
+    assert (_painted(out, im.BAND) | _painted(out, im.BAND_WRONG)).sum() == edge.count
+    assert _painted(out, im.INVALID).sum() == (~valid).sum()
+    np.testing.assert_array_equal(im.boundary_band(lit, valid=valid, **kw), M.boundary_band(lit, valid=valid, **kw))
+
+
 # ----------------------------------------------------------------------------- plots
 
 
@@ -357,7 +398,7 @@ def test_report_thresholds_and_skipped_listed(built):
     th = next(t for t in p.tables if t["class"] == "thresholds")
     assert [r[-1]["text"] for r in th["rows"]] == ["fail", "pass", "cannot resolve"]
     assert [r[-1]["class"].split()[-1] for r in th["rows"]] == ["fail", "pass", "cannot_resolve"]
-    assert "1 pass, 1 fail, 1 cannot resolve" in built["html"]
+    assert "1 pass, 0 warn, 1 fail, 1 cannot resolve" in built["html"]
     sk = next(t for t in p.tables if t["class"] == "skipped")
     assert sorted(r[2]["text"] for r in sk["rows"]) == ["metrics:environment", "metrics:hard_shadow"]
     assert "Skipped passes (2)" in built["html"]
@@ -613,4 +654,4 @@ def test_threshold_results_of_harness_check_mark_the_right_rows(tmp_path):
     assert [c["text"] for c in agg[:2]] == ["*", "shadow_map"] and agg[4]["text"] == "mean"
     leak = [r["metrics"]["leak_rate"] for r in recs]
     assert sum(leak) / len(leak) > 0.001 and agg[-1]["text"] == "fail"
-    assert f"{want.count('pass')} pass, {want.count('fail') + 1} fail" in html
+    assert f"{want.count('pass')} pass, 0 warn, {want.count('fail') + 1} fail" in html
