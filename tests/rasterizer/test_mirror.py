@@ -15,6 +15,7 @@ import pytest
 
 import scenes
 from rasterizer import render, transforms
+from pixel_centres import pixel_rays
 from rasterizer.techniques import mirror
 
 SIZE = 128
@@ -142,17 +143,7 @@ def hall_truth(cam):
     the floor k (H, W) int, 0 where the ray never reaches the floor). The mirrors unfold
     the ray into a straight line: travelling |d_x| per unit length towards −x from o_x it
     meets a mirror after o_x + X, then every 2X, and reaches the floor at t = o_y/(−d_y)."""
-    eye = np.asarray(cam.origin, np.float64)
-    f = np.asarray(cam.target, np.float64) - eye
-    f /= np.linalg.norm(f)
-    r = np.cross(f, cam.up)
-    r /= np.linalg.norm(r)
-    u = np.cross(r, f)
-    tan = np.tan(np.radians(cam.fov_y) / 2)
-    xs = ((np.arange(cam.width) + 0.5) / cam.width * 2 - 1) * tan * cam.width / cam.height
-    ys = (1 - (np.arange(cam.height) + 0.5) / cam.height * 2) * tan
-    d = f + xs[None, :, None] * r + ys[:, None, None] * u
-    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    eye, d = pixel_rays(cam)
     assert (d[..., 0] < 0).all()  # every ray heads for the left mirror
     first = (eye[0] + HALL_X) / -d[..., 0]  # ray length to the left mirror's plane
     down = d[..., 1] < 0

@@ -19,6 +19,8 @@ from scenes import shapes
 from scenes.loader import load
 from scenes.model import Camera, DirectionalLight, Material, Object, PointLight, RectLight, Scene
 
+from pixel_centres import pixel_rays
+
 HARD_SCENES = ["box_on_plane", "stairs", "torus_self_shadow", "false_shadow", "eye_in_shadow", "grazing_light",
                "two_mirrors"]
 
@@ -138,7 +140,6 @@ def test_eye_in_shadow_breaks_zpass_and_auto_picks_zfail():
     assert "slab" in zfail_part and "ball_in_shadow" not in zfail_part
 
 
-
 # A slab under a point light, the eye in its shadow looking steeply down at the floor
 # (so that view directions inside the slab's cone from the light, where z-fail's far
 # cap at infinity is seen, are in the image), and the shadow's far edge in view too.
@@ -152,22 +153,6 @@ def slab_scene(size=64):
                place("slab", shapes.box(tuple(2 * SLAB_HALF)), translate=tuple(SLAB_CENTRE)))
     return Scene("slab", "test", (), cam, (PointLight(tuple(SLAB_LIGHT), (50.0, 50.0, 50.0)),),
                  {"m": Material("m")}, objects)
-
-
-def pixel_rays(cam):
-    """Eye (3,) and (H, W, 3) unit directions through the pixel centres, from the camera's
-    definition (GL look_at and a symmetric frustum of vertical fov_y)."""
-    eye = np.asarray(cam.origin, np.float64)
-    f = np.asarray(cam.target, np.float64) - eye
-    f /= np.linalg.norm(f)
-    r = np.cross(f, cam.up)
-    r /= np.linalg.norm(r)
-    u = np.cross(r, f)
-    t = np.tan(np.radians(cam.fov_y) / 2)
-    xs = ((np.arange(cam.width) + 0.5) / cam.width * 2 - 1) * t * cam.width / cam.height
-    ys = (1 - (np.arange(cam.height) + 0.5) / cam.height * 2) * t
-    d = f + xs[None, :, None] * r + ys[:, None, None] * u
-    return eye, d / np.linalg.norm(d, axis=-1, keepdims=True)
 
 
 def segment_meets_slab(p, q):
