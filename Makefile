@@ -4,11 +4,14 @@
 #                 verdicts in the report), then print the CI verdict
 #   make test     set up, run the tests
 #   make check    the CI verdict of out/results.json against thresholds.toml (+ JUnit XML)
+#   make mutants  developer tool, not part of `make test`: plausible one-line bugs, each in a
+#                 temporary copy of the tree, must each fail their tests (scripts/mutants.py;
+#                 MUTANTS_FLAGS="--only ID,ID --jobs N" passes options)
 VENV := .venv
 BIN := $(VENV)/bin
 OUT ?= out
 
-.PHONY: setup report check test bench clean
+.PHONY: setup report check test bench mutants clean
 
 setup:
 	@bash scripts/setup.sh
@@ -27,6 +30,9 @@ test: setup
 
 bench: setup
 	$(BIN)/penumbra bench raster
+
+mutants: setup
+	$(BIN)/python scripts/mutants.py $(MUTANTS_FLAGS)
 
 clean:
 	rm -rf $(OUT) .pytest_cache
