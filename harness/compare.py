@@ -16,7 +16,7 @@ import numpy as np
 from rasterizer import render
 from scenes.model import Scene
 
-from . import degenerate, regions
+from . import degenerate, perceptual, regions
 from . import metrics as m
 from .cache import ReferenceCache
 from .oracle import AREA_LIGHTS, HARD_LIGHTS
@@ -58,7 +58,7 @@ def cached_flip_map(cache: ReferenceCache, test: np.ndarray, reference: np.ndarr
                      "flip_evaluator": importlib.metadata.version("flip-evaluator"),
                      "test": _digest(test), "reference": _digest(reference)})
     entry, created = cache.get_or_create(
-        key, lambda: ({"flip": m.flip_map(test, reference, "HDR")}, {"kind": "flip_map"}))
+        key, lambda: ({"flip": perceptual.flip_map(test, reference, "HDR")}, {"kind": "flip_map"}))
     return entry.arrays("flip")["flip"], not created
 
 

@@ -1,13 +1,13 @@
 """`penumbra run --scheduler ADDRESS`: a suite's units as tasks on a Dask cluster (issue 9).
 
-The task graph of one run (every key is a Dask key; see harness/run.py for units):
+The task graph of one run (every key is a Dask key; see harness/plan.py for units):
 
     scene-<content hash>          one per distinct Scene: the loaded scene itself (camera,
                                   lights, materials, world-space meshes, environment pixels)
     reference-<cache key>         one per distinct path-traced reference: renders it into
                                   the reference cache, or finds it there
     oracles-<cache key>           one per distinct oracle set, likewise
-    unit-<unit key>-<run token>   one per unit: `run.execute` on a worker; depends on its
+    unit-<unit key>-<run token>   one per unit: `worker.execute` on a worker; depends on its
                                   scene and on every ground-truth task its cases read
 
 Scenes travel as tasks whose argument is the Scene (pickled once into the graph, held by
@@ -17,12 +17,12 @@ scene from each other by its key, so one copy crosses the network per worker, ho
 many units and ground-truth tasks use it; no path of the submitting machine is needed.
 
 Ground-truth keys are the cache keys of harness.reference (`reference_key`,
-`oracles_key`), computed here without Mitsuba from the client's variant choice and the
-installed Mitsuba version; a ground-truth task returns the key its worker computed and a
-mismatch (a worker that renders with another variant or Mitsuba) is a ClusterError.
-Submitting an existing key joins the task already there, so a reference is rendered
-once cluster-wide however many records (or concurrent runs) need it; the units then
-read it from the cache (their records say `cached: true`). The cache must therefore be
+`oracles_key`), computed without Mitsuba (harness.ground_truth) from the client's variant
+choice and the installed Mitsuba version; a ground-truth task returns the key its worker
+computed and a mismatch (a worker that renders with another variant or Mitsuba) is a
+ClusterError. Submitting an existing key joins the task already there, so a reference
+is rendered once cluster-wide however many records (or concurrent runs) need it; the
+units then read it from the cache (their records say `cached: true`). The cache must therefore be
 a path every worker sees (PENUMBRA_CACHE, or the run's cache_root); harness/cache.py
 builds each entry in a staging directory, renames it into place and serialises writers
 of one key with flock — on a shared POSIX file system (NFS v4 emulates flock with fcntl
@@ -34,13 +34,11 @@ scheduler (up to `distributed.scheduler.allowed-failures` worker deaths per task
 from __future__ import annotations
 
 import dataclasses
-import importlib.metadata
-import os
 import secrets
 import socket
 from urllib.parse import urlsplit
 
-from .cache import cache_key, canonical
+from .ground_truth import client_variant, ensure_ground_truth, ground_truth_needs, scene_hash
 
 RETRIES = 2
 GROUND_TRUTH_PRIORITY = 1_000_000  # before any unit: they wait on it anyway
@@ -141,11 +139,11 @@ def local_cluster(n_workers: int = 2, cache_root: str | None = None, **kwargs):
     LocalCluster."""
     from distributed import LocalCluster
 
+    from .runtime import thread_environment, worker_threads
     from .variant import LLVM_ENV, OVERRIDE_ENV, choose_variant
 
     choice = choose_variant()
-    share = str(max(1, (os.cpu_count() or 1) // n_workers))
-    env = {"NUMBA_NUM_THREADS": share, "OMP_NUM_THREADS": share, OVERRIDE_ENV: choice.variant}
+    env = {**thread_environment(worker_threads(n_workers)), OVERRIDE_ENV: choice.variant}
     if choice.llvm_path:
         env[LLVM_ENV] = choice.llvm_path
     if cache_root:
@@ -165,77 +163,17 @@ def _scene_content(scene):
     return scene
 
 
-def ground_truth(scene, settings, cache_root: str | None, part: str = "reference") -> dict:
-    """Render (or find cached) the scene's path-traced reference (part="reference") or
-    its oracles (part="oracles") in the cache at cache_root (None: the worker's default).
-    Returns {part, key, rendered, variant, mitsuba, host, pid}: `rendered` is True only
-    when this call made the cache entry."""
-    from .cache import ReferenceCache
-    from .reference import _version, oracles, reference
-    from .variant import activate, choose_variant
-
-    mi = activate(choose_variant())
-    cache = ReferenceCache(cache_root) if cache_root else ReferenceCache()
-    make = {"reference": reference, "oracles": oracles}[part]
-    found = make(mi, scene, settings, cache)
-    variant, version = mi.variant(), _version(mi)
-    return {"part": part, "key": _keys(scene, settings, variant, version)[part], "rendered": not found.cached,
-            "variant": variant, "mitsuba": version, "host": socket.gethostname(), "pid": os.getpid()}
-
-
 def _unit_task(stub, scene, cache_root: str | None, *ground_truths):
-    """Run one unit (run.execute) with its scene put back; `ground_truths` are only
+    """Run one unit (worker.execute) with its scene put back; `ground_truths` are only
     dependencies (their entries are in the cache by now)."""
-    from .run import execute
     from .runtime import keep_freed_memory
+    from .worker import execute
 
-    keep_freed_memory()  # as the local workers do (harness/run.py _worker_init)
+    keep_freed_memory()  # as the local workers do (harness/worker.py worker_init)
     return execute(dataclasses.replace(stub, scene=scene), cache_root)
 
 
 # --- planning the graph (on the client) ------------------------------------------------
-
-
-def scene_hash(scene) -> str:
-    """sha256 of the whole Scene's content (every field, arrays by their bytes): two
-    scenes share a scene task only when everything a renderer can read is equal."""
-    return cache_key({"scene": _plain(scene)})
-
-
-def _plain(obj):
-    """Dataclasses → tagged dicts, paths → strings, recursively (for `canonical`)."""
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {"__type__": type(obj).__name__,
-                **{f.name: _plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}}
-    if isinstance(obj, dict) or hasattr(obj, "items"):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, os.PathLike):
-        return os.fspath(obj)
-    return canonical(obj)
-
-
-def _keys(scene, settings, variant: str, version: str) -> dict:
-    from .reference import oracles_key, reference_key
-
-    return {"reference": reference_key(scene, settings, variant, version),
-            "oracles": oracles_key(scene, settings, variant, version)}
-
-
-def ground_truth_needs(unit, variant: str, version: str) -> dict:
-    """{dask key: (part, settings)} of the ground truth the unit's cases read: one
-    reference and one oracle set, whatever the cases (records of a scene share them)."""
-    return {f"{part}-{key}": (part, unit.settings)
-            for part, key in _keys(unit.scene, unit.settings, variant, version).items()}
-
-
-def _client_variant() -> tuple[str, str]:
-    """(variant, Mitsuba version) this run's ground truth is named by (run() has set
-    PENUMBRA_VARIANT to its choice, so this probes nothing)."""
-    from .variant import choose_variant
-
-    return choose_variant().variant, importlib.metadata.version("mitsuba")
 
 
 def submit_all(client, units, cache_root: str | None, variant: str, version: str):
@@ -251,7 +189,7 @@ def submit_all(client, units, cache_root: str | None, variant: str, version: str
         deps = []
         for key, (part, settings) in ground_truth_needs(unit, variant, version).items():
             if key not in truths:
-                truths[key] = client.submit(ground_truth, scenes[h], settings, cache_root, part, key=key,
+                truths[key] = client.submit(ensure_ground_truth, scenes[h], settings, cache_root, part, key=key,
                                             retries=RETRIES, priority=GROUND_TRUTH_PRIORITY)
             deps.append(truths[key])
         stub = dataclasses.replace(unit, scene=None)
@@ -272,14 +210,14 @@ def _check_truth(key: str, result: dict) -> None:
 
 def execute_on_cluster(client, units, cache_root: str | None, on_done) -> dict:
     """Run every unit as a Dask task; on_done(unit, results) on the client as each
-    finishes (results: run.execute's [(case index, record, images)]). Ctrl-C or any
+    finishes (results: worker.execute's [(case index, record, images)]). Ctrl-C or any
     error cancels the run's outstanding tasks on the cluster and re-raises. Returns
-    {"ground_truth": {dask key: ground_truth's result}} (which worker rendered what)."""
+    {"ground_truth": {dask key: ensure_ground_truth's result}} (which worker rendered what)."""
     from distributed import as_completed
 
     if not units:
         return {"ground_truth": {}}
-    variant, version = _client_variant()
+    variant, version = client_variant()
     jobs, truths, scenes = submit_all(client, units, cache_root, variant, version)
     names = {future: key for key, future in truths.items()}
     found = {}

@@ -15,16 +15,18 @@ Conventions:
 - A shadow factor is in [0, 1], 1 = lit; a technique "lights" a pixel when its
   shadow factor is >= 0.5 and "darkens" it otherwise.
 - Argument order is always (test, reference, ...).
+
+The per-pixel perceptual maps the colour metrics average (CIEDE2000, FLIP) are
+harness/perceptual.py's.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
-import flip_evaluator
 import numpy as np
 
-import colour
+from .perceptual import de2000_map, flip_map, image_pair
 
 # relMSE regularizer: (t - r)^2 / (r^2 + RELMSE_EPS), so near-black pixels do not dominate.
 RELMSE_EPS = 1e-2
@@ -34,12 +36,6 @@ LIT_MIN_V = 0.98  # fully lit: V >= 0.98; penumbra: 0.02 < V < 0.98
 HARD_SHADOW_NAMES = ("acne_rate", "leak_rate", "acne_mae", "leak_mae", "edge_error")
 SOFT_SHADOW_NAMES = ("penumbra_mae", "penumbra_rmse", "umbra_error", "lit_error")
 ENV_NAMES = ("env_rmse", "env_relmse", "env_de2000_mean", "env_de2000_p95", "env_flip")
-
-_REC709_LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
-# flip-evaluator exits the process when the reference's peak luminance is below
-# float32 epsilon (its start exposure exceeds its stop exposure); below this peak we
-# choose the exposure range ourselves (see `flip`).
-_FLIP_MIN_PEAK = 1e-6
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,17 +71,6 @@ def _field(x, name: str) -> np.ndarray:
     if x.ndim != 2:
         raise ValueError(f"{name} must be (H, W), got shape {x.shape}")
     return x
-
-
-def _image_pair(test, reference) -> tuple[np.ndarray, np.ndarray]:
-    """Two float64 images of the same (H, W) or (H, W, 3) shape."""
-    t = np.asarray(test, dtype=np.float64)
-    r = np.asarray(reference, dtype=np.float64)
-    if t.shape != r.shape:
-        raise ValueError(f"test has shape {t.shape}, reference has shape {r.shape}")
-    if not (t.ndim == 2 or (t.ndim == 3 and t.shape[2] == 3)):
-        raise ValueError(f"images must be (H, W) or (H, W, 3), got shape {t.shape}")
-    return t, r
 
 
 def _per_pixel(x: np.ndarray) -> np.ndarray:
@@ -298,90 +283,11 @@ def soft_shadow_metrics(shadow, visibility, valid=None) -> dict[str, Metric]:
             zip(SOFT_SHADOW_NAMES, (penumbra_mae, penumbra_rmse, umbra_error, lit_error))}
 
 
-# ----------------------------------------------------------------------------- colour, FLIP
-
-
-def _as_rgb(x: np.ndarray) -> np.ndarray:
-    """(H, W) → (H, W, 3) grey; (H, W, 3) unchanged."""
-    return np.repeat(x[:, :, None], 3, axis=2) if x.ndim == 2 else x
-
-
-def lab_from_linear(rgb) -> np.ndarray:
-    """CIELab (..., 3) of linear Rec.709 RGB (..., 3), via colour-science.
-
-    Negative values are clipped to 0. White point D65 (the Rec.709 white); RGB is
-    taken as relative colorimetry, so luminance Y = 1.0 maps to L* = 100 (HDR
-    values above 1 give L* > 100). No chromatic adaptation.
-    """
-    cs = colour.RGB_COLOURSPACES["ITU-R BT.709"]
-    rgb = np.clip(np.asarray(rgb, dtype=np.float64), 0.0, None)
-    with colour.domain_range_scale("reference"):
-        xyz = colour.RGB_to_XYZ(rgb, cs, apply_cctf_decoding=False)
-        return colour.XYZ_to_Lab(xyz, cs.whitepoint)
-
-
-def _de2000_map(test: np.ndarray, reference: np.ndarray, counted: np.ndarray) -> np.ndarray:
-    """(H, W) CIEDE2000 (colour.difference.delta_E_CIE2000) at counted pixels, 0 elsewhere."""
-    out = np.zeros(counted.shape)
-    if counted.any():
-        t, r = _as_rgb(test)[counted], _as_rgb(reference)[counted]
-        out[counted] = colour.difference.delta_E_CIE2000(lab_from_linear(t), lab_from_linear(r))
-    return out
-
-
-def _flip_input(x: np.ndarray, mode: str, name: str) -> np.ndarray:
-    """A contiguous float32 (H, W, 3) array flip-evaluator accepts (it exits the
-    process on bad input): finite, clipped to >= 0 (HDR) or to [0, 1] (LDR)."""
-    x = _as_rgb(x).astype(np.float32)
-    if x.shape[0] < 1 or x.shape[1] < 1:
-        raise ValueError(f"FLIP needs a non-empty image, {name} has shape {x.shape}")
-    if not np.isfinite(x).all():
-        raise ValueError(f"FLIP needs finite values; {name} has NaN or inf (or exceeds float32)")
-    return np.ascontiguousarray(np.clip(x, 0.0, 1.0 if mode == "LDR" else None))
-
-
-def _peak_luminance(x: np.ndarray) -> float:
-    return float((x @ _REC709_LUMINANCE).max())
-
-
-def _hdr_exposures(test: np.ndarray, reference: np.ndarray) -> dict | None:
-    """FLIP parameters for HDR: {} (FLIP's own exposures from the reference) unless the
-    reference is black (peak luminance < 1e-6), then the exposures FLIP picks for the
-    test image; None when both are black (their FLIP error is taken as 0)."""
-    if _peak_luminance(reference) >= _FLIP_MIN_PEAK:
-        return {}
-    if _peak_luminance(test) < _FLIP_MIN_PEAK:
-        return None
-    _, _, params = flip_evaluator.evaluate(test, test, "HDR", applyMagma=False,
-                                           computeMeanError=False, parameters={})
-    return {k: params[k] for k in ("startExposure", "stopExposure", "numExposures")}
-
-
-def flip_map(test, reference, mode: str = "HDR") -> np.ndarray:
-    """Per-pixel FLIP error, float32 (H, W), of (H, W[, 3]) images via flip-evaluator.
-
-    mode "HDR": linear RGB, clipped to >= 0; FLIP's default exposure range (from
-    the reference) unless the reference is black, see `_hdr_exposures`.
-    mode "LDR": sRGB-encoded values, clipped to [0, 1].
-    Raises ValueError for mismatched shapes, an unknown mode or non-finite values.
-    """
-    if mode not in ("HDR", "LDR"):
-        raise ValueError(f"FLIP mode must be 'HDR' or 'LDR', got {mode!r}")
-    t, r = _image_pair(test, reference)
-    t, r = _flip_input(t, mode, "test"), _flip_input(r, mode, "reference")
-    params = _hdr_exposures(t, r) if mode == "HDR" else {}
-    if params is None:
-        return np.zeros(t.shape[:2], np.float32)
-    emap, _, _ = flip_evaluator.evaluate(r, t, mode, applyMagma=False,
-                                         computeMeanError=False, parameters=params)
-    return np.asarray(emap, dtype=np.float32).reshape(t.shape[:2])
-
-
 # ----------------------------------------------------------------------------- environment maps
 
 
 def _env_inputs(test, reference, mask):
-    t, r = _image_pair(test, reference)
+    t, r = image_pair(test, reference)
     return t, r, _mask(mask, t.shape[:2], "mask")
 
 
@@ -408,9 +314,9 @@ def env_relmse(test, reference, mask=None) -> Metric:
 
 def env_de2000_mean(test, reference, mask=None) -> Metric:
     """`env_de2000_mean`: mean CIEDE2000 over reflective pixels (CIELab from linear
-    Rec.709, D65, Y = 1 → L* = 100; see `lab_from_linear`). Error map: ΔE00."""
+    Rec.709, D65, Y = 1 → L* = 100; see `perceptual.lab_from_linear`). Error map: ΔE00."""
     t, r, m = _env_inputs(test, reference, mask)
-    return _mean_metric(_de2000_map(t, r, m), m)
+    return _mean_metric(de2000_map(t, r, m), m)
 
 
 def _p95(de: np.ndarray, counted: np.ndarray) -> Metric:
@@ -423,7 +329,7 @@ def env_de2000_p95(test, reference, mask=None) -> Metric:
     """`env_de2000_p95`: 95th percentile (numpy's linear interpolation) of CIEDE2000
     over reflective pixels. Error map: ΔE00."""
     t, r, m = _env_inputs(test, reference, mask)
-    return _p95(_de2000_map(t, r, m), m)
+    return _p95(de2000_map(t, r, m), m)
 
 
 def env_flip(test, reference, mask=None, precomputed: np.ndarray | None = None) -> Metric:
@@ -439,7 +345,7 @@ def env_metrics(test, reference, mask=None, flip_precomputed: np.ndarray | None 
     """`env_rmse`, `env_relmse`, `env_de2000_mean`, `env_de2000_p95`, `env_flip`
     (flip_precomputed: the HDR-FLIP map of test against reference, if known)."""
     t, r, m = _env_inputs(test, reference, mask)
-    de = _de2000_map(t, r, m)
+    de = de2000_map(t, r, m)
     return {
         "env_rmse": env_rmse(t, r, m),
         "env_relmse": env_relmse(t, r, m),

@@ -22,6 +22,7 @@ from . import oracle, transport
 from .cache import ReferenceCache, cache_key
 from .metrics import noise_floor
 from .mitsuba_scene import integrator_depth, to_mitsuba
+from .variant import mitsuba_version
 
 ORACLE_VERSION = 3  # bump when an oracle's definition changes: old entries stop matching (3: chain_lit)
 REFERENCE_VERSION = 2  # 2: pixel centres, mirror chains ending in direct light (CENTRE)
@@ -92,10 +93,6 @@ def scene_payload(scene: Scene) -> dict:
     }
 
 
-def _version(mi) -> str:
-    return str(getattr(mi, "__version__", "unknown"))
-
-
 @dataclass(frozen=True, eq=False)
 class Reference:
     """mean, variance: (H, W, 3) float32 (variance of the mean); meta: the JSON sidecar."""
@@ -150,7 +147,7 @@ def _render_reference(mi, scene: Scene, settings: ReferenceSettings, work_dir: P
     h, w = mean.shape[:2]
     meta = {
         "kind": "reference", "spp": total, "seeds": seeds, "spp_per_seed": per_seed,
-        "variant": mi.variant(), "mitsuba_version": _version(mi),
+        "variant": mi.variant(), "mitsuba_version": mitsuba_version(mi),
         "integrator": {"type": "path" if sampling(mi.variant()) == SCALAR_FALLBACK else "mirror_chains_direct",
                        "max_depth": depth}, **sampling(mi.variant()), "time_s": seconds,
         "samples_per_s": total * h * w / seconds, "noise_floor": noise_floor(mean, variance),
@@ -160,8 +157,8 @@ def _render_reference(mi, scene: Scene, settings: ReferenceSettings, work_dir: P
 
 
 def reference_key(scene: Scene, settings: ReferenceSettings, variant: str, version: str) -> str:
-    """The cache key of the reference (computable without Mitsuba: harness.distributed
-    names cluster tasks by it)."""
+    """The cache key of the reference (computable without Mitsuba: harness.ground_truth
+    names ground-truth jobs and cluster tasks by it)."""
     return cache_key({
         "kind": "reference", "version": REFERENCE_VERSION, "scene": scene_payload(scene),
         "spp": settings.spp, "seeds": settings.seeds, "max_depth": settings.depth_for(scene),
@@ -171,7 +168,7 @@ def reference_key(scene: Scene, settings: ReferenceSettings, variant: str, versi
 
 def reference(mi, scene: Scene, settings: ReferenceSettings, cache: ReferenceCache) -> Reference:
     """The path-traced reference of `scene` (from the cache when it is there)."""
-    key = reference_key(scene, settings, mi.variant(), _version(mi))
+    key = reference_key(scene, settings, mi.variant(), mitsuba_version(mi))
     entry, created = cache.get_or_create(key, lambda: _render_reference(mi, scene, settings, cache.root / "work"))
     arrays = entry.arrays()
     return Reference(arrays["mean"], arrays["variance"], dict(entry.meta), Path(entry.path), not created)
@@ -239,7 +236,7 @@ def _render_oracles(mi, scene: Scene, settings: ReferenceSettings, work_dir: Pat
     for name, stack in per_light.items():  # the cache stores (H, W) planes: one per light
         for index, plane in enumerate(stack):
             arrays[f"{name}.{index}"] = plane
-    meta = {"kind": "oracles", "variant": mi.variant(), "mitsuba_version": _version(mi),
+    meta = {"kind": "oracles", "variant": mi.variant(), "mitsuba_version": mitsuba_version(mi),
             "area_samples": int(round(np.sqrt(settings.area_samples))) ** 2,
             "area_sigma_mean": float(np.nanmean(sigma)) if np.isfinite(sigma).any() else None,
             "time_s": times}
@@ -256,7 +253,7 @@ def oracles_key(scene: Scene, settings: ReferenceSettings, variant: str, version
 
 def oracles(mi, scene: Scene, settings: ReferenceSettings, cache: ReferenceCache) -> Oracles:
     """The oracles of `scene` (from the cache when they are there)."""
-    key = oracles_key(scene, settings, mi.variant(), _version(mi))
+    key = oracles_key(scene, settings, mi.variant(), mitsuba_version(mi))
     entry, created = cache.get_or_create(key, lambda: _render_oracles(mi, scene, settings, cache.root / "work"))
     a = entry.arrays()
     shape = a["depth"].shape

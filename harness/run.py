@@ -1,28 +1,23 @@
 """`penumbra run`: a suite of records → results.json + the HTML report.
 
 A suite (harness/suite.py) is a list of cases (scene × technique × parameter set) plus
-reference settings. The built-in default suite covers every library scene with every
-technique that applies to it, and the sweeps the report plots (shadow-map bias kinds and
-PCF, multi_light samples, cube/sphere-map resolution, mirror depth).
+reference settings. The built-in default suite (`default_suite`) covers every library
+scene with every technique that applies to it, the shadow map at the bias `penumbra
+tune` chose per scene, and the sweeps the report plots (shadow-map bias kinds and PCF,
+multi_light samples, cube/sphere-map resolution, mirror depth). The planner
+(harness/plan.py) groups the cases into units and records the techniques that do not
+apply as skipped; references are rendered once per scene (the cache) with the depth the
+scene needs.
 
-Work is planned in units: the cases of one (scene, technique, shading) group, run in one
-worker with one `PassMemo`, so a sweep over a parameter that does not change a pass
-reuses it (a bias or PCF sweep renders the light's depth once; every sweep draws the
-camera pass once) and the records say so. A technique that does not apply to a scene is
-recorded as skipped with the reason without any work; references are rendered once per
-scene (the cache) with the depth the scene needs. Scenes are loaded once, by the
-planner, and units carry the scene content (not paths) to the workers.
-
-Units run in `jobs` spawned worker processes (each activates Mitsuba once); records come
-back in case order, so the results do not depend on the number of workers. Each finished
-unit is journalled under DIR/.partial/; results.json is written once, atomically, at the
-end, so an interrupted run leaves it absent (or the previous complete one), and
-`resume=True` continues from the journalled units.
+Units run in `jobs` spawned worker processes (harness/worker.py; each activates Mitsuba
+once), or as tasks on a Dask cluster (harness/distributed.py); records come back in case
+order, so the results do not depend on the number of workers. Each finished unit is
+journalled under DIR/.partial/ (harness/journal.py); results.json is written once,
+atomically, at the end, so an interrupted run leaves it absent (or the previous complete
+one), and `resume=True` continues from the journalled units.
 """
 from __future__ import annotations
 
-import functools
-import hashlib
 import json
 import multiprocessing
 import os
@@ -30,35 +25,15 @@ import platform
 import shutil
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
+from .journal import journal_dir, json_default, load_unit, save_unit
+from .plan import plan
+from .suite import Case, Suite, unique
+from .worker import execute, worker_init
 
-from .suite import Case, Suite, case_key, fingerprint, unique
 
-#: The lights a hard-shadow technique casts from: every kind (a rect or sphere area light
-#: as a point at its centre).
-LIGHTS = ("point_light", "spot_light", "directional_light", "area_light")
-
-#: What a technique needs of a scene's features (scenes.features.infer_features, which
-#: the loader puts on the Scene): every group, each met by any one of its features.
-#: () : every scene.
-NEEDS = {
-    "forward": (),
-    "planar": (("planar_receiver",), LIGHTS),  # a plane to project onto, a light to project from
-    "shadow_texture": (LIGHTS,),
-    "shadow_volume": (LIGHTS,),
-    "shadow_map": (LIGHTS,),
-    "multi_light": (("area_light",),),
-    "plateaus": (("planar_receiver",), ("area_light",)),  # soft *planar* shadows
-    "pcss": (("area_light",),),
-    "mirror": (("mirror",),),
-    # environment mapping: a curved mirror, and an environment for it to reflect
-    "cubemap": (("reflective_curved",), ("environment",)),
-    "spheremap": (("reflective_curved",), ("environment",)),
-    "equirect": (("reflective_curved",), ("environment",)),
-}
+# --- the default suite ---------------------------------------------------------------------
 
 #: The sweeps of the default suite: (scene, technique, base params, param, values).
 SWEEPS = (
@@ -85,19 +60,6 @@ TUNED = {
     ("two_mirrors", "shadow_map"): {"slope_bias": 1.09, "bias": 0.00486},
 }
 
-PARTIAL = ".partial"
-
-
-def applies(technique: str, features) -> str | None:
-    """None when `technique` applies to a scene with `features`, else the reason, naming
-    each unmet group of NEEDS: "the scene has none of: a, b; and none of: c". A
-    technique without an entry applies everywhere."""
-    have = set(features)
-    unmet = [", ".join(group) for group in NEEDS.get(technique, ()) if not have & set(group)]
-    if not unmet:
-        return None
-    return "the scene has none of: " + "; and none of: ".join(unmet)
-
 
 def default_suite(quick: bool = False) -> Suite:
     """Every library scene × every registered technique (the shadow map at its tuned
@@ -122,188 +84,6 @@ def quick_settings(suite: Suite) -> Suite:
                                area_samples=min(suite.area_samples, 16))
 
 
-# --- planning ------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Unit:
-    """The cases of one (scene, technique, shading) group: run together in one worker
-    with one PassMemo. scene: the loaded Scene (its content travels with the unit);
-    cases: ((index in the suite, Case), …); settings: the reference settings."""
-
-    scene_name: str
-    scene: object
-    technique: str
-    shading: str
-    cases: tuple
-    settings: object
-
-    @functools.cached_property
-    def key(self) -> str:
-        """A stable name of the unit's work (journal file name): its cases, settings and
-        the scene's content, so --resume reuses a unit only for an unchanged scene."""
-        from .distributed import scene_hash
-
-        body = repr([case_key(c) for _, c in self.cases]) + repr(self.settings) + scene_hash(self.scene)
-        return hashlib.sha256(body.encode()).hexdigest()[:20]
-
-
-def plan(suite: Suite) -> tuple[list[Unit], list[tuple[int, dict]]]:
-    """(units to run, [(case index, skip record)]): every scene loaded once at the suite
-    size; a record's scene is the scene's `name`; techniques that do not apply to a scene
-    (its inferred features, `applies`) become skip records. Two different scenes with one
-    name are a SuiteError naming both files, before any work."""
-    from scenes import load
-
-    from .reference import ReferenceSettings
-    from .suite import check_names
-
-    settings = ReferenceSettings(spp=suite.spp, seeds=suite.seeds, area_samples=suite.area_samples,
-                                 seed=suite.reference_seed)
-    scenes: dict = {}
-    for case in suite.cases:
-        if case.scene not in scenes:
-            scenes[case.scene] = load(case.scene, width=suite.size, height=suite.size)
-    check_names(scenes.values())
-    groups: dict = {}
-    skips = []
-    for index, case in enumerate(suite.cases):
-        scene = scenes[case.scene]
-        reason = applies(case.technique, scene.features)
-        if reason:
-            skips.append((index, {"scene": scene.name, "technique": case.technique,
-                                  "params": dict(case.params), "skipped": reason}))
-            continue
-        groups.setdefault((case.scene, case.technique, case.shading), []).append((index, case))
-    units = [Unit(scenes[s].name, scenes[s], t, sh, tuple(members), settings)
-             for (s, t, sh), members in groups.items()]
-    return units, skips
-
-
-# --- executing (in a worker) -------------------------------------------------------------
-
-
-def _worker_init(threads: int) -> None:
-    """A worker process: glibc keeps freed memory; numba and OpenMP (FLIP) get its share
-    of the cores (jobs × threads ≤ cores: oversubscribed spinning threads stall each
-    other — FLIP at 2 × 2 threads on 2 cores is slower than one process)."""
-    from .runtime import keep_freed_memory
-
-    keep_freed_memory()
-    os.environ["NUMBA_NUM_THREADS"] = str(threads)  # numba is imported after this
-    os.environ["OMP_NUM_THREADS"] = str(threads)  # flip-evaluator's OpenMP loops, likewise
-
-
-def execute(unit: Unit, cache_root: str | None = None) -> list[tuple[int, dict, dict]]:
-    """Run one unit: [(case index, record, images)] in the unit's case order. One
-    PassMemo for all its cases (the reuse shows in each record's passes)."""
-    from rasterizer import PassMemo
-
-    from .cache import ReferenceCache
-    from .compare import compare, valid_pixels
-    from .variant import activate, choose_variant
-
-    mi = activate(choose_variant())  # once per process: later calls reuse the import
-    cache = ReferenceCache(cache_root) if cache_root else ReferenceCache()
-    memo = PassMemo(unit.scene)
-    truth: dict = {}  # the unit's reference and oracles, read once
-    scene = unit.scene
-    _warm_up(unit)
-    out = []
-    for index, case in unit.cases:
-        maps: dict = {}
-        record, frame, ref, orc = compare(mi, scene, unit.scene_name, case.technique, dict(case.params), case.shading,
-                                          unit.settings, cache, memo=memo, maps=maps, truth=truth)
-        images = {"reference": ref.mean, "image": frame.color, "flip": maps["flip"]}
-        if scene.lights:
-            light = 0
-            hard = orc.hard[light]
-            images["shadow"] = frame.shadow[light]
-            images["visibility"] = np.nan_to_num(orc.area[light] if np.isnan(hard).all() else hard).astype(np.float32)
-            images["valid"] = valid_pixels(frame, orc, light, maps["shows"])
-        out.append((index, record, images))
-    return out
-
-
-#: Size-like parameters the warm-up render sets to their minimum (the kernels numba
-#: loads depend on array types, not sizes).
-_SIZES = ("resolution", "samples", "blocker_samples", "filter_samples", "area_samples")
-
-
-def _warm_up(unit: Unit) -> None:
-    """Render the unit's first case once at 16² with its size-like parameters at their
-    minimum (untimed): numba loads (or compiles) the kernels this technique needs, so the
-    first record's times — which a sweep's reused passes inherit — are not the process's
-    one-time start-up."""
-    import dataclasses
-
-    from rasterizer import render
-    from rasterizer.techniques import TechniqueError, get
-
-    scene = unit.scene
-    small = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=16, height=16))
-    _, case = unit.cases[0]
-    spec = get(case.technique).params
-    params = dict(case.params)
-    for name in _SIZES:
-        if name in spec and spec[name].minimum is not None:
-            params[name] = type(spec[name].default)(max(spec[name].minimum, 4 if name == "resolution" else 1))
-    try:
-        render(small, case.technique, params, case.shading)
-    except TechniqueError:  # a size the technique ties to another parameter (multi_light's inner)
-        render(small, case.technique, dict(case.params), case.shading)
-
-
-# --- the journal of finished units (for --resume) ------------------------------------------
-
-
-def _journal_dir(out: Path, suite: Suite, resume: bool) -> Path:
-    """DIR/.partial for this suite: kept on resume (same suite only), else started anew."""
-    journal = out / PARTIAL
-    stamp = journal / "suite.txt"
-    mine = fingerprint(suite)
-    if resume and journal.is_dir():
-        theirs = stamp.read_text().strip() if stamp.exists() else ""
-        if theirs != mine:
-            raise ResumeError(f"--resume: {journal} holds a partial run of a different suite or settings "
-                              "(run without --resume to start over)")
-        return journal
-    shutil.rmtree(journal, ignore_errors=True)
-    journal.mkdir(parents=True)
-    stamp.write_text(mine + "\n")
-    return journal
-
-
-class ResumeError(ValueError):
-    """--resume cannot continue this folder (one line)."""
-
-
-def _save_unit(journal: Path, unit: Unit, results) -> None:
-    """Atomically journal a finished unit: records (JSON) + images (npz)."""
-    arrays = {f"{i}/{name}": a for i, _, images in results for name, a in images.items()}
-    tmp = journal / f".{unit.key}.tmp.npz"
-    np.savez(tmp, **arrays)
-    os.replace(tmp, journal / f"{unit.key}.npz")
-    text = json.dumps([[i, record] for i, record, _ in results], allow_nan=False, default=_json_default)
-    tmp = journal / f".{unit.key}.tmp.json"
-    tmp.write_text(text)
-    os.replace(tmp, journal / f"{unit.key}.json")  # the json marks the unit done
-
-
-def _load_unit(journal: Path, unit: Unit):
-    """A journalled unit's results, or None."""
-    path = journal / f"{unit.key}.json"
-    if not path.exists() or not (journal / f"{unit.key}.npz").exists():
-        return None
-    entries = json.loads(path.read_text())
-    with np.load(journal / f"{unit.key}.npz") as z:
-        images = {}
-        for name in z.files:
-            i, key = name.split("/", 1)
-            images.setdefault(int(i), {})[key] = z[name]
-    return [(i, record, images.get(i, {})) for i, record in entries]
-
-
 # --- the run -------------------------------------------------------------------------------
 
 
@@ -322,13 +102,6 @@ def environment(jobs: int) -> dict:
             "numba_threads": numba.get_num_threads(), "jobs": jobs, **versions}
 
 
-def _truth_job(scene, settings, cache_root, part: str) -> dict:
-    """One reference or oracle set into the cache, in a local worker."""
-    from .distributed import ground_truth
-
-    return ground_truth(scene, settings, cache_root, part)
-
-
 def _execute_local(units, jobs: int, cache_root, on_done) -> None:
     """Run units in this process (jobs = 1) or in `jobs` spawned workers; on_done(unit,
     results) as each finishes. With workers, the ground truth comes first: each distinct
@@ -339,22 +112,23 @@ def _execute_local(units, jobs: int, cache_root, on_done) -> None:
         for unit in units:
             on_done(unit, execute(unit, cache_root))
         return
-    from .distributed import _client_variant, ground_truth_needs
+    from .ground_truth import client_variant, ensure_ground_truth, ground_truth_needs
+    from .runtime import worker_threads
 
-    variant, version = _client_variant()
+    variant, version = client_variant()
     needs = [ground_truth_needs(u, variant, version) for u in units]
     truths = {}  # dask-style key → (scene, settings, part), first unit's scene
     for unit, need in zip(units, needs):
         for key, (part, settings) in need.items():
             truths.setdefault(key, (unit.scene, settings, part))
     # spawn, not fork: a process that has loaded Dr.Jit/LLVM cannot be forked safely
-    threads = max(1, (os.cpu_count() or 1) // jobs)
-    pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init,
-                               initargs=(threads,))
+    pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=worker_init,
+                               initargs=(worker_threads(jobs),))
     try:
         # the costliest ground truth first (area-light oracles), biggest units first
         order = sorted(truths, key=lambda k: (not k.startswith("oracles"), k))
-        pending = {pool.submit(_truth_job, *truths[k][:2], cache_root, truths[k][2]): ("truth", k) for k in order}
+        pending = {pool.submit(ensure_ground_truth, *truths[k][:2], cache_root, truths[k][2]): ("truth", k)
+                   for k in order}
         waiting = sorted(zip(units, needs), key=lambda un: -len(un[0].cases))
         ready: set = set()
         while pending:
@@ -398,14 +172,14 @@ def run(suite: Suite, out_dir, jobs: int = 1, progress=None, resume: bool = Fals
     os.environ["PENUMBRA_VARIANT"] = choice.variant
     units, skips = plan(suite)
     out.mkdir(parents=True, exist_ok=True)
-    journal = _journal_dir(out, suite, resume)
+    journal = journal_dir(out, suite, resume)
     finished: dict = {}
     total = len(suite.cases)
     count = [len(skips)]
 
     def on_done(unit, results, reused=False):
         if not reused:
-            _save_unit(journal, unit, results)
+            save_unit(journal, unit, results)
         for i, record, images in results:
             finished[i] = (record, images)
         count[0] += len(results)
@@ -414,7 +188,7 @@ def run(suite: Suite, out_dir, jobs: int = 1, progress=None, resume: bool = Fals
 
     todo = []
     for unit in units:
-        done = _load_unit(journal, unit) if resume else None
+        done = load_unit(journal, unit) if resume else None
         if done is None:
             todo.append(unit)
         else:
@@ -444,7 +218,7 @@ def run(suite: Suite, out_dir, jobs: int = 1, progress=None, resume: bool = Fals
     payload = {"records": records, "skipped": skipped, "environment": env, "time_s": elapsed}
     checks = _checks(records, thresholds)
     tmp = out / ".results.json.tmp"
-    tmp.write_text(json.dumps(payload, indent=1, allow_nan=False, default=_json_default))
+    tmp.write_text(json.dumps(payload, indent=1, allow_nan=False, default=json_default))
     _report(out, suite, records, skipped, finished, env, elapsed, checks)
     os.replace(tmp, out / "results.json")  # last: results.json exists only when complete
     shutil.rmtree(journal, ignore_errors=True)
@@ -481,11 +255,3 @@ def _report(out: Path, suite: Suite, records, skipped, finished, env, elapsed, c
     write_report(out, records, scene_images, thresholds_result=checks, stress=stress,
                  environment={**env, "cases": len(suite.cases), "skipped cases": len(skipped),
                               "wall time (s)": round(elapsed, 1)})
-
-
-def _json_default(value):
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    if isinstance(value, np.bool_):
-        return bool(value)
-    raise TypeError(f"not JSON serializable: {type(value).__name__}")

@@ -1,4 +1,4 @@
-"""Process-wide settings for the penumbra command (not for library use).
+"""Process-wide settings for the penumbra command and its worker processes.
 
 Page faults on freshly mapped memory are expensive on virtual machines like the ones
 penumbra runs on (measured here: filling a fresh 16 MB array takes ~10 ms, a reused one
@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import os
 
 M_TRIM_THRESHOLD = -1
 M_MMAP_THRESHOLD = -3
@@ -26,3 +27,17 @@ def keep_freed_memory() -> bool:
     except (OSError, AttributeError):
         return False
     return bool(mallopt(M_MMAP_THRESHOLD, 1 << 30)) and bool(mallopt(M_TRIM_THRESHOLD, 2**31 - 1))
+
+
+def worker_threads(workers: int) -> int:
+    """Threads for numba and OpenMP (FLIP) in each of `workers` processes on this
+    machine: its share of the cores, at least 1 (workers × threads ≤ cores:
+    oversubscribed spinning threads stall each other — FLIP at 2 × 2 threads on 2 cores
+    is slower than one process)."""
+    return max(1, (os.cpu_count() or 1) // workers)
+
+
+def thread_environment(threads: int) -> dict:
+    """The environment that gives a process `threads` numba and OpenMP threads (set
+    before numba is imported)."""
+    return {"NUMBA_NUM_THREADS": str(threads), "OMP_NUM_THREADS": str(threads)}

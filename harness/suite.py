@@ -326,7 +326,7 @@ def _content_key(scene) -> str:
     one scene in two folders are the same scene."""
     import dataclasses
 
-    from .distributed import scene_hash
+    from .ground_truth import scene_hash
 
     env = scene.environment
     if env is not None:

@@ -283,6 +283,11 @@ def activate(choice: VariantChoice) -> ModuleType:
     return mi
 
 
+def mitsuba_version(mi) -> str:
+    """The version of an imported ``mitsuba`` module, as cache keys name it."""
+    return str(getattr(mi, "__version__", "unknown"))
+
+
 def doctor_info(choice: VariantChoice) -> dict:
     """What ``penumbra doctor`` reports about the renderer set-up (imports no mitsuba)."""
     import numba

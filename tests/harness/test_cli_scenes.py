@@ -93,7 +93,7 @@ def test_copied_scene_resolves_mesh_relative_to_its_file(penumbra, tmp_path, mon
 
 
 def test_scene_file_json_describes_content_and_applicability(penumbra, tmp_path):
-    from harness.run import applies
+    from harness.plan import applies
     from scenefiles import write_scene
 
     path = write_scene(tmp_path / "room" / "scene.toml", "my_room", chrome_ball=True)

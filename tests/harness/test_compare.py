@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 import scenes
-from harness import cli, compare as compare_mod, metrics, run, tune
+from harness import cli, compare as compare_mod, metrics, plan, tune, worker
 from harness.reference import ReferenceSettings
 from harness.suite import Case
 
@@ -68,18 +68,18 @@ def test_the_documented_band_is_the_default_of_compare_and_of_every_default_path
     for f in (tune.tune_bias, tune.measure, tune.tune_samples):
         assert default_of(f) == band, f.__name__
 
-    # The suite runner's call into compare (run.execute), with Mitsuba stood in for.
+    # The suite runner's call into compare (worker.execute), with Mitsuba stood in for.
     seen = intercept_compare(monkeypatch)
     import harness.variant as variant
 
     monkeypatch.setattr(variant, "choose_variant", lambda: None)
     monkeypatch.setattr(variant, "activate", lambda choice: None)
-    monkeypatch.setattr(run, "_warm_up", lambda unit: None)
+    monkeypatch.setattr(worker, "_warm_up", lambda unit: None)
     scene = scenes.load("box_on_plane", 16, 16)
-    unit = run.Unit(scene.name, scene, "shadow_map", "phong", ((0, Case("box_on_plane", "shadow_map")),),
+    unit = plan.Unit(scene.name, scene, "shadow_map", "phong", ((0, Case("box_on_plane", "shadow_map")),),
                     ReferenceSettings())
     with pytest.raises(Intercepted):
-        run.execute(unit, str(tmp_path / "cache"))
+        worker.execute(unit, str(tmp_path / "cache"))
     assert seen == [band]
 
     # The command line: no subcommand has a band option, and `penumbra compare` passes none.
@@ -88,8 +88,8 @@ def test_the_documented_band_is_the_default_of_compare_and_of_every_default_path
     assert "compare" in sub.choices and "tune" in sub.choices
     for name, p in sub.choices.items():
         assert not [a.dest for a in p._actions if "band" in a.dest], name
-    monkeypatch.setattr(cli, "_mitsuba", lambda: (None, None))
-    monkeypatch.setattr(cli, "_cache", lambda: None)
+    monkeypatch.setattr(cli, "activate_mitsuba", lambda: (None, None))
+    monkeypatch.setattr(cli, "reference_cache", lambda: None)
     with pytest.raises(Intercepted):
         cli.main(["compare", "box_on_plane", "--technique", "shadow_map", "--width", "16", "--height", "16"])
     assert seen == [band, band]

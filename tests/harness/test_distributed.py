@@ -14,7 +14,9 @@ import time
 import pytest
 
 from harness.cache import ReferenceCache
-from harness.run import Case, Suite, plan, run
+from harness.plan import plan
+from harness.run import run
+from harness.suite import Case, Suite
 
 distributed = pytest.importorskip("distributed")
 
@@ -201,7 +203,7 @@ def test_a_scheduler_without_workers_or_with_threaded_workers_is_refused():
 def test_scene_hash_follows_the_content():
     import dataclasses
 
-    from harness.distributed import scene_hash
+    from harness.ground_truth import scene_hash
     from scenes import load
 
     a, b = load("box_on_plane", width=32, height=32), load("box_on_plane", width=32, height=32)

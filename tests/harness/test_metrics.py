@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from harness import metrics as M
-from harness.metrics import colour  # imported there with its SciPy warning silenced
+from harness import perceptual
+from harness.perceptual import colour  # imported there with its SciPy warning silenced
 
 pytestmark = pytest.mark.filterwarnings("error")  # no metric may warn, empty sets included
 
@@ -254,7 +255,7 @@ def lab_grey(y: float) -> np.ndarray:
 
 
 def test_lab_from_linear_scaling_and_white_point():
-    lab = M.lab_from_linear(np.array([[1.0, 1.0, 1.0], [0.18, 0.18, 0.18], [-1.0, -2.0, -3.0]]))
+    lab = perceptual.lab_from_linear(np.array([[1.0, 1.0, 1.0], [0.18, 0.18, 0.18], [-1.0, -2.0, -3.0]]))
     np.testing.assert_allclose(lab[0], [100.0, 0.0, 0.0], atol=1e-9)  # D65 white, Y = 1 → L* = 100
     np.testing.assert_allclose(lab[1], lab_grey(0.18), atol=1e-9)  # L* = 49.496
     np.testing.assert_allclose(lab[2], [0.0, 0.0, 0.0], atol=1e-9)  # negatives clipped
@@ -288,7 +289,7 @@ def test_de2000_mean_and_p95_of_coloured_pixels():
     ref = rng.random((5, 8, 3))
     test = ref * rng.uniform(0.7, 1.3, (5, 8, 3))
     mask = rng.random((5, 8)) < 0.7
-    per_pixel = colour.difference.delta_E_CIE2000(M.lab_from_linear(test[mask]), M.lab_from_linear(ref[mask]))
+    per_pixel = colour.difference.delta_E_CIE2000(perceptual.lab_from_linear(test[mask]), perceptual.lab_from_linear(ref[mask]))
     got = M.env_metrics(test, ref, mask)
     assert got["env_de2000_mean"].value == pytest.approx(per_pixel.mean(), rel=1e-9)
     assert got["env_de2000_p95"].value == pytest.approx(np.percentile(per_pixel, 95), rel=1e-9)
@@ -329,7 +330,7 @@ def test_env_flip_averages_the_full_image_map_over_mask():
     test, ref = flip_pair()
     mask = np.zeros((24, 24), bool)
     mask[6:18, 6:18] = True
-    full = M.flip_map(test, ref)
+    full = perceptual.flip_map(test, ref)
     got = M.env_flip(test, ref, mask)
     assert got.value == pytest.approx(float(full[mask].astype(np.float64).mean()), rel=1e-9)
     assert got.count == 144 and got.error_map[0, 0] == 0

@@ -1,4 +1,4 @@
-"""The planner (harness.run.plan, no Mitsuba): which techniques run on a scene follows
+"""The planner (harness.plan.plan, no Mitsuba): which techniques run on a scene follows
 from its inferred features (applies / NEEDS), a record's scene is the scene's `name`, and
 two different scenes with one name are refused before any work."""
 from __future__ import annotations
@@ -8,7 +8,7 @@ import json
 import pytest
 
 from clitools import assert_user_error
-from harness.run import LIGHTS, NEEDS, applies, plan
+from harness.plan import LIGHTS, NEEDS, applies, plan
 from harness.suite import Case, Suite, SuiteError, display_name
 from scenefiles import write_scene
 

@@ -5,7 +5,9 @@ import json
 
 import pytest
 
-from harness.run import Case, Suite, applies, default_suite, run
+from harness.plan import applies
+from harness.run import default_suite, run
+from harness.suite import Case, Suite
 
 pytestmark = pytest.mark.mitsuba
 
@@ -124,7 +126,7 @@ def test_interrupted_run_writes_no_results_and_resume_finishes_it(tmp_path, cach
 
 
 def test_resume_refuses_another_suites_journal(tmp_path, cache):
-    from harness.run import ResumeError
+    from harness.journal import ResumeError
 
     suite = _small_suite()
     out = tmp_path / "cut"

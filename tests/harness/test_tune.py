@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from clitools import assert_user_error
 
-from harness import tune
+from harness import cli_tune, tune
 from harness.cache import ReferenceCache
 from harness.compare import hard_metrics, soft_metrics
 from harness.reference import ReferenceSettings, oracles
@@ -215,9 +215,9 @@ def test_cli_unmet_target_exits_1_with_the_best_reached(penumbra, user_cache):
 
 
 def test_the_mean_errors_are_weights_too():
-    assert tune.parse_weights("acne=0,leak=0,acne_mae=1,leak_mae=2") == {
+    assert cli_tune.parse_weights("acne=0,leak=0,acne_mae=1,leak_mae=2") == {
         "acne": 0.0, "leak": 0.0, "acne_mae": 1.0, "leak_mae": 2.0, "edge": 0.0}
-    assert tune.parse_weights(None)["acne_mae"] == 0.0  # the default objective is the rates'
+    assert cli_tune.parse_weights(None)["acne_mae"] == 0.0  # the default objective is the rates'
 
 
 @pytest.mark.mitsuba

@@ -44,7 +44,7 @@ TIMEOUT = 300  # seconds per child process (a loaded 2-core box needs ~5–30 s)
 def cases() -> list[tuple[str, str]]:
     """(scene, technique) pairs: every registered technique on up to two library scenes."""
     import scenes
-    from harness.run import applies
+    from harness.plan import applies
     from rasterizer import registry
 
     features = {name: scenes.load(name, width=8, height=8).features for name in SCENES}

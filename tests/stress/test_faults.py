@@ -30,7 +30,7 @@ REPO = Path(__file__).resolve().parents[2]
 THIS = Path(__file__).resolve()
 
 #: The reference every kill test interrupts (the command of the issue) and its settings
-#: as harness.cli._settings makes them from these flags.
+#: as harness.cli_common.ground_truth_settings makes them from these flags.
 SCENE, SIZE, SPP, SEEDS = "box_on_plane", 48, 64, 2
 REF_ARGS = ["reference", SCENE, "--width", str(SIZE), "--height", str(SIZE), "--spp", str(SPP),
             "--seeds", str(SEEDS), "--json"]

@@ -11,7 +11,10 @@ import numpy as np
 import pytest
 
 import scenes
+from harness import stress_env as se
 from harness import stress_geometry as sg
+from harness import stress_geometry_common as sgc
+from harness import stress_triangles as st
 from harness.cache import ReferenceCache
 from harness.stress import StressContext, StressResult
 from rasterizer import render
@@ -105,22 +108,22 @@ def unclamped_sphere_lookup(smap, r_eye):
 
 def test_sphere_map_cases_hold_and_break_without_the_singular_guard():
     image, view = _sphere_inputs()
-    good = sg.sphere_map_lookup_cases(image, view, 64)
+    good = se.sphere_map_lookup_cases(image, view, 64)
     assert all(r.holds for r in good)
-    broken = sg.sphere_map_lookup_cases(image, view, 64, lookup=unclamped_sphere_lookup)
+    broken = se.sphere_map_lookup_cases(image, view, 64, lookup=unclamped_sphere_lookup)
     assert [r.holds for r in broken] == [False, False, False]
-    assert broken[0].value >= 3 * sg.N_AZIMUTH  # θ = 0 at every azimuth: NaN in all 3 channels
+    assert broken[0].value >= 3 * se.N_AZIMUTH  # θ = 0 at every azimuth: NaN in all 3 channels
 
 
 def test_near_singular_directions_are_at_the_stated_angles():
-    d = sg.near_singular_directions()
-    assert d.shape == (len(sg.SPHERE_ANGLES), sg.N_AZIMUTH, 3)
+    d = se.near_singular_directions()
+    assert d.shape == (len(se.SPHERE_ANGLES), se.N_AZIMUTH, 3)
     np.testing.assert_allclose(np.linalg.norm(d, axis=-1), 1.0, rtol=1e-15)
     angle = np.arctan2(np.hypot(d[..., 0], d[..., 1]), -d[..., 2])
-    np.testing.assert_allclose(angle, np.broadcast_to(np.array(sg.SPHERE_ANGLES)[:, None], angle.shape),
+    np.testing.assert_allclose(angle, np.broadcast_to(np.array(se.SPHERE_ANGLES)[:, None], angle.shape),
                                rtol=1e-9, atol=1e-20)
     _, _, singular = spheremap.sphere_coords(d)
-    assert not singular[: len(sg.NEIGHBOURHOOD)].any() and singular[len(sg.NEIGHBOURHOOD):].all()
+    assert not singular[: len(se.NEIGHBOURHOOD)].any() and singular[len(se.NEIGHBOURHOOD):].all()
 
 
 def per_face_constant(n=16):
@@ -140,7 +143,7 @@ def clamped_cube_lookup(faces, directions):
 
 
 def test_seam_directions_are_exact_ties():
-    d, across = sg.seam_directions()
+    d, across = se.seam_directions()
     a = np.sort(np.abs(d), axis=1)
     assert np.all(a[:, 2] == a[:, 1]) and np.all(a[:, 1] >= a[:, 0])
     assert np.count_nonzero(np.all(a == a[:, :1], axis=1)) == 8  # the corners
@@ -149,9 +152,9 @@ def test_seam_directions_are_exact_ties():
 
 def test_cube_map_cases_hold_seamless_and_break_clamped():
     faces = per_face_constant()
-    good = sg.cube_map_lookup_cases(faces)
+    good = se.cube_map_lookup_cases(faces)
     assert all(r.holds for r in good)
-    broken = {r.case: r for r in sg.cube_map_lookup_cases(faces, lookup=clamped_cube_lookup)}
+    broken = {r.case: r for r in se.cube_map_lookup_cases(faces, lookup=clamped_cube_lookup)}
     crack = next(r for case, r in broken.items() if "either side" in case)
     assert not crack.holds and crack.value >= 0.5  # half a face step at least
 
@@ -173,10 +176,10 @@ def crashing_draw(*args, **kw):
 
 
 def test_degenerate_cases_hold_and_break_with_a_broken_rasterizer():
-    good = sg.degenerate_cases(offline_ctx())
+    good = st.degenerate_cases(offline_ctx())
     assert all(r.holds for r in good)
     for drawer in (duplicating_draw, nan_draw):
-        broken = sg.degenerate_cases(offline_ctx(), drawer=drawer)
+        broken = st.degenerate_cases(offline_ctx(), drawer=drawer)
         assert not broken[0].holds, drawer.__name__
 
 
@@ -189,13 +192,13 @@ def test_a_crash_in_the_wall_draw_is_a_broken_bound_not_a_traceback():
             return crashing_draw()
         return draw(*args, **kw)
 
-    results = sg.degenerate_cases(offline_ctx(), drawer=crash_once)
+    results = st.degenerate_cases(offline_ctx(), drawer=crash_once)
     assert not results[0].holds and "ZeroDivisionError" in results[0].numbers["error"]
 
 
 def test_tiled_wall_really_holds_slivers_zero_area_and_huge_triangles():
-    pos, tris = sg.tiled_wall(-5.0, 1.5)
-    areas = sg._areas(pos, tris)
+    pos, tris = st.tiled_wall(-5.0, 1.5)
+    areas = st._areas(pos, tris)
     assert np.count_nonzero(areas == 0) >= 8  # zero-area and duplicate-vertex triangles
     p = pos[tris]
     widths = 2 * areas / np.max(np.linalg.norm(p - np.roll(p, 1, axis=1), axis=2), axis=1)
@@ -229,5 +232,5 @@ def test_offset_bound_breaks_when_the_transformed_shadow_is_wrong(ctx, quick_res
 
 
 def test_a_nan_value_never_holds():
-    r = sg.result("g", "c", "x ≤ 1", float("nan"), 1.0, True)
+    r = sgc.result("g", "c", "x ≤ 1", float("nan"), 1.0, True)
     assert not r.holds and r.as_record()["value"] is None

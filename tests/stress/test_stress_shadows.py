@@ -10,6 +10,8 @@ import math
 import numpy as np
 import pytest
 
+from harness import stress_depth as sd
+from harness import stress_shadow_common as ssc
 from harness import stress_shadows as ss
 from harness.cache import ReferenceCache
 from harness.stress import StressContext, StressResult
@@ -21,7 +23,7 @@ from rasterizer.geometry import camera_matrices
 pytestmark = pytest.mark.mitsuba
 
 SIZE = 64  # the size `penumbra stress --quick` uses
-GROUPS = (ss.GROUP_DEPTH, ss.GROUP_CAMERA, ss.GROUP_GRAZING, ss.GROUP_PLANAR, ss.GROUP_VOLUME)
+GROUPS = (sd.GROUP_DEPTH, sd.GROUP_CAMERA, ss.GROUP_GRAZING, ss.GROUP_PLANAR, ss.GROUP_VOLUME)
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +73,7 @@ def test_quick_case_counts(results):
     """Quick: 3 formats × (fit + 2 ranges); camera (scene's own + 2 ranges); 2 angles ×
     4 bias kinds; 3 light heights; 2 eye positions × 3 modes."""
     counts = {g: sum(r.group == g for r in results) for g in GROUPS}
-    assert counts == {ss.GROUP_DEPTH: 3 * (1 + len(ss.FARS_QUICK)), ss.GROUP_CAMERA: 1 + len(ss.FARS_QUICK),
+    assert counts == {sd.GROUP_DEPTH: 3 * (1 + len(sd.FARS_QUICK)), sd.GROUP_CAMERA: 1 + len(sd.FARS_QUICK),
                       ss.GROUP_GRAZING: len(ss.GRAZING_ANGLES_QUICK) * len(ss.BIAS_KINDS),
                       ss.GROUP_PLANAR: len(ss.PLANAR_HEIGHTS), ss.GROUP_VOLUME: 6}
 
@@ -89,8 +91,8 @@ def test_limited_bounds_compare_value_and_limit(results):
             continue
         if "zpass is wrong" in r.bound:
             assert r.holds == (r.value >= r.limit)
-        elif r.group == ss.GROUP_CAMERA:
-            assert r.holds == (abs(r.value - r.numbers["predicted"]) <= ss.Z_FIGHT_TOLERANCE)
+        elif r.group == sd.GROUP_CAMERA:
+            assert r.holds == (abs(r.value - r.numbers["predicted"]) <= sd.Z_FIGHT_TOLERANCE)
         else:
             assert r.holds == (r.value <= r.limit), r.case
 
@@ -103,30 +105,30 @@ def test_depth_range_separates_formats(results):
     dwarfs a 1-texel margin: reported unbounded; float32 and unorm24 stay bounded with
     no unsafe pixel; the technique's own fit keeps unorm16 bounded too."""
     for fmt in ("float32", "unorm24"):
-        for far in ss.FARS_QUICK:
-            r = by_case(results, ss.GROUP_DEPTH, f"{fmt} near=0.001 far={far:g}")
+        for far in sd.FARS_QUICK:
+            r = by_case(results, sd.GROUP_DEPTH, f"{fmt} near=0.001 far={far:g}")
             assert r.limit is not None and r.numbers["unsafe_share"] == 0.0
             assert r.numbers["depth_error_max_m"] < r.numbers["margin_min_m"]
-    r16 = by_case(results, ss.GROUP_DEPTH, "unorm16 near=0.001 far=10")
-    assert r16.limit is None and r16.numbers["unsafe_share"] > ss.UNSAFE_REPORT_ONLY
+    r16 = by_case(results, sd.GROUP_DEPTH, "unorm16 near=0.001 far=10")
+    assert r16.limit is None and r16.numbers["unsafe_share"] > sd.UNSAFE_REPORT_ONLY
     assert r16.numbers["depth_error_max_m"] > 10 * r16.numbers["margin_min_m"]
-    assert r16.value > 10 * ss.SLACK  # and the acne shows: about half the depths round down
-    fitted = by_case(results, ss.GROUP_DEPTH, "unorm16 fitted")
-    assert fitted.limit is not None and fitted.numbers["light_near"] > 100 * ss.NEAR
+    assert r16.value > 10 * ssc.SLACK  # and the acne shows: about half the depths round down
+    fitted = by_case(results, sd.GROUP_DEPTH, "unorm16 fitted")
+    assert fitted.limit is not None and fitted.numbers["light_near"] > 100 * sd.NEAR
 
 
 def test_depth_range_no_bias_acne_is_reported(results):
     """Without bias, a plane shows self-shadowing in every format (the geometric acne the
     normal offset removes)."""
     for r in results:
-        if r.group == ss.GROUP_DEPTH:
+        if r.group == sd.GROUP_DEPTH:
             assert r.numbers["acne_rate_no_bias"] > 0.0
 
 
 def test_depth_range_bound_breaks_with_the_wrong_precision_model(ctx):
     """unorm16 at near 1e-3 judged by float32's precision: the bound claims no acne and
     the measurement breaks it — the suite sees precision acne when it is there."""
-    got = ss.depth_range_cases(ctx, formats=("unorm16",), fars=(1e1,), model_format="float32")
+    got = sd.depth_range_cases(ctx, formats=("unorm16",), fars=(1e1,), model_format="float32")
     forced = [r for r in got if "fitted" not in r.case]
     assert len(forced) == 1 and not forced[0].holds
     assert forced[0].value > forced[0].limit
@@ -135,17 +137,17 @@ def test_depth_range_bound_breaks_with_the_wrong_precision_model(ctx):
 def test_forced_light_planes_reach_the_projection():
     """light_near / light_far (the shadow_map params this suite added) are the planes of
     the spot's perspective map, read back from its view_proj; 0 keeps the fit."""
-    scene = ss.spot_scene(32)
+    scene = sd.spot_scene(32)
     log = PassLog()
     v = prepare(scene, log, 1)
     fb, vis = camera_pass(v, log)
     s = surface(v, vis, "phong", log)
     forced = shadow_map.render_depth(v.geo, scene, 0, 64, receivers=s.position, light_near=1e-3, light_far=1e5)
-    near, far = ss._frustum(forced)
+    near, far = sd.map_frustum(forced)
     assert near == pytest.approx(1e-3, rel=1e-6) and far == pytest.approx(1e5, rel=1e-6)
     fitted = shadow_map.render_depth(v.geo, scene, 0, 64, receivers=s.position)
-    assert ss._frustum(fitted)[0] > 1e-3
-    np.testing.assert_allclose(ss._axis(fitted), scene.lights[0].direction, atol=1e-12)
+    assert sd.map_frustum(fitted)[0] > 1e-3
+    np.testing.assert_allclose(sd.map_axis(fitted), scene.lights[0].direction, atol=1e-12)
     with pytest.raises(TechniqueError):
         shadow_map.render_depth(v.geo, scene, 0, 64, light_near=2.0, light_far=1.0)
     assert {"light_near", "light_far"} <= set(shadow_map.DEPTH_KEYS)
@@ -162,14 +164,14 @@ def test_depth_model_margin_is_positive_for_one_texel():
     pos = np.c_[rng.uniform(-3, 3, 500), rng.uniform(-2, 2, 500), rng.uniform(-3, 3, 500)]
     nrm = rng.normal(size=(500, 3))
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
-    _, _, margin = ss.depth_model(pos, nrm, light, axis, 2 / 512, 1.0, 10.0, "float32", 1.0)
+    _, _, margin = sd.depth_model(pos, nrm, light, axis, 2 / 512, 1.0, 10.0, "float32", 1.0)
     assert np.all(margin > 0)
-    _, _, margin0 = ss.depth_model(pos, nrm, light, axis, 2 / 512, 1.0, 10.0, "float32", 0.0)
+    _, _, margin0 = sd.depth_model(pos, nrm, light, axis, 2 / 512, 1.0, 10.0, "float32", 0.0)
     assert np.all(margin0 <= 0)
     # The error scales as 1/near and is nearly independent of far once far >> near.
-    e1 = ss.depth_model(pos, nrm, light, axis, 2 / 512, 1e-3, 1e1, "unorm16", 1.0)[1]
-    e2 = ss.depth_model(pos, nrm, light, axis, 2 / 512, 1e-2, 1e1, "unorm16", 1.0)[1]
-    e3 = ss.depth_model(pos, nrm, light, axis, 2 / 512, 1e-3, 1e5, "unorm16", 1.0)[1]
+    e1 = sd.depth_model(pos, nrm, light, axis, 2 / 512, 1e-3, 1e1, "unorm16", 1.0)[1]
+    e2 = sd.depth_model(pos, nrm, light, axis, 2 / 512, 1e-2, 1e1, "unorm16", 1.0)[1]
+    e3 = sd.depth_model(pos, nrm, light, axis, 2 / 512, 1e-3, 1e5, "unorm16", 1.0)[1]
     np.testing.assert_allclose(e1 / e2, 10 * (1e1 - 1e-3) / (1e1 - 1e-2), rtol=1e-9)
     np.testing.assert_allclose(e3 / e1, (1 - 1e-3 / 1e5) / (1 - 1e-3 / 1e1), rtol=1e-9)
 
@@ -178,25 +180,25 @@ def test_depth_model_margin_is_positive_for_one_texel():
 
 
 def test_camera_z_fighting_appears_only_with_the_tiny_near_plane(results):
-    own = by_case(results, ss.GROUP_CAMERA, "float32 camera near=0.1 far=100,")
+    own = by_case(results, sd.GROUP_CAMERA, "float32 camera near=0.1 far=100,")
     assert own.value == 0.0 and own.numbers["predicted"] == 0.0
-    tiny = [r for r in results if r.group == ss.GROUP_CAMERA and "near=0.001" in r.case]
+    tiny = [r for r in results if r.group == sd.GROUP_CAMERA and "near=0.001" in r.case]
     assert tiny and all(r.numbers["decal_pixels"] > 0 for r in tiny)
-    assert any(r.value > ss.Z_FIGHT_TOLERANCE for r in tiny)
+    assert any(r.value > sd.Z_FIGHT_TOLERANCE for r in tiny)
 
 
 def test_camera_bound_breaks_with_a_float64_depth_model(ctx):
     """Predicting with float64 depth says no z-fighting; the float32 buffer fights."""
-    got = ss.camera_depth_cases(ctx, fars=(1e1,), dtype=np.float64)
+    got = sd.camera_depth_cases(ctx, fars=(1e1,), dtype=np.float64)
     tiny = [r for r in got if "near=0.001" in r.case]
     assert len(tiny) == 1 and not tiny[0].holds
-    assert tiny[0].numbers["predicted"] == 0.0 and tiny[0].value > ss.Z_FIGHT_TOLERANCE
+    assert tiny[0].numbers["predicted"] == 0.0 and tiny[0].value > sd.Z_FIGHT_TOLERANCE
 
 
 def test_decal_sits_exactly_where_the_prediction_puts_it():
-    scene = ss.decal_scene(16, 1e-3, 10.0)
+    scene = sd.decal_scene(16, 1e-3, 10.0)
     decal = scene.objects[-1]
-    np.testing.assert_allclose(decal.mesh.positions[:, 1], ss.DECAL_HEIGHT)
+    np.testing.assert_allclose(decal.mesh.positions[:, 1], sd.DECAL_HEIGHT)
     assert scene.camera.near == 1e-3 and scene.camera.far == 10.0
     view, proj = camera_matrices(scene.camera)
     assert proj[2, 3] == pytest.approx(2 * 10.0 * 1e-3 / (1e-3 - 10.0))
@@ -216,10 +218,10 @@ def test_grazing_slope_scaled_biases_beat_no_bias(results):
     """At every angle the slope-scaled kinds are bounded and far below no bias."""
     for angle in ss.GRAZING_ANGLES_QUICK:
         none = by_case(results, ss.GROUP_GRAZING, f"{angle:g}° from the normal, no bias")
-        assert none.limit is None and none.value > 10 * ss.SLACK
+        assert none.limit is None and none.value > 10 * ssc.SLACK
         for kind in ss.SLOPE_SCALED:
             r = by_case(results, ss.GROUP_GRAZING, f"{angle:g}° from the normal, {kind}")
-            assert r.limit == ss.SLACK and r.value < none.value
+            assert r.limit == ssc.SLACK and r.value < none.value
     for r in results:  # leaking is reported with every grazing case (NaN: no shadow outside the band)
         if r.group == ss.GROUP_GRAZING:
             assert {"acne_rate", "leak_rate", "edge_error"} <= set(r.numbers)

@@ -1,0 +1,120 @@
+"""What the `penumbra` commands share: the one-line user error, the argument parser that
+raises it, and the checks and loaders every command applies to its arguments (scenes,
+--param pairs, sizes, --jobs, --out folders, ground-truth settings), the Mitsuba set-up
+and the reference cache.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+from typing import Optional, Sequence
+
+
+class UserError(Exception):
+    """A mistake in what the user asked for: reported as one line, exit code 2."""
+
+
+class ArgParser(argparse.ArgumentParser):
+    """argparse with one-line errors (no usage dump) and exit code 2."""
+
+    def error(self, message: str):
+        # main() adds "penumbra: error: "; name the subcommand only ("render: ...")
+        where = self.prog.removeprefix("penumbra").strip()
+        raise UserError(f"{where}: {message}" if where else message)
+
+
+def load_scene(name: str, width: Optional[int] = None, height: Optional[int] = None):
+    """A library scene or scene file (optionally at another size); a SceneError is a
+    UserError."""
+    from scenes import SceneError, load
+
+    try:
+        return load(name, width=width, height=height)
+    except SceneError as exc:
+        raise UserError(str(exc)) from None
+
+
+def parse_params(pairs: Sequence[str]) -> dict:
+    """--param key=value pairs → {key: value text}."""
+    params = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise UserError(f"--param {pair!r}: expected key=value")
+        if key in params:
+            raise UserError(f"--param {key}: given twice")
+        params[key] = value
+    return params
+
+
+def check_size(args) -> None:
+    """--width and --height (and --exposure, where the command has it) in range."""
+    for key in ("width", "height"):
+        value = getattr(args, key)
+        if value is not None and not 1 <= value <= 8192:
+            raise UserError(f"--{key} {value}: must be between 1 and 8192")
+    # 2.0**exposure overflows (a traceback) past ~1024 stops; nan/inf make no image
+    if hasattr(args, "exposure") and not -64.0 <= args.exposure <= 64.0:
+        raise UserError(f"--exposure {args.exposure:g}: must be a number of stops between -64 and 64")
+
+
+def activate_mitsuba():
+    """Choose the Mitsuba variant (PENUMBRA_VARIANT overrides) and activate it; must run
+    before anything imports mitsuba or drjit. Returns (mitsuba module, VariantChoice)."""
+    from .variant import activate, choose_variant
+
+    try:
+        choice = choose_variant()
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    return activate(choice), choice
+
+
+def ground_truth_settings(args):
+    """The ReferenceSettings of --spp, --seeds and --area-samples."""
+    from .reference import ReferenceSettings
+
+    for key in ("spp", "seeds", "area_samples"):
+        value = getattr(args, key, None)
+        if value is not None and not 1 <= value <= 1 << 20:
+            raise UserError(f"--{key.replace('_', '-')} {value}: must be between 1 and {1 << 20}")
+    if args.seeds < 2:
+        raise UserError(f"--seeds {args.seeds}: need at least 2 independent renders for the noise estimate")
+    return ReferenceSettings(spp=max(args.spp, args.seeds), seeds=args.seeds, area_samples=args.area_samples)
+
+
+def reference_cache():
+    """The reference cache (PENUMBRA_CACHE, else the default root)."""
+    from .cache import ReferenceCache
+
+    return ReferenceCache()
+
+
+def warn_degenerate(records: list) -> None:
+    """One warning line on stderr per scene whose comparison measures nothing."""
+    scenes: dict = {}
+    for r in records:
+        if r.get("degenerate"):
+            scenes.setdefault((r["scene"], r["degenerate"]), []).append(r)
+    for (scene, reason), found in scenes.items():
+        count = f" ({len(found)} records)" if len(found) > 1 else ""
+        print(f"warning: {scene}: degenerate comparison{count}: {reason}; `penumbra check` fails it "
+              "unless a threshold says allow_degenerate = true", file=sys.stderr)
+
+
+def check_jobs(args) -> int:
+    """--jobs, default the cores, in range."""
+    jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
+    if not 1 <= jobs <= 64:
+        raise UserError(f"--jobs {jobs}: must be between 1 and 64")
+    return jobs
+
+
+def out_dir(path: str) -> Path:
+    """--out as a folder (made later, by the command); an existing file is a UserError."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out}: is not a folder")
+    return out

@@ -1,0 +1,237 @@
+"""`penumbra run` (a suite, the default one, or scenes × every technique) and
+`penumbra sweep` (a technique over a parameter grid, with its error-vs-time Pareto
+front): both run a Suite with harness.run."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from .cli_common import UserError, check_jobs, load_scene, out_dir, parse_params, warn_degenerate
+
+
+def _is_suite_file(path: Path) -> bool:
+    """A suite file has [suite] or [[case]] tables; a scene file has neither."""
+    import tomllib
+
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return False  # let the scene loader say what is wrong with it
+    return "case" in data or "suite" in data
+
+
+def _suite_from_targets(targets: Sequence[str], quick: bool):
+    """The suite to run: the default suite, one suite file, or scenes (library names or
+    scene files) × every technique that applies."""
+    from rasterizer import registry
+
+    from .run import default_suite, quick_settings
+    from .suite import Case, Suite, SuiteError, load_suite, unique
+
+    if not targets:
+        return default_suite(quick=quick)
+    suites = [t for t in targets if t.endswith(".toml") and Path(t).is_file() and _is_suite_file(Path(t))]
+    if suites:
+        if len(targets) > 1:
+            raise UserError(f"{suites[0]}: a suite file is run on its own (got {len(targets)} targets)")
+        try:
+            suite = load_suite(suites[0])
+        except SuiteError as exc:
+            raise UserError(str(exc)) from None
+        return quick_settings(suite) if quick else suite
+    for t in targets:
+        load_scene(str(Path(t).resolve()) if t.endswith(".toml") else t, 8, 8)
+    refs = [str(Path(t).resolve()) if t.endswith(".toml") else t for t in targets]
+    suite = Suite(unique(Case(r, tech) for r in refs for tech in sorted(registry())), name="scenes")
+    return quick_settings(suite) if quick else suite
+
+
+def _run_progress(args):
+    """Per-case progress on stderr (a tqdm bar on a terminal, lines otherwise); None
+    with --json."""
+    if args.json:
+        return None
+    from .suite import display_name
+
+    if sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = {}
+
+        def progress(done, total, case):
+            if "bar" not in bar:
+                bar["bar"] = tqdm(total=total, unit="case", file=sys.stderr)
+            b = bar["bar"]
+            b.set_description(f"{display_name(case.scene)} · {case.technique}")
+            b.update(done - b.n)
+            if done >= total:
+                b.close()
+        return progress
+
+    def progress(done, total, case):
+        print(f"[{done}/{total}] {display_name(case.scene)} · {case.technique} {case.params or ''}",
+              file=sys.stderr, flush=True)
+    return progress
+
+
+def _execute_suite(args, suite, out: Path) -> dict:
+    from .check import CheckError
+    from .distributed import ClusterError
+    from .journal import ResumeError
+    from .run import run
+    from .suite import SuiteError
+
+    thresholds = getattr(args, "thresholds", None)
+    if thresholds is not None:
+        from .check import load_thresholds
+
+        try:
+            load_thresholds(thresholds)  # a bad file is an error before any work
+        except CheckError as exc:
+            raise UserError(str(exc)) from None
+    try:
+        return run(suite, out, jobs=check_jobs(args), progress=_run_progress(args),
+                   resume=getattr(args, "resume", False), thresholds=thresholds,
+                   scheduler=getattr(args, "scheduler", None))
+    except (ResumeError, CheckError, ClusterError, SuiteError) as exc:
+        raise UserError(str(exc)) from None
+
+
+def _list_suite(args, suite) -> int:
+    from .plan import plan
+    from .suite import SuiteError
+    from .suite import display_name
+
+    try:
+        units, skips = plan(suite)
+    except SuiteError as exc:
+        raise UserError(str(exc)) from None
+    rows = [{"scene": display_name(c.scene), "technique": c.technique, "params": c.params, "shading": c.shading}
+            for u in units for _, c in u.cases]
+    if args.json:
+        print(json.dumps({"suite": suite.name, "size": suite.size, "spp": suite.spp, "seeds": suite.seeds,
+                          "area_samples": suite.area_samples, "cases": rows, "skipped": [s for _, s in skips]},
+                         indent=2))
+        return 0
+    print(f"suite {suite.name}: {len(rows)} cases to run, {len(skips)} skipped; {suite.size}² images, "
+          f"{suite.spp} spp × {suite.seeds} seeds, {suite.area_samples} area-oracle rays")
+    for r in rows:
+        params = " ".join(f"{k}={v}" for k, v in r["params"].items())
+        print(f"  {r['scene']:<18} {r['technique']:<15} {r['shading']:<8} {params}")
+    for _, sk in skips:
+        print(f"  skipped {sk['scene']} · {sk['technique']}: {sk['skipped']}")
+    return 0
+
+
+def cmd_run(args) -> int:
+    out = out_dir(args.out)
+    check_jobs(args)
+    suite = _suite_from_targets(args.targets, args.quick)
+    if args.reference_seed is not None:
+        if not 0 <= args.reference_seed < 1 << 15:
+            raise UserError(f"--reference-seed {args.reference_seed}: must be between 0 and {(1 << 15) - 1}")
+        suite = dataclasses.replace(suite, reference_seed=args.reference_seed)
+    if args.list:
+        return _list_suite(args, suite)
+    result = _execute_suite(args, suite, out)
+    warn_degenerate(result["records"])
+    summary = {"out": str(out), "results": str(out / "results.json"), "report": str(out / "index.html"),
+               "records": len(result["records"]), "skipped": len(result["skipped"]), "time_s": result["time_s"]}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"{summary['records']} records ({summary['skipped']} cases skipped) in {summary['time_s']:.1f} s → "
+              f"{summary['report']}")
+    return 0
+
+
+SWEEP_METRICS = ("acne_rate", "leak_rate", "acne_mae", "leak_mae", "edge_error", "penumbra_rmse", "env_rmse",
+                 "mirror_relmse", "mirror_lit_relmse", "relmse", "flip")
+
+
+def _sweep_suite(args):
+    import itertools
+
+    from rasterizer import TechniqueError, registry
+
+    from .suite import Case, Suite, SuiteError, parse_scalar, parse_values
+
+    if args.technique not in registry():
+        raise UserError(f"--technique {args.technique}: unknown (known: {', '.join(sorted(registry()))})")
+    if not args.param:
+        raise UserError("sweep needs at least one --param name=values")
+    axes = []
+    for pair in args.param:
+        name, sep, text = pair.partition("=")
+        if not sep or not name:
+            raise UserError(f"--param {pair!r}: expected name=a,b,c or name=start:stop:num[:log]")
+        if any(name == a[0][0] for a in axes):
+            raise UserError(f"--param {name}: given twice")
+
+        def where(_key, problem, name=name):
+            raise SuiteError("--param", name, problem)
+        try:
+            axes.append([(name, v) for v in parse_values(text, where)])
+        except SuiteError as exc:
+            raise UserError(str(exc)) from None
+    fixed = {k: parse_scalar(v) for k, v in parse_params(args.fixed).items()}
+    sets = [dict(fixed, **dict(combo)) for combo in itertools.product(*axes)]
+    tech = registry()[args.technique]
+    for p in sets:
+        try:
+            tech.resolve(p)
+        except TechniqueError as exc:
+            raise UserError(f"--param: {exc}") from None
+    ref = str(Path(args.scene).resolve()) if args.scene.endswith(".toml") else args.scene
+    scene = load_scene(ref, 8, 8)
+    for key, lo, hi in (("size", 8, 4096), ("spp", 1, 1 << 20), ("seeds", 2, 64), ("area_samples", 1, 1 << 16)):
+        value = getattr(args, key)
+        if not lo <= value <= hi:
+            raise UserError(f"--{key.replace('_', '-')} {value}: must be between {lo} and {hi}")
+    cases = tuple(Case(ref, args.technique, p, args.shading) for p in sets)
+    return Suite(cases, size=args.size, spp=args.spp, seeds=args.seeds, area_samples=args.area_samples,
+                 name=f"sweep {scene.name} · {args.technique}")
+
+
+def cmd_sweep(args) -> int:
+    from reports import pareto_front
+
+    out = out_dir(args.out)
+    check_jobs(args)
+    suite = _sweep_suite(args)
+    result = _execute_suite(args, suite, out)
+    records = result["records"]
+    warn_degenerate(records)
+    if result["skipped"]:
+        raise UserError(f"{args.scene}: technique '{args.technique}' does not apply: {result['skipped'][0]['skipped']}")
+    shown = [m for m in SWEEP_METRICS if any(r["metrics"].get(m) is not None for r in records)]
+    varying = [m for m in shown if len({r["metrics"].get(m) for r in records}) > 1]
+    error = (varying or shown or ["relmse"])[0]
+    points = [(r["time_s"]["total"], r["metrics"].get(error)) for r in records]
+    front = set(pareto_front([(t, e if e is not None else float("inf")) for t, e in points]))
+    swept = [p.partition("=")[0] for p in args.param]
+    if args.json:
+        print(json.dumps({"out": str(out), "results": str(out / "results.json"), "report": str(out / "index.html"),
+                          "error_metric": error, "pareto": sorted(front),
+                          "references": sorted({r["reference"]["key"] for r in records}),
+                          "rows": [{"params": {k: r["params"][k] for k in swept}, "time_s": r["time_s"]["total"],
+                                    "metrics": {m: r["metrics"].get(m) for m in shown}} for r in records]},
+                         indent=2, default=str))
+        return 0
+    head = "  ".join(f"{k:>12}" for k in swept) + "  " + "  ".join(f"{m:>13}" for m in shown) + "      ms"
+    print(head)
+    for i, r in enumerate(records):
+        cells = "  ".join(f"{r['params'][k]!s:>12}" for k in swept)
+        vals = "  ".join(f"{r['metrics'].get(m):>13.5g}" if r["metrics"].get(m) is not None else f"{'—':>13}"
+                         for m in shown)
+        print(f"{cells}  {vals}  {r['time_s']['total'] * 1e3:6.1f}{'  ← Pareto (' + error + ' vs time)' if i in front else ''}")
+    reused = sum(1 for r in records for p in r["passes"] if p["status"] == "reused")
+    refs = sorted({(r["reference"]["key"][:12], r["reference"]["integrator"]["max_depth"], r["reference"]["spp"])
+                   for r in records})
+    print("reference: " + "; ".join(f"{k} (path depth {d}, {spp} spp)" for k, d, spp in refs)
+          + ("" if len(refs) == 1 else " — the records do NOT share one reference"))
+    print(f"{len(records)} records, {reused} passes reused → {out / 'index.html'}")
+    return 0

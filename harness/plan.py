@@ -1,0 +1,109 @@
+"""Planning `penumbra run`: which cases run, grouped into units, and which are skipped.
+
+Work is planned in units: the cases of one (scene, technique, shading) group, run in one
+worker with one `PassMemo`, so a sweep over a parameter that does not change a pass
+reuses it (a bias or PCF sweep renders the light's depth once; every sweep draws the
+camera pass once) and the records say so. A technique that does not apply to a scene
+(`applies`: what it NEEDS of the scene's inferred features) is recorded as skipped with
+the reason without any work. Scenes are loaded once, by the planner, and units carry the
+scene content (not paths) to the workers (harness/worker.py).
+"""
+from __future__ import annotations
+
+import functools
+import hashlib
+from dataclasses import dataclass
+
+from .suite import Suite, case_key
+
+#: The lights a hard-shadow technique casts from: every kind (a rect or sphere area light
+#: as a point at its centre).
+LIGHTS = ("point_light", "spot_light", "directional_light", "area_light")
+
+#: What a technique needs of a scene's features (scenes.features.infer_features, which
+#: the loader puts on the Scene): every group, each met by any one of its features.
+#: () : every scene.
+NEEDS = {
+    "forward": (),
+    "planar": (("planar_receiver",), LIGHTS),  # a plane to project onto, a light to project from
+    "shadow_texture": (LIGHTS,),
+    "shadow_volume": (LIGHTS,),
+    "shadow_map": (LIGHTS,),
+    "multi_light": (("area_light",),),
+    "plateaus": (("planar_receiver",), ("area_light",)),  # soft *planar* shadows
+    "pcss": (("area_light",),),
+    "mirror": (("mirror",),),
+    # environment mapping: a curved mirror, and an environment for it to reflect
+    "cubemap": (("reflective_curved",), ("environment",)),
+    "spheremap": (("reflective_curved",), ("environment",)),
+    "equirect": (("reflective_curved",), ("environment",)),
+}
+
+
+def applies(technique: str, features) -> str | None:
+    """None when `technique` applies to a scene with `features`, else the reason, naming
+    each unmet group of NEEDS: "the scene has none of: a, b; and none of: c". A
+    technique without an entry applies everywhere."""
+    have = set(features)
+    unmet = [", ".join(group) for group in NEEDS.get(technique, ()) if not have & set(group)]
+    if not unmet:
+        return None
+    return "the scene has none of: " + "; and none of: ".join(unmet)
+
+
+# --- planning ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Unit:
+    """The cases of one (scene, technique, shading) group: run together in one worker
+    with one PassMemo. scene: the loaded Scene (its content travels with the unit);
+    cases: ((index in the suite, Case), …); settings: the reference settings."""
+
+    scene_name: str
+    scene: object
+    technique: str
+    shading: str
+    cases: tuple
+    settings: object
+
+    @functools.cached_property
+    def key(self) -> str:
+        """A stable name of the unit's work (journal file name): its cases, settings and
+        the scene's content, so --resume reuses a unit only for an unchanged scene."""
+        from .ground_truth import scene_hash
+
+        body = repr([case_key(c) for _, c in self.cases]) + repr(self.settings) + scene_hash(self.scene)
+        return hashlib.sha256(body.encode()).hexdigest()[:20]
+
+
+def plan(suite: Suite) -> tuple[list[Unit], list[tuple[int, dict]]]:
+    """(units to run, [(case index, skip record)]): every scene loaded once at the suite
+    size; a record's scene is the scene's `name`; techniques that do not apply to a scene
+    (its inferred features, `applies`) become skip records. Two different scenes with one
+    name are a SuiteError naming both files, before any work."""
+    from scenes import load
+
+    from .reference import ReferenceSettings
+    from .suite import check_names
+
+    settings = ReferenceSettings(spp=suite.spp, seeds=suite.seeds, area_samples=suite.area_samples,
+                                 seed=suite.reference_seed)
+    scenes: dict = {}
+    for case in suite.cases:
+        if case.scene not in scenes:
+            scenes[case.scene] = load(case.scene, width=suite.size, height=suite.size)
+    check_names(scenes.values())
+    groups: dict = {}
+    skips = []
+    for index, case in enumerate(suite.cases):
+        scene = scenes[case.scene]
+        reason = applies(case.technique, scene.features)
+        if reason:
+            skips.append((index, {"scene": scene.name, "technique": case.technique,
+                                  "params": dict(case.params), "skipped": reason}))
+            continue
+        groups.setdefault((case.scene, case.technique, case.shading), []).append((index, case))
+    units = [Unit(scenes[s].name, scenes[s], t, sh, tuple(members), settings)
+             for (s, t, sh), members in groups.items()]
+    return units, skips
