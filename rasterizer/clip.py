@@ -20,6 +20,8 @@ import numba as nb
 import numpy as np
 
 MAX_POLY = 16  # 3 vertices + at most one more per plane (≤ 8 planes)
+#: The fixed clip planes, in clipping order; user planes follow (N_FIXED_PLANES + k).
+PLANE_NEAR, PLANE_FAR, PLANE_RIGHT, PLANE_LEFT, PLANE_TOP, PLANE_BOTTOM = range(6)
 N_FIXED_PLANES = 6  # near, far, ±x guard, ±y guard
 
 
@@ -28,17 +30,17 @@ def _plane_distance(p, extra, plane, gx, gy):
     """Signed distance of a homogeneous point to clip plane `plane` (≥ 0 is inside).
 
     p: (4,) clip position; extra: (k,) user clip distances at that point."""
-    if plane == 0:
-        return p[2] + p[3]  # near: z ≥ −w
-    if plane == 1:
-        return p[3] - p[2]  # far: z ≤ w
-    if plane == 2:
-        return gx * p[3] - p[0]
-    if plane == 3:
+    if plane == PLANE_NEAR:
+        return p[2] + p[3]  # z ≥ −w
+    if plane == PLANE_FAR:
+        return p[3] - p[2]  # z ≤ w
+    if plane == PLANE_RIGHT:
+        return gx * p[3] - p[0]  # guard band: x ≤ gx·w
+    if plane == PLANE_LEFT:
         return gx * p[3] + p[0]
-    if plane == 4:
+    if plane == PLANE_TOP:
         return gy * p[3] - p[1]
-    if plane == 5:
+    if plane == PLANE_BOTTOM:
         return gy * p[3] + p[1]
     return extra[plane - N_FIXED_PLANES]
 

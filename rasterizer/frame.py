@@ -56,8 +56,21 @@ class PassLog:
             self.time_s[name] = self.time_s.get(name, 0.0) + time.perf_counter() - start
             self.passes.append({"name": name, "status": "ran", "reason": ""})
 
+    def ran(self, name: str, seconds: float, reason: str = "") -> None:
+        """`name` ran for `seconds` measured by the caller (e.g. the summed time of many
+        interleaved runs); it is logged as one entry."""
+        self.time_s[name] = self.time_s.get(name, 0.0) + seconds
+        self.passes.append({"name": name, "status": "ran", "reason": reason})
+
     def skip(self, name: str, reason: str) -> None:
         self.passes.append({"name": name, "status": "skipped", "reason": reason})
+
+    def note(self, reason: str, name: str | None = None, prefix: bool = False) -> None:
+        """Set the reason of the last entry (the last one called `name`, if given): the
+        pass that just ran says what it did. prefix: put `reason` before the entry's own
+        reason ("reason; own") instead of replacing it."""
+        entry = next(e for e in reversed(self.passes) if name is None or e["name"] == name)
+        entry["reason"] = f"{reason}; {entry['reason']}" if prefix else reason
 
     def reuse(self, name: str, reason: str, seconds: float = 0.0) -> None:
         """`name` was not run: an earlier render's result is used. `seconds`: what it
@@ -105,7 +118,7 @@ class PassMemo:
         with log.run(name):
             value = compute()
         if reason:
-            log.passes[-1]["reason"] = reason
+            log.note(reason)
         self._store[full] = (value, time.perf_counter() - start)
         return value
 

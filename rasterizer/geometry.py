@@ -14,6 +14,7 @@ from scenes import shapes
 from scenes.model import Camera, RectLight, Scene, SphereLight
 
 from . import transforms
+from .lights import position
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,14 +47,14 @@ class SceneGeometry:
 def _emitter_mesh(light):
     """World-space mesh of an area light, or None for point-like lights."""
     if isinstance(light, RectLight):
-        p = np.asarray(light.position, float)
+        p = position(light)
         u, v = np.asarray(light.u, float) / 2, np.asarray(light.v, float) / 2
         pos = np.array([p - u - v, p + u - v, p + u + v, p - u + v])
         nrm = np.tile(light.normal, (4, 1))
         return pos, nrm, np.array([[0, 1, 2], [0, 2, 3]], np.int32)
     if isinstance(light, SphereLight):
         m = shapes.icosphere(light.radius, 3)
-        return m.positions + np.asarray(light.position, float), m.normals, m.triangles
+        return m.positions + position(light), m.normals, m.triangles
     return None
 
 

@@ -1,11 +1,22 @@
 """Passes shared by the techniques: the camera's visibility pass, the surface
 (G-buffer) pass, Phong lighting and image-based lighting (rasterizer.ibl) per shading
-mode, the background, and frame assembly."""
+mode, the background, and frame assembly.
+
+Every technique's frame has the same skeleton (`open_frame` … `close_frame`):
+
+1. camera pass (`open_frame` → CameraPass): setup, ibl, raster, interpolate, shade —
+   the visible fragments with their unshadowed ambient, emission and direct light;
+2. per-light shadow factors (K, L) float32 in [0, 1]: a *shadow provider*'s job — a
+   technique's `shadow_factors(c, params)`, or `no_shadows` for one without;
+3. reflected radiance on mirror fragments: a *reflection provider*'s job (the
+   environment-map and mirror techniques, rasterizer.reflect);
+4. shading and assembly (`close_frame`): background, radiance (by default
+   `lit`: ambient + emission + Σ shadow·direct), the Frame."""
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Optional
+from typing import Callable, Mapping, Optional, Union
 
 import numpy as np
 
@@ -17,6 +28,7 @@ from .framebuffer import Framebuffer
 from .geometry import SceneGeometry, camera_matrices, camera_rays, scene_geometry
 from .interpolate import Fragments
 from .pipeline import VisBuffer, draw
+from .schema import Param, Technique
 from .shading import Emitters, build_emitters, combine, direct_radiance
 from .state import Cull, PipelineState
 from .textures import sample_equirect
@@ -96,7 +108,7 @@ def _probe(v: View, log: PassLog) -> Optional[ibl.Probe]:
         return v.memo.pass_result(log, "ibl", (), build, ibl.REASON)
     with log.run("ibl"):
         probe = build()
-    log.passes[-1]["reason"] = ibl.REASON
+    log.note(ibl.REASON)
     return probe
 
 
@@ -134,7 +146,7 @@ def _per_mode(v: View, frags: Fragments, pos, nrm, obj, shading: str, evaluate) 
     return frags.per_triangle(evaluate(g.positions[g.triangles].mean(axis=1), g.face_normals, g.tri_object))
 
 
-def _lighting(v: View, frags: Fragments, pos, nrm, obj, shading: str, eye=None) -> np.ndarray:
+def direct_lighting(v: View, frags: Fragments, pos, nrm, obj, shading: str, eye=None) -> np.ndarray:
     """(K, L, 3) direct radiance towards `eye` (default the camera) with flat (per face),
     Gouraud (per vertex) or Phong (per fragment) evaluation of the same illumination model."""
     g, eye = v.geo, v.eye if eye is None else eye
@@ -157,7 +169,7 @@ def shade_terms(v: View, frags: Fragments, pos, nrm, obj, shading: str, eye: np.
     fragments at pos, nrm (K, 3) with material rows obj (K,): ambient (K, 3) (scene
     ambient × albedo + image-based lighting), emission (K, 3) and direct (K, L, 3) float32."""
     g = v.geo
-    direct = _lighting(v, frags, pos, nrm, obj, shading, eye)
+    direct = direct_lighting(v, frags, pos, nrm, obj, shading, eye)
     ambient = (np.asarray(v.scene.ambient) * g.albedo[obj] + _ibl(v, frags, pos, nrm, obj, shading, eye))
     facing = np.einsum("kc,kc->k", g.face_normals[frags.tri], eye - pos) > 0
     emission = (g.emission[obj] * facing[:, None]).astype(np.float32)
@@ -176,15 +188,27 @@ def surface(v: View, vis: VisBuffer, shading: str, log: PassLog) -> Surface:
 
 
 def _gbuffer(v: View, vis: VisBuffer, shading: str):
-    g = v.geo
     frags = Fragments(vis)
+    return (frags,) + fragment_attributes(v, frags, shading)
+
+
+def fragment_attributes(v: View, frags: Fragments, shading: str):
+    """World position (K, 3) float64, unit shading normal (K, 3) float64 (the face's for
+    flat shading, else the interpolated vertex normals) and material row (K,) int32 of
+    fragments of v.geo's triangles."""
+    g = v.geo
     pos = frags.interpolate(g.triangles, g.positions, np.float64)
     obj = g.tri_object[frags.tri]
     if shading == "flat":
         nrm = g.face_normals[frags.tri]
     else:
         nrm = frags.interpolate(g.triangles, g.normals, np.float64, unit=True)
-    return frags, pos, nrm, obj
+    return pos, nrm, obj
+
+
+def geometric_normals(v: View, s: Surface) -> np.ndarray:
+    """(K, 3) float64 contiguous unit geometric (face) normals of the camera fragments."""
+    return np.ascontiguousarray(v.geo.face_normals[s.frags.tri], np.float64)
 
 
 def _shade(v: View, frags: Fragments, pos, nrm, obj, shading: str) -> Surface:
@@ -242,3 +266,100 @@ def lit(s: Surface, shadow: np.ndarray | None = None) -> np.ndarray:
     """(K, 3) float32 radiance: ambient (with the unshadowed image-based lighting) +
     emission + shadowed direct light."""
     return combine(s.ambient + s.emission, s.direct, shadow)
+
+
+# ----------------------------------------------------------------------------- skeleton
+
+
+@dataclass(frozen=True, eq=False)
+class CameraPass:
+    """The opening every technique's frame shares (module doc, step 1).
+
+    log: the render's PassLog, which the later passes append to; view: the View the
+    camera pass was drawn with; fb: its Framebuffer — depth (H, W) float32 the later
+    draws test against, stencil (H, W) uint8 and color (H, W, 4) float32 free for the
+    technique's draws; surface: the Surface of its K visible fragments."""
+
+    log: PassLog
+    view: View
+    fb: Framebuffer
+    surface: Surface
+
+    def unshadowed(self) -> np.ndarray:
+        """(K, L) float32 ones: every light reaches every fragment."""
+        return np.ones((len(self.surface.frags), self.view.emitters.n_lights), np.float32)
+
+
+def open_frame(scene: Scene, shading: str, area_samples: int = 16, memo: Optional[PassMemo] = None,
+               adapt: Optional[Callable[[View], View]] = None) -> CameraPass:
+    """Passes setup, ibl (prepare), raster (camera_pass), interpolate and shade (surface)
+    of a new render. adapt: View → View applied before the camera pass (a technique's own
+    projection, e.g. shadow_volume's far plane at infinity)."""
+    log = PassLog()
+    v = prepare(scene, log, area_samples, memo)
+    if adapt is not None:
+        v = adapt(v)
+    fb, vis = camera_pass(v, log)
+    return CameraPass(log, v, fb, surface(v, vis, shading, log))
+
+
+#: A shadow provider: (CameraPass, params) → (K, L) float32 shadow factors of the camera
+#: fragments, logging its own passes (each shadow technique's `shadow_factors`).
+ShadowProvider = Callable[[CameraPass, dict], np.ndarray]
+
+
+def shadowed_frame(technique: str, shadows: ShadowProvider, scene: Scene, params: dict, shading: str,
+                   memo: Optional[PassMemo] = None) -> Frame:
+    """The frame of a shadow technique with the default camera pass and shading:
+    open_frame, shadows(c, params), close_frame (ambient + emission + Σ shadow·direct)."""
+    c = open_frame(scene, shading, params["area_samples"], memo)
+    return close_frame(c, technique, params, shading, shadows(c, params))
+
+
+def no_shadows(c: CameraPass, reason: str) -> np.ndarray:
+    """The shadow step of a technique without shadows: (K, L) float32 ones, and the
+    "shadow" pass logged as skipped for `reason`."""
+    c.log.skip("shadow", reason)
+    return c.unshadowed()
+
+
+Radiance = Union[np.ndarray, Callable[[], np.ndarray]]
+
+
+def close_frame(c: CameraPass, technique: str, params: dict, shading: str, shadow: np.ndarray,
+                radiance: Optional[Radiance] = None, *, lighting: str = "", depth: np.ndarray | None = None,
+                reflected: np.ndarray | None = None, bg: np.ndarray | None = None) -> Frame:
+    """The closing every technique's frame shares (module doc, step 4): the background
+    (pass "background", unless `bg` (H, W, 3) float32 was looked up earlier), the
+    radiance, the Frame.
+
+    shadow: (K, L) float32 factors (1 = lit); radiance: (K, 3) float32, or a function
+    returning it called after the background, by default lit(c.surface, shadow);
+    lighting: when given, the radiance is computed in a pass "lighting" with this reason;
+    depth: (H, W) float32 window depth of the frame (default: the camera pass's);
+    reflected: (H, W, 3) float32 radiance along the mirrors' reflection, or None."""
+    if bg is None:
+        bg = background(c.view, c.log)
+    if radiance is None:
+        radiance = lambda: lit(c.surface, shadow)  # noqa: E731
+    if lighting:
+        with c.log.run("lighting"):
+            radiance = radiance() if callable(radiance) else radiance
+        c.log.note(lighting)
+    elif callable(radiance):
+        radiance = radiance()
+    return assemble(c.view, c.surface, radiance, bg, c.fb.depth if depth is None else depth, shadow, technique,
+                    params, shading, c.log, reflected)
+
+
+def shadow_technique(name: str, summary: str, shadows: Callable, params: Mapping[str, Param],
+                     check: Optional[Callable[[dict], None]] = None) -> Technique:
+    """A technique whose frame is passes.shadowed_frame with the shadow provider
+    `shadows` (CameraPass, params) → (K, L) float32 factors; check(params), if given,
+    first rejects values the schema cannot express (TechniqueError)."""
+    def render(scene, params: dict, shading: str, memo=None):
+        if check is not None:
+            check(params)
+        return shadowed_frame(name, shadows, scene, params, shading, memo)
+
+    return Technique(name, summary, render, params)

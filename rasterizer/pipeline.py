@@ -17,7 +17,7 @@ import numpy as np
 from . import clip as _clip
 from . import raster as _raster
 from .framebuffer import Framebuffer
-from .state import PipelineState, StencilFace
+from .state import STENCIL_MAX, Blend, PipelineState, StencilFace
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,7 +67,8 @@ def _no_vis():
 
 def _face_array(face: StencilFace) -> np.ndarray:
     return np.array(
-        [face.func, face.ref & 0xFF, face.read_mask & 0xFF, face.write_mask & 0xFF,
+        [face.func, face.ref & STENCIL_MAX, face.read_mask & STENCIL_MAX,
+         face.write_mask & STENCIL_MAX,
          face.sfail, face.dpfail, face.dppass],
         np.int64,
     )
@@ -166,7 +167,8 @@ def draw(
 
 @nb.njit(cache=True, parallel=True)
 def _blend(color, pixels, src, mode, mask):
-    """color (H·W, 4) float32 ← blend(src (K, C≤4), color[pixels]) on the channels of mask."""
+    """color (H·W, 4) float32 ← blend(src (K, C≤4), color[pixels]) on the channels of
+    mask, mode a Blend."""
     n_src = src.shape[1]
     for p in nb.prange(pixels.shape[0]):
         p = np.uint64(p)  # unsigned indices: no wraparound code
@@ -177,13 +179,13 @@ def _blend(color, pixels, src, mode, mask):
                 continue
             s = np.float32(src[p, c]) if c < n_src else np.float32(1.0)
             d = color[q, c]
-            if mode == 0:
+            if mode == Blend.OFF:
                 color[q, c] = s
-            elif mode == 1:
+            elif mode == Blend.ADD:
                 color[q, c] = d + s
-            elif mode == 2:
+            elif mode == Blend.ALPHA:
                 color[q, c] = s * a + d * (np.float32(1.0) - a)
-            else:
+            else:  # Blend.MULTIPLY
                 color[q, c] = d * s
 
 

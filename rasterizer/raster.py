@@ -25,6 +25,8 @@ import math
 import numba as nb
 import numpy as np
 
+from .state import STENCIL_MAX, Cull, Func, StencilOp
+
 SUBPIXEL = 256.0  # 8 sub-pixel bits
 HALF = 128.0  # pixel centre offset in sub-pixel units
 TILE = 128  # tile size in pixels
@@ -33,40 +35,40 @@ GUARD_PIXELS = 16384.0  # window coordinates are kept within ±GUARD_PIXELS of t
 
 @nb.njit(cache=True, inline="always")
 def _compare(func, a, b):
-    """GL comparison `a func b` with Func's numbering (NEVER..ALWAYS)."""
-    if func == 1:
+    """GL comparison `a func b` (GL 4.6 §17.3.5 / §17.3.6), func a Func."""
+    if func == Func.LESS:
         return a < b
-    if func == 2:
+    if func == Func.EQUAL:
         return a == b
-    if func == 3:
+    if func == Func.LEQUAL:
         return a <= b
-    if func == 4:
+    if func == Func.GREATER:
         return a > b
-    if func == 5:
+    if func == Func.NOTEQUAL:
         return a != b
-    if func == 6:
+    if func == Func.GEQUAL:
         return a >= b
-    return func == 7
+    return func == Func.ALWAYS
 
 
 @nb.njit(cache=True, inline="always")
 def _stencil_op(op, s, ref):
-    """StencilOp applied to the stored 8-bit value s (as int)."""
-    if op == 0:
+    """StencilOp `op` applied to the stored 8-bit value s (as int) (GL 4.6 §17.3.5)."""
+    if op == StencilOp.KEEP:
         return s
-    if op == 1:
+    if op == StencilOp.ZERO:
         return 0
-    if op == 2:
+    if op == StencilOp.REPLACE:
         return ref
-    if op == 3:
-        return s + 1 if s < 255 else 255
-    if op == 4:
+    if op == StencilOp.INCR:
+        return s + 1 if s < STENCIL_MAX else STENCIL_MAX
+    if op == StencilOp.DECR:
         return s - 1 if s > 0 else 0
-    if op == 5:
-        return (~s) & 0xFF
-    if op == 6:
-        return (s + 1) & 0xFF
-    return (s - 1) & 0xFF
+    if op == StencilOp.INVERT:
+        return (~s) & STENCIL_MAX
+    if op == StencilOp.INCR_WRAP:
+        return (s + 1) & STENCIL_MAX
+    return (s - 1) & STENCIL_MAX  # DECR_WRAP
 
 
 # Layout of one triangle's setup record (float64), filled by _setup.
@@ -130,7 +132,7 @@ def _setup(clip, tris, cpos, rsrc, rcl, t, vp, cull, front_ccw, offset_factor, o
     if area == 0.0:
         return False
     is_front = (area < 0.0) == front_ccw
-    if (cull == 1 and not is_front) or (cull == 2 and is_front):
+    if (cull == Cull.BACK and not is_front) or (cull == Cull.FRONT and is_front):
         return False
     rec[R_SWAP] = 0.0
     if area < 0.0:
@@ -324,7 +326,7 @@ def traverse(
     """
     n_tiles = order.shape[0]
     passed = np.zeros(n_tiles, np.int64)
-    depth_only_less = (depth_test and depth_write and (depth_func == 1 or depth_func == 3)
+    depth_only_less = (depth_test and depth_write and (depth_func == Func.LESS or depth_func == Func.LEQUAL)
                        and not stencil_on and not write_vis)
     for k in nb.prange(n_tiles):
         tile = order[k]
@@ -351,7 +353,7 @@ def traverse(
                 if depth_only_less:
                     # Depth-only LESS/LEQUAL with writes and no stencil: a branch-free
                     # min() loop the compiler vectorizes; same result as the general path.
-                    count += _depth_span(depth, i, j_lo, j_hi, z_row, zx, ox, depth_func == 3)
+                    count += _depth_span(depth, i, j_lo, j_hi, z_row, zx, ox, depth_func == Func.LEQUAL)
                     continue
                 for j in range(j_lo, j_hi + 1):
                     # Window depth is affine in screen space: evaluate the plane directly.

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .passes import Surface, View, lit
+from .passes import CameraPass, Surface, View, lit
 
 PER_CHOICES = ("pixel", "vertex")
 
@@ -56,3 +56,11 @@ def reflected_image(s: Surface, env: np.ndarray, mask: np.ndarray) -> np.ndarray
     `reflected` buffer, compared with the oracle's exact-direction environment radiance."""
     values = np.where(mask[:, None], env, 0.0).astype(np.float32)
     return s.frags.scatter(values)
+
+
+def with_reflection(c: CameraPass, shadow: np.ndarray, env: np.ndarray, mask: np.ndarray):
+    """What a reflection provider's env (K, 3) radiance along R on the mirror fragments
+    `mask` (K,) bool gives the frame: the radiance (K, 3) float32 (shade_with_reflection,
+    with shadow (K, L)) and the Frame's reflected (H, W, 3) float32 (reflected_image)."""
+    return (shade_with_reflection(c.view, c.surface, shadow, env, mask),
+            reflected_image(c.surface, env, mask))

@@ -7,7 +7,8 @@ from scenes.model import Scene
 
 from .frame import Frame, PassMemo
 from .passes import SHADING_MODES
-from .techniques import TechniqueError, get
+from .schema import TechniqueError
+from .techniques import get
 
 
 def render(scene: Scene, technique: str = "forward", params: Optional[Mapping[str, Any]] = None,

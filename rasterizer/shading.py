@@ -25,6 +25,11 @@ import numpy as np
 
 from scenes.model import DirectionalLight, PointLight, RectLight, SphereLight, SpotLight
 
+from .lights import position, travel_direction
+
+#: Emitter kinds (Emitters.kind, the module doc's list).
+KIND_POINT, KIND_SPOT, KIND_DIRECTIONAL, KIND_PATCH = 0, 1, 2, 3
+
 
 @dataclass(frozen=True, eq=False)
 class Emitters:
@@ -46,7 +51,7 @@ def _rect_samples(light: RectLight, n_side: int):
     """Cell centres of an n×n grid over the rect: (n², 3) world positions."""
     c = (np.arange(n_side) + 0.5) / n_side - 0.5
     su, sv = np.meshgrid(c, c, indexing="ij")
-    p0 = np.asarray(light.position, float)
+    p0 = position(light)
     u, v = np.asarray(light.u, float), np.asarray(light.v, float)
     return p0 + su.reshape(-1, 1) * u + sv.reshape(-1, 1) * v
 
@@ -58,23 +63,23 @@ def build_emitters(lights, area_samples: int = 16) -> Emitters:
     for index, light in enumerate(lights):
         zero = (0.0, 0.0, 0.0)
         if isinstance(light, PointLight):
-            rows.append((index, 0, light.position, light.intensity, zero, zero))
+            rows.append((index, KIND_POINT, light.position, light.intensity, zero, zero))
         elif isinstance(light, SpotLight):
             cut = math.radians(light.cutoff_angle)
             beam = math.radians(light.beam_width)
             inv = 1.0 / (cut - beam) if cut > beam else 0.0
-            rows.append((index, 1, light.position, light.intensity, light.direction, (math.cos(cut), cut, inv)))
+            rows.append((index, KIND_SPOT, light.position, light.intensity, light.direction,
+                         (math.cos(cut), cut, inv)))
         elif isinstance(light, DirectionalLight):
-            d = np.asarray(light.direction, float)
-            rows.append((index, 2, tuple(-d / np.linalg.norm(d)), light.irradiance, zero, zero))
+            rows.append((index, KIND_DIRECTIONAL, tuple(-travel_direction(light)), light.irradiance, zero, zero))
         elif isinstance(light, SphereLight):
             power = tuple(np.asarray(light.radiance) * math.pi * light.radius**2)
-            rows.append((index, 0, light.position, power, zero, zero))
+            rows.append((index, KIND_POINT, light.position, power, zero, zero))
         elif isinstance(light, RectLight):
             share = light.area / n_side**2
             power = tuple(np.asarray(light.radiance) * share)
             for p in _rect_samples(light, n_side):
-                rows.append((index, 3, tuple(p), power, tuple(light.normal), zero))
+                rows.append((index, KIND_PATCH, tuple(p), power, tuple(light.normal), zero))
         else:
             raise TypeError(f"unknown light type {type(light).__name__}")
     if not rows:
@@ -116,7 +121,7 @@ def _direct(pos, nrm, eye, mat, albedo, spec, expo, e_light, e_kind, e_pos, e_po
         for e in range(e_kind.shape[0]):
             kind = e_kind[e]
             # Direction to the light and irradiance scale along it.
-            if kind == 2:
+            if kind == KIND_DIRECTIONAL:
                 lx, ly, lz = e_pos[e, 0], e_pos[e, 1], e_pos[e, 2]  # unit, towards the light
                 scale = 1.0
             else:
@@ -127,13 +132,13 @@ def _direct(pos, nrm, eye, mat, albedo, spec, expo, e_light, e_kind, e_pos, e_po
                 inv_l = 1.0 / math.sqrt(r2)
                 lx, ly, lz = lx * inv_l, ly * inv_l, lz * inv_l
                 scale = inv_l * inv_l
-                if kind == 1:
+                if kind == KIND_SPOT:
                     cos_t = -(lx * e_axis[e, 0] + ly * e_axis[e, 1] + lz * e_axis[e, 2])
                     if cos_t <= e_cone[e, 0]:
                         continue
                     fall = (e_cone[e, 1] - math.acos(min(cos_t, 1.0))) * e_cone[e, 2]
                     scale *= min(fall, 1.0) if e_cone[e, 2] > 0.0 else 1.0
-                elif kind == 3:
+                elif kind == KIND_PATCH:
                     cos_e = -(lx * e_axis[e, 0] + ly * e_axis[e, 1] + lz * e_axis[e, 2])
                     if cos_e <= 0.0:
                         continue

@@ -25,6 +25,10 @@ class Func(IntEnum):
     ALWAYS = 7
 
 
+#: The largest 8-bit stencil value: INCR's saturation, the wrap and INVERT mask.
+STENCIL_MAX = 0xFF
+
+
 class StencilOp(IntEnum):
     KEEP = 0
     ZERO = 1
@@ -65,8 +69,8 @@ class StencilFace:
 
     func: Func = Func.ALWAYS
     ref: int = 0
-    read_mask: int = 0xFF
-    write_mask: int = 0xFF
+    read_mask: int = STENCIL_MAX
+    write_mask: int = STENCIL_MAX
     sfail: StencilOp = StencilOp.KEEP
     dpfail: StencilOp = StencilOp.KEEP
     dppass: StencilOp = StencilOp.KEEP

@@ -2,7 +2,8 @@
 
 Eye space looks down −z with +y up; clip space is GL's (−w ≤ x, y, z ≤ w); window
 space has row 0 at the top (docs/conventions.md), depth in [0, 1].
-All functions return (4, 4) float64 arrays.
+The matrix functions return (4, 4) float64 arrays; `unit` and `up_for` return (3,)
+float64 vectors.
 """
 from __future__ import annotations
 
@@ -11,7 +12,13 @@ import math
 import numpy as np
 
 
-def _unit(v) -> np.ndarray:
+#: up_for's default limit: world X instead of world Y only within ~8° of ±Y (the shadow
+#: maps' light views).
+UP_LIMIT = 0.99
+
+
+def unit(v) -> np.ndarray:
+    """(3,) float64 v / |v|; ValueError for a zero-length vector."""
     v = np.asarray(v, dtype=np.float64)
     n = np.linalg.norm(v)
     if not n > 0:
@@ -19,11 +26,21 @@ def _unit(v) -> np.ndarray:
     return v / n
 
 
+def up_for(direction, limit: float = UP_LIMIT) -> np.ndarray:
+    """An up vector for look_at along `direction` (3,) unit: world +Y, or world +X where
+    |direction_y| > limit (nearly parallel to ±Y).
+
+    The up vector sets how a light's image is rotated about its axis, so each caller's
+    limit is part of its results: the shadow maps use 0.99, the shadow texture's
+    frustum its own (SHADOW_TEXTURE_UP_LIMIT there); any limit below 1 is valid."""
+    return np.array([1.0, 0.0, 0.0]) if abs(direction[1]) > limit else np.array([0.0, 1.0, 0.0])
+
+
 def look_at(origin, target, up) -> np.ndarray:
     """View matrix (eye from world), as gluLookAt: the camera at `origin` looks at `target`."""
     eye = np.asarray(origin, dtype=np.float64)
-    f = _unit(np.asarray(target, dtype=np.float64) - eye)
-    s = _unit(np.cross(f, _unit(up)))
+    f = unit(np.asarray(target, dtype=np.float64) - eye)
+    s = unit(np.cross(f, unit(up)))
     u = np.cross(s, f)
     m = np.eye(4)
     m[0, :3], m[1, :3], m[2, :3] = s, u, -f

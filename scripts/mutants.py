@@ -76,7 +76,8 @@ class Outcome:
     output: str = ""
 
 
-SM = "rasterizer/techniques/shadow_map.py"
+SM = "rasterizer/shadowlookup.py"
+CUBE = "rasterizer/cubefaces.py"
 SV = "rasterizer/techniques/shadow_volume.py"
 METRICS = "harness/metrics.py"
 
@@ -89,12 +90,13 @@ MUTANTS = (
            "                for b in range(n_b):\n"
            "                    if zr + biases[b] <= zs:",
            ("tests/rasterizer/test_shadow_map.py",)),
-    Mutant("sm_cube_face", "cube shadow map: the +Y face's tc axis flipped (the face is mirrored)",
-           SM, "FACE_TC = np.array([[0, -1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1],",
-           "FACE_TC = np.array([[0, -1, 0], [0, -1, 0], [0, 0, -1], [0, 0, -1],",
-           ("tests/rasterizer/test_shadow_map.py",)),
-    Mutant("env_cube_face", "cube environment map: the +Y face's tc sign flipped in the lookup's face table",
-           "rasterizer/techniques/cubemap.py", "face, sc, tc = 2, x, z", "face, sc, tc = 2, x, -z",
+    Mutant("sm_cube_face", "cube faces: the +Y face's tc axis flipped in the GL table (the face is mirrored)",
+           CUBE, "FACE_TC = _table([[0, -1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1],",
+           "FACE_TC = _table([[0, -1, 0], [0, -1, 0], [0, 0, -1], [0, 0, -1],",
+           ("tests/rasterizer/test_shadow_map.py", "tests/rasterizer/test_cubemap.py")),
+    Mutant("env_cube_face", "cube faces: a texel's direction with t running the wrong way (the inverse of the lookup)",
+           CUBE, "return face_point(face, 1.0, 2.0 * s - 1.0, 2.0 * t - 1.0)",
+           "return face_point(face, 1.0, 2.0 * s - 1.0, 1.0 - 2.0 * t)",
            ("tests/rasterizer/test_cubemap.py",)),
     Mutant("brdf_pi", "diffuse BRDF: albedo instead of albedo/π",
            "rasterizer/shading.py", "f = albedo[m, c] * inv_pi + spec[m, c] * lobe",

@@ -2,77 +2,14 @@
 
 A technique module defines `TECHNIQUE = Technique(...)` whose `render(scene, params,
 shading)` returns a Frame; `params` has been validated against `Technique.params`
-(unknown names and bad values are a TechniqueError).
+(unknown names and bad values are a TechniqueError). The schema itself is
+rasterizer.schema's.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Optional
+from ..schema import Param, Technique, TechniqueError
 
-
-class TechniqueError(ValueError):
-    """A user mistake in a technique name or parameter (one line)."""
-
-
-@dataclass(frozen=True)
-class Param:
-    """One technique parameter: default value (its type is the parameter's type), a short
-    doc, and optional bounds or choices."""
-
-    default: Any
-    doc: str
-    choices: Optional[tuple] = None
-    minimum: Optional[float] = None
-    maximum: Optional[float] = None
-
-    def coerce(self, name: str, value: Any) -> Any:
-        kind = type(self.default)
-        try:
-            if isinstance(value, str) and kind is not str:
-                value = _parse(kind, value)
-            elif kind is float and isinstance(value, int) and not isinstance(value, bool):
-                value = float(value)
-            if type(value) is not kind:
-                raise ValueError
-        except ValueError:
-            raise TechniqueError(f"parameter '{name}': expected {kind.__name__}, got {value!r}") from None
-        if self.choices is not None and value not in self.choices:
-            raise TechniqueError(f"parameter '{name}': {value!r} is not one of {', '.join(map(str, self.choices))}")
-        if kind in (int, float):
-            if value != value or value in (float("inf"), float("-inf")):
-                raise TechniqueError(f"parameter '{name}': must be finite, got {value!r}")
-            if self.minimum is not None and value < self.minimum:
-                raise TechniqueError(f"parameter '{name}': must be ≥ {self.minimum}, got {value!r}")
-            if self.maximum is not None and value > self.maximum:
-                raise TechniqueError(f"parameter '{name}': must be ≤ {self.maximum}, got {value!r}")
-        return value
-
-
-def _parse(kind: type, text: str) -> Any:
-    if kind is bool:
-        if text.lower() in ("1", "true", "yes", "on"):
-            return True
-        if text.lower() in ("0", "false", "no", "off"):
-            return False
-        raise ValueError
-    return kind(text)
-
-
-@dataclass(frozen=True)
-class Technique:
-    name: str
-    summary: str
-    render: Callable
-    params: Mapping[str, Param] = field(default_factory=dict)
-
-    def resolve(self, params: Optional[Mapping[str, Any]]) -> dict:
-        """Defaults overlaid with `params`, each checked; unknown names are an error."""
-        params = dict(params or {})
-        unknown = sorted(set(params) - set(self.params))
-        if unknown:
-            known = ", ".join(sorted(self.params)) or "none"
-            raise TechniqueError(f"unknown parameter '{unknown[0]}' for technique '{self.name}' (known: {known})")
-        return {k: p.coerce(k, params[k]) if k in params else p.default for k, p in self.params.items()}
+__all__ = ["Param", "Technique", "TechniqueError", "registry", "get"]
 
 
 def registry() -> dict[str, Technique]:

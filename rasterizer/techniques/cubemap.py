@@ -2,23 +2,11 @@
 
 A cube map stores the radiance arriving at a point from every direction on the six
 faces of a cube. The lookup follows OpenGL 4.6 core, §8.13 "Cube Map Texture
-Selection", table 8.19: the major axis of the direction R = (rx, ry, rz) picks the face
-and gives (sc, tc, ma), and
-
-    s = (sc/|ma| + 1)/2,   t = (tc/|ma| + 1)/2
-
-    face  major   sc    tc    ma
-    +X    +rx    −rz   −ry    rx
-    −X    −rx    +rz   −ry    rx
-    +Y    +ry    +rx   +rz    ry
-    −Y    −ry    +rx   −rz    ry
-    +Z    +rz    +rx   −ry    rz
-    −Z    −rz    −rx   −ry    rz
-
-A face is stored as an image of N × N texels, texel (i, j) (row i, column j) at
-s = (j + ½)/N, t = (i + ½)/N — row 0 is t = 0, GL's first row of texel data. (GL's t
-grows with −ry on the side faces, so "t measured upward" as a lecture slide draws it is
-1 − t.) Faces are indexed 0..5 in the table's order.
+Selection", table 8.19 (rasterizer.cubefaces: the major axis of R picks the face and
+gives s, t). A face is stored as an image of N × N texels, texel (i, j) (row i, column
+j) at s = (j + ½)/N, t = (i + ½)/N — row 0 is t = 0, GL's first row of texel data. (GL's
+t grows with −ry on the side faces, so "t measured upward" as a lecture slide draws it
+is 1 − t.) Faces are indexed 0..5 in the table's order.
 
 Filtering is bilinear across face seams without cracks, by GL's seamless cube map rule
 (§8.14.1 / ARB_seamless_cube_map): a bilinear tap that falls one texel outside the face
@@ -48,115 +36,21 @@ import dataclasses
 import numba as nb
 import numpy as np
 
-from scenes.model import Camera, RectLight, SphereLight
+from scenes.model import Camera
 
-from ..frame import PassLog
+from ..cubefaces import FACE_MA, FACE_SC, FACE_TC, direction_st, st_direction, texel_directions
+from ..cubefaces import face_st  # noqa: F401 (tests/stress use cubemap.face_st)
 from ..geometry import camera_rays
-from ..passes import assemble, background, camera_pass, prepare, surface
-from ..reflect import PER_CHOICES, mirror_fragments, reflected_image, reflection_vectors, shade_with_reflection
+from ..lights import is_area
+from ..passes import CameraPass, close_frame, no_shadows, open_frame
+from ..reflect import PER_CHOICES, mirror_fragments, reflection_vectors, with_reflection
 from ..textures import sample_equirect
-from . import Param, Technique
-
-FACE_NAMES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")
-# Per face: the direction of the face centre (major axis), and the world axes along
-# which sc and tc grow (table 8.19 read backwards: d = F + sc·S + tc·T on the ma = 1 cube).
-FACE_FORWARD = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.float64)
-FACE_S = np.array([[0, 0, -1], [0, 0, 1], [1, 0, 0], [1, 0, 0], [1, 0, 0], [-1, 0, 0]], np.float64)
-FACE_T = np.array([[0, -1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1], [0, -1, 0], [0, -1, 0]], np.float64)
+from ..schema import Param, Technique, area_samples
 
 # How far beyond a face edge (in s or t units) an outside tap is re-looked-up: small
 # enough to keep the along-edge coordinate on its texel, large enough to pick the
 # neighbour's major axis unambiguously in float64.
 _EDGE_NUDGE = 1e-7
-
-
-# ----------------------------------------------------------------------------- face table
-
-
-@nb.njit(cache=True)
-def _face_st(x, y, z):
-    """Direction (any length) → (face, s, t) by table 8.19. Ties between axes go to X,
-    then Y; the zero vector maps to +Z's centre."""
-    ax, ay, az = abs(x), abs(y), abs(z)
-    if ax >= ay and ax >= az and ax > 0.0:
-        if x > 0.0:
-            face, sc, tc = 0, -z, -y
-        else:
-            face, sc, tc = 1, z, -y
-        ma = ax
-    elif ay >= az and ay > 0.0:
-        if y > 0.0:
-            face, sc, tc = 2, x, z
-        else:
-            face, sc, tc = 3, x, -z
-        ma = ay
-    elif az > 0.0:
-        if z > 0.0:
-            face, sc, tc = 4, x, -y
-        else:
-            face, sc, tc = 5, -x, -y
-        ma = az
-    else:
-        return 4, 0.5, 0.5
-    return face, 0.5 * (sc / ma + 1.0), 0.5 * (tc / ma + 1.0)
-
-
-@nb.njit(cache=True)
-def _face_dir(face, s, t):
-    """(face, s, t) → direction on the ma = 1 cube (not unit): the inverse of _face_st."""
-    sc = 2.0 * s - 1.0
-    tc = 2.0 * t - 1.0
-    if face == 0:
-        return 1.0, -tc, -sc
-    if face == 1:
-        return -1.0, -tc, sc
-    if face == 2:
-        return sc, 1.0, tc
-    if face == 3:
-        return sc, -1.0, -tc
-    if face == 4:
-        return sc, -tc, 1.0
-    return -sc, -tc, -1.0
-
-
-@nb.njit(cache=True, parallel=True)
-def _face_st_many(d, face, s, t):
-    for k in nb.prange(d.shape[0]):
-        face[k], s[k], t[k] = _face_st(d[k, 0], d[k, 1], d[k, 2])
-
-
-@nb.njit(cache=True, parallel=True)
-def _face_dir_many(face, s, t, out):
-    for k in nb.prange(face.shape[0]):
-        out[k, 0], out[k, 1], out[k, 2] = _face_dir(face[k], s[k], t[k])
-
-
-def face_st(directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """directions (..., 3) → face (...,) int64 in 0..5 (FACE_NAMES order), s, t (...,)
-    float64 in [0, 1] (GL's s, t: t = 0 is the face's first texel row)."""
-    d = np.ascontiguousarray(np.asarray(directions, np.float64).reshape(-1, 3))
-    face = np.empty(len(d), np.int64)
-    s, t = np.empty(len(d)), np.empty(len(d))
-    _face_st_many(d, face, s, t)
-    shape = np.shape(directions)[:-1]
-    return face.reshape(shape), s.reshape(shape), t.reshape(shape)
-
-
-def face_direction(face, s, t) -> np.ndarray:
-    """(face, s, t) (...,) → (..., 3) float64 unit direction: the inverse of face_st."""
-    face, s, t = np.broadcast_arrays(np.asarray(face, np.int64), np.asarray(s, np.float64), np.asarray(t, np.float64))
-    out = np.empty((face.size, 3))
-    _face_dir_many(np.ascontiguousarray(face.ravel()), np.ascontiguousarray(s.ravel()),
-                   np.ascontiguousarray(t.ravel()), out)
-    out /= np.linalg.norm(out, axis=1, keepdims=True)
-    return out.reshape(face.shape + (3,))
-
-
-def texel_directions(resolution: int) -> np.ndarray:
-    """(6, N, N, 3) float64 unit directions of every texel centre."""
-    c = (np.arange(resolution) + 0.5) / resolution
-    face, t, s = np.meshgrid(np.arange(6), c, c, indexing="ij")
-    return face_direction(face, s, t)
 
 
 # ----------------------------------------------------------------------------- lookup
@@ -177,8 +71,8 @@ def _edge_texel(face, i, j, n):
         t = -_EDGE_NUDGE
     elif i >= n:
         t = 1.0 + _EDGE_NUDGE
-    x, y, z = _face_dir(face, s, t)
-    f2, s2, t2 = _face_st(x, y, z)
+    x, y, z = st_direction(face, s, t)
+    f2, s2, t2 = direction_st(x, y, z)
     return f2, min(max(int(t2 * n), 0), n - 1), min(max(int(s2 * n), 0), n - 1)
 
 
@@ -210,7 +104,7 @@ def _add_tap(faces, face, i, j, n, w, out, k):
 def _lookup(faces, dirs, out):
     n = faces.shape[1]
     for k in nb.prange(dirs.shape[0]):
-        face, s, t = _face_st(dirs[k, 0], dirs[k, 1], dirs[k, 2])
+        face, s, t = direction_st(dirs[k, 0], dirs[k, 1], dirs[k, 2])
         u = s * n - 0.5  # texel j's centre at u = j
         v = t * n - 0.5
         j0 = int(np.floor(u))
@@ -226,7 +120,7 @@ def _lookup(faces, dirs, out):
 
 
 def lookup(faces: np.ndarray, directions: np.ndarray) -> np.ndarray:
-    """Seamless bilinear cube map lookup. faces: (6, N, N, 3) float32 (FACE_NAMES order,
+    """Seamless bilinear cube map lookup. faces: (6, N, N, 3) float32 (cubefaces order,
     row i at t = (i + ½)/N); directions (..., 3) any length → (..., 3) float32."""
     d = np.ascontiguousarray(np.asarray(directions, np.float64).reshape(-1, 3))
     out = np.empty((len(d), 3), np.float32)
@@ -248,7 +142,7 @@ def face_camera(face: int, origin, resolution: int, near: float, far: float) -> 
     mirrored left–right to become the face (GL's faces are seen from inside the cube, so
     the camera's right vector is −S on every face). Camera row i is face row i: the
     camera's up is −T."""
-    f, s_axis, t_axis = FACE_FORWARD[face], FACE_S[face], FACE_T[face]
+    f, s_axis, t_axis = FACE_MA[face], FACE_SC[face], FACE_TC[face]
     origin = np.asarray(origin, np.float64)
     up = -t_axis
     right = np.cross(f, up)  # look_at's s vector (f, up orthonormal here)
@@ -268,7 +162,7 @@ def rendered_faces(scene, skip_object: int, center, resolution: int, area_sample
     near = min(scene.camera.near, 0.01)
     # Nothing else to draw (no other object, no area-light emitter): the faces are the
     # background alone, drawn as `forward` draws it (passes.background's camera rays).
-    empty = not others and not any(isinstance(light, (RectLight, SphereLight)) for light in scene.lights)
+    empty = not others and not any(is_area(light) for light in scene.lights)
     out = np.zeros((6, resolution, resolution, 3), np.float32)
     for face in range(6):
         cam, flip = face_camera(face, center, resolution, near, scene.camera.far)
@@ -291,56 +185,52 @@ def object_center(obj) -> np.ndarray:
 # ----------------------------------------------------------------------------- technique
 
 
-def render(scene, params: dict, shading: str, memo=None):
-    log = PassLog()
-    n = params["resolution"]
-    v = prepare(scene, log, params["area_samples"], memo)
-    fb, vis = camera_pass(v, log)
-    s = surface(v, vis, shading, log)
-    shadow = np.ones((len(s.frags), v.emitters.n_lights), np.float32)
-    log.skip("shadow", "cubemap draws no shadows (lights reach every surface that faces them)")
-    mask = mirror_fragments(v, s)
+def reflections(c: CameraPass, params: dict, shading: str) -> tuple[np.ndarray, np.ndarray]:
+    """The reflection provider: env (K, 3) float32 radiance of the cube map(s) along R
+    on the mirror fragments, and their mask (K,) bool (mirror_fragments)."""
+    scene, s, log, n = c.view.scene, c.surface, c.log, params["resolution"]
+    mask = mirror_fragments(c.view, s)
     env = np.zeros((len(s.frags), 3), np.float32)
     visible = np.unique(s.object[mask])
     if scene.environment is None and params["source"] == "static":
         log.skip("cube_map", "scene has no environment to resample")
         log.skip("env_lookup", "no cube map")
-    elif not len(visible):
+        return env, mask
+    if not len(visible):
         log.skip("cube_map", "no mirror surface faces the camera")
         log.skip("env_lookup", "no mirror surface faces the camera")
-    else:
-        with log.run("reflect"):
-            r = reflection_vectors(v, s, params["per"])
-        if params["source"] == "static":
-            with log.run("cube_map"):
-                faces = static_faces(scene.environment.image, n)
-            with log.run("env_lookup"):
-                env[mask] = lookup(faces, r[mask])
-        else:
-            for o in visible:
-                if o >= len(scene.objects):
-                    continue  # emitters are never mirrors
-                with log.run("cube_map"):
-                    faces = rendered_faces(scene, int(o), object_center(scene.objects[o]), n,
-                                           params["area_samples"], shading)
-                with log.run("env_lookup"):
-                    sel = mask & (s.object == o)
-                    env[sel] = lookup(faces, r[sel])
-    radiance = shade_with_reflection(v, s, shadow, env, mask)
-    bg = background(v, log)
-    return assemble(v, s, radiance, bg, fb.depth, shadow, TECHNIQUE.name, params, shading, log,
-                    reflected=reflected_image(s, env, mask))
+        return env, mask
+    with log.run("reflect"):
+        r = reflection_vectors(c.view, s, params["per"])
+    if params["source"] == "static":
+        with log.run("cube_map"):
+            faces = static_faces(scene.environment.image, n)
+        with log.run("env_lookup"):
+            env[mask] = lookup(faces, r[mask])
+        return env, mask
+    for o in visible:
+        if o >= len(scene.objects):
+            continue  # emitters are never mirrors
+        with log.run("cube_map"):
+            faces = rendered_faces(scene, int(o), object_center(scene.objects[o]), n, params["area_samples"], shading)
+        with log.run("env_lookup"):
+            sel = mask & (s.object == o)
+            env[sel] = lookup(faces, r[sel])
+    return env, mask
 
 
-TECHNIQUE = Technique(
-    name="cubemap",
-    summary="cube environment map (OpenGL face table, seamless bilinear), static or rendered at the object",
-    render=render,
-    params={
-        "resolution": Param(256, "texels per cube face edge", minimum=1, maximum=4096),
-        "per": Param("pixel", "reflection vector per pixel or per vertex (interpolated)", choices=PER_CHOICES),
-        "source": Param("static", "static: resample the environment; rendered: six 90° forward renders "
-                        "from each mirror's centre without it", choices=("static", "rendered")),
-        "area_samples": Param(16, "point samples per rect area light (rounded to a square)", minimum=1, maximum=4096),
-    },
-)
+def render(scene, params: dict, shading: str, memo=None):
+    c = open_frame(scene, shading, params["area_samples"], memo)
+    shadow = no_shadows(c, "cubemap draws no shadows (lights reach every surface that faces them)")
+    radiance, reflected = with_reflection(c, shadow, *reflections(c, params, shading))
+    return close_frame(c, TECHNIQUE.name, params, shading, shadow, radiance, reflected=reflected)
+
+
+TECHNIQUE = Technique("cubemap", "cube environment map (OpenGL face table, seamless bilinear), static or rendered at "
+                      "the object", render, {
+    "resolution": Param(256, "texels per cube face edge", minimum=1, maximum=4096),
+    "per": Param("pixel", "reflection vector per pixel or per vertex (interpolated)", choices=PER_CHOICES),
+    "source": Param("static", "static: resample the environment; rendered: six 90° forward renders "
+                    "from each mirror's centre without it", choices=("static", "rendered")),
+    "area_samples": area_samples(),
+})

@@ -18,13 +18,30 @@ from typing import Callable
 import numpy as np
 
 from ..frame import PassLog
-from ..passes import View, assemble, background, camera_pass, prepare, surface
-from ..reflect import PER_CHOICES, mirror_fragments, reflected_image, reflection_vectors, shade_with_reflection
+from ..passes import CameraPass, View, background, close_frame, no_shadows, open_frame
+from ..reflect import PER_CHOICES, mirror_fragments, reflection_vectors, with_reflection
 from ..textures import sample_equirect
-from . import Param, Technique
+from ..schema import Param, Technique, area_samples
 
 # env_along(v, r_world (M, 3) float64 unit world directions, log) -> (M, 3) radiance
 EnvAlong = Callable[[View, np.ndarray, PassLog], np.ndarray]
+
+
+def reflections(c: CameraPass, per: str, env_along: EnvAlong) -> tuple[np.ndarray, np.ndarray]:
+    """The reflection provider: env (K, 3) float32 radiance `env_along` returns for the
+    mirror fragments' reflection vectors (per pixel or vertex), and their mask (K,) bool."""
+    v, s, log = c.view, c.surface, c.log
+    env = np.zeros((len(s.frags), 3), np.float32)
+    mask = mirror_fragments(v, s)
+    if v.scene.environment is None:
+        log.skip("reflect", "scene has no environment: mirrors reflect nothing")
+    elif not mask.any():
+        log.skip("reflect", "no mirror surface faces the camera")
+    else:
+        with log.run("reflect"):
+            r = reflection_vectors(v, s, per)[mask]
+        env[mask] = env_along(v, r, log)
+    return env, mask
 
 
 def render_reflections(scene, params: dict, shading: str, technique: str, env_along: EnvAlong, memo=None):
@@ -32,26 +49,11 @@ def render_reflections(scene, params: dict, shading: str, technique: str, env_al
     Passes: setup, raster, interpolate, shade, [shadow skipped], background, reflect,
     then whatever `env_along` logs; its `reflected` buffer holds the looked-up radiance
     on mirror pixels (0 elsewhere)."""
-    log = PassLog()
-    v = prepare(scene, log, params["area_samples"], memo)
-    fb, vis = camera_pass(v, log)
-    s = surface(v, vis, shading, log)
-    shadow = np.ones((len(s.frags), v.emitters.n_lights), np.float32)
-    log.skip("shadow", "environment mapping draws no shadows (every light reaches every surface facing it)")
-    bg = background(v, log)
-    env = np.zeros((len(s.frags), 3), np.float32)
-    mask = mirror_fragments(v, s)
-    if scene.environment is None:
-        log.skip("reflect", "scene has no environment: mirrors reflect nothing")
-    elif not mask.any():
-        log.skip("reflect", "no mirror surface faces the camera")
-    else:
-        with log.run("reflect"):
-            r = reflection_vectors(v, s, params["per"])[mask]
-        env[mask] = env_along(v, r, log)
-    radiance = shade_with_reflection(v, s, shadow, env, mask)
-    return assemble(v, s, radiance, bg, fb.depth, shadow, technique, params, shading, log,
-                    reflected=reflected_image(s, env, mask))
+    c = open_frame(scene, shading, params["area_samples"], memo)
+    shadow = no_shadows(c, "environment mapping draws no shadows (every light reaches every surface facing it)")
+    bg = background(c.view, c.log)
+    radiance, reflected = with_reflection(c, shadow, *reflections(c, params["per"], env_along))
+    return close_frame(c, technique, params, shading, shadow, radiance, reflected=reflected, bg=bg)
 
 
 def _env_along(v: View, r: np.ndarray, log: PassLog) -> np.ndarray:
@@ -63,12 +65,7 @@ def render(scene, params: dict, shading: str, memo=None):
     return render_reflections(scene, params, shading, TECHNIQUE.name, _env_along, memo)
 
 
-TECHNIQUE = Technique(
-    name="equirect",
-    summary="environment map: direct lat-long (equirect) lookup along R (baseline)",
-    render=render,
-    params={
-        "per": Param("pixel", "evaluate R per pixel, or per vertex and interpolate it", choices=PER_CHOICES),
-        "area_samples": Param(16, "point samples per rect area light (rounded to a square)", minimum=1, maximum=4096),
-    },
-)
+TECHNIQUE = Technique("equirect", "environment map: direct lat-long (equirect) lookup along R (baseline)", render, {
+    "per": Param("pixel", "evaluate R per pixel, or per vertex and interpolate it", choices=PER_CHOICES),
+    "area_samples": area_samples(),
+})

@@ -42,16 +42,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import transforms
 from ..frame import PassLog
 from ..geometry import camera_rays
 from ..interpolate import Fragments
-from ..passes import View, assemble, background, camera_pass, prepare, shade_terms, surface
+from ..passes import CameraPass, View, close_frame, fragment_attributes, no_shadows, open_frame, shade_terms
 from ..pipeline import blend, draw
 from ..reflect import mirror_fragments, reflected_image, shade_with_reflection
-from ..state import (Blend, Cull, DepthState, Func, PipelineState, StencilFace, StencilOp, StencilState)
+from ..state import Blend, Cull, DepthState, Func, PipelineState, StencilFace, StencilOp, StencilState
 from ..textures import sample_equirect
-from .. import transforms
-from . import Param, Technique
+from ..schema import Param, Technique, area_samples
 
 _NO_COLOR = (False, False, False, False)
 _ACCUMULATE = PipelineState(blend=Blend.ADD)
@@ -73,14 +73,8 @@ def reflected_shading(v: View, frags: Fragments, eye: np.ndarray, shading: str) 
     """(K, 3) float32 unshadowed radiance of the real-world points of a reflected draw's
     fragments towards the virtual eye `eye` (3,) (world): ambient (with image-based
     lighting) + emission + Σ direct, with the flat / Gouraud / Phong evaluation of
-    passes.surface."""
-    g = v.geo
-    pos = frags.interpolate(g.triangles, g.positions, np.float64)
-    obj = g.tri_object[frags.tri]
-    if shading == "flat":
-        nrm = g.face_normals[frags.tri]
-    else:
-        nrm = frags.interpolate(g.triangles, g.normals, np.float64, unit=True)
+    passes.surface (passes.fragment_attributes)."""
+    pos, nrm, obj = fragment_attributes(v, frags, shading)
     ambient, emission, direct = shade_terms(v, frags, pos, nrm, obj, shading, eye)
     return (ambient + emission + direct.sum(axis=1)).astype(np.float32)
 
@@ -175,28 +169,32 @@ class _Recursion:
                 draw(fb, g.positions, tris, v.view_proj, restore, model=model)
 
 
-def _render(scene, params: dict, shading: str, memo=None):
-    log = PassLog()
-    v = prepare(scene, log, params["area_samples"], memo)
-    fb, vis = camera_pass(v, log)
-    camera_depth = fb.depth.copy()
-    s = surface(v, vis, shading, log)
-    shadow = np.ones((len(s.frags), v.emitters.n_lights), np.float32)
-    log.skip("shadow", "mirror draws no shadows (the reflected worlds are lit by every light)")
-    rec = _Recursion(v, fb, shading, params["depth"], log)
+def reflections(c: CameraPass, params: dict, shading: str, shadow: np.ndarray):
+    """The reflection provider: the stencil-masked reflected worlds drawn into c.fb
+    (whose depth and stencil they overwrite; colour accumulates the reflected radiance),
+    then pass "merge". Returns (radiance (K, 3) float32, reflected (H, W, 3) float32 or
+    None without planar mirrors, the _Recursion)."""
+    rec = _Recursion(c.view, c.fb, shading, params["depth"], c.log)
     if not rec.mirrors:
-        log.skip("mirror", "scene has no planar mirror")
+        c.log.skip("mirror", "scene has no planar mirror")
     else:
         rec.run()
-    with log.run("merge"):
-        mask = mirror_fragments(v, s)
-        arriving = fb.rgb.reshape(-1, 3)[s.frags.pixels].astype(np.float64)
-        radiance = shade_with_reflection(v, s, shadow, arriving, mask)
+    with c.log.run("merge"):
+        s = c.surface
+        mask = mirror_fragments(c.view, s)
+        arriving = c.fb.rgb.reshape(-1, 3)[s.frags.pixels].astype(np.float64)
+        radiance = shade_with_reflection(c.view, s, shadow, arriving, mask)
         reflected = reflected_image(s, arriving, mask) if rec.mirrors else None
-    bg = background(v, log)
-    frame = assemble(v, s, radiance, bg, camera_depth, shadow, TECHNIQUE.name, params, shading, log,
-                     reflected=reflected)
-    return frame, rec
+    return radiance, reflected, rec
+
+
+def _render(scene, params: dict, shading: str, memo=None):
+    c = open_frame(scene, shading, params["area_samples"], memo)
+    camera_depth = c.fb.depth.copy()
+    shadow = no_shadows(c, "mirror draws no shadows (the reflected worlds are lit by every light)")
+    radiance, reflected, rec = reflections(c, params, shading, shadow)
+    return close_frame(c, TECHNIQUE.name, params, shading, shadow, radiance, depth=camera_depth,
+                       reflected=reflected), rec
 
 
 def render(scene, params: dict, shading: str, memo=None):
@@ -210,12 +208,8 @@ def render_levels(scene, params: dict | None = None, shading: str = "phong"):
     return frame, rec.levels, rec.draws
 
 
-TECHNIQUE = Technique(
-    name="mirror",
-    summary="planar mirrors: stencil-masked reflected worlds, recursive to `depth` levels",
-    render=render,
-    params={
-        "depth": Param(2, "mirror recursion levels (mirrors seen in mirrors)", minimum=1, maximum=8),
-        "area_samples": Param(16, "point samples per rect area light (rounded to a square)", minimum=1, maximum=4096),
-    },
-)
+TECHNIQUE = Technique("mirror", "planar mirrors: stencil-masked reflected worlds, recursive to `depth` "
+                      "levels", render, {
+    "depth": Param(2, "mirror recursion levels (mirrors seen in mirrors)", minimum=1, maximum=8),
+    "area_samples": area_samples(),
+})

@@ -30,7 +30,7 @@ Inner hard shadows (`inner`):
     `shadow_volume.stencil_pass` runs — the stencil is cleared and that sample's volumes
     counted against the same depth buffer (`mode`, `volumes`, `extrusion`, `casters`
     as in shadow_volume). Visibility per sample is 0 or 1.
-  * shadow_map: per sample a cube depth map at the sample (`shadow_map.render_depth`
+  * shadow_map: per sample a cube depth map at the sample (`shadowmaps.render_depth`
     of a point light there, `resolution` per face, `slope_bias`, `depth_format`,
     `cull`) and the lookup of the camera fragments (`bias`, `normal_offset`, `pcf`,
     `pcf_poisson`, `quantize_receiver`). Visibility per sample is in [0, 1] (PCF).
@@ -44,7 +44,7 @@ its N light-dependent passes (their summed time), with the camera pass marked re
 and one "shade" entry for the per-sample direct light. The image is
 ambient + emission + Σ_hard shadow_l·direct_l + Σ_area Σ_s vis_s·direct_s, where direct_s
 is sample s's kind 3 emitter evaluated with the selected shading mode
-(`passes._lighting`: per fragment, vertex or face) with power share L·A/N.
+(`passes.direct_lighting`: per fragment, vertex or face) with power share L·A/N.
 """
 from __future__ import annotations
 
@@ -57,10 +57,12 @@ import numpy as np
 
 from scenes.model import PointLight, RectLight, SphereLight
 
-from ..frame import PassLog
-from ..passes import View, _lighting, assemble, background, camera_pass, lit, prepare, surface
-from ..shading import Emitters
-from . import Param, Technique, TechniqueError
+from ..lights import is_area, label, position
+from ..passes import CameraPass, close_frame, direct_lighting, geometric_normals, lit, open_frame
+from ..shading import KIND_PATCH, Emitters
+from ..shadowlookup import lookup, lookup_reason
+from ..shadowmaps import render_depth
+from ..schema import Param, Technique, TechniqueError
 from . import shadow_map as sm_mod
 from . import shadow_volume as sv_mod
 
@@ -117,7 +119,7 @@ def light_samples(light, n: int, pattern: str, seed: int = 0):
         phi = 2.0 * math.pi * uv[:, 1]
         s = np.sqrt(np.clip(1.0 - z * z, 0.0, 1.0))
         nrm = np.stack([s * np.cos(phi), s * np.sin(phi), z], axis=1)
-        pos = np.asarray(light.position, np.float64) + light.radius * nrm
+        pos = position(light) + light.radius * nrm
         power = np.broadcast_to(rad * (4.0 * math.pi * light.radius**2 / n), pos.shape).copy()
         return pos, nrm, power, (f"{n} {pattern} samples ({a}×{b} grid, equal-area z, φ) over the whole sphere, "
                                  "weighted by solid angle; far-side samples add nothing")
@@ -156,9 +158,9 @@ def _accumulate(vis, direct, pos, spos, snrm, solid_angle, radiance, weighted, t
 
 
 def _emitters(pos: np.ndarray, nrm: np.ndarray, power: np.ndarray) -> Emitters:
-    """Kind 3 (one-sided cosine patch) emitters, each its own 'light' (c = len(pos))."""
+    """KIND_PATCH (one-sided cosine patch) emitters, each its own 'light' (c = len(pos))."""
     c = len(pos)
-    return Emitters(np.arange(c, dtype=np.int32), np.full(c, 3, np.int32), np.ascontiguousarray(pos),
+    return Emitters(np.arange(c, dtype=np.int32), np.full(c, KIND_PATCH, np.int32), np.ascontiguousarray(pos),
                     np.ascontiguousarray(power), np.ascontiguousarray(nrm), np.zeros((c, 3)), c)
 
 
@@ -170,31 +172,25 @@ class _VolumeInner:
 
     pass_name = "stencil"
 
-    def __init__(self, scene, params, shading, log, memo=None):
+    def __init__(self, scene, params, shading, memo=None):
         self.extrusion = float(params["extrusion"])
         self.params = params
-        self.v = sv_mod.view_for(prepare(scene, log, 1, memo), self.extrusion)
-        self.fb, vis = camera_pass(self.v, log)
-        sv_mod._note(log, "camera depth (far plane at infinity)" if self.extrusion == 0.0 else
-                     "camera depth (scene camera's projection)")
-        self.s = surface(self.v, vis, shading, log)
-        with log.run("volumes"):
-            self.cs = sv_mod.casters(self.v, params["casters"])
-        sv_mod._note(log, "; ".join(f"{c.name}: {'closed' if c.closed else 'open'}" for c in self.cs) or "no casters")
-        self.pixels = self.s.frags.pixels
+        self.c = open_frame(scene, shading, 1, memo, adapt=lambda v: sv_mod.view_for(v, self.extrusion))
+        self.c.log.note("camera depth (far plane at infinity)" if self.extrusion == 0.0 else
+                        "camera depth (scene camera's projection)", name="raster")
+        self.cs = sv_mod.caster_pass(self.c, params["casters"])
+        self.pixels = self.c.surface.frags.pixels
 
     def visibility(self, index: int, light) -> tuple[np.ndarray, str]:
         """(K,) float32 0/1 of light `light` standing in for scene light `index`."""
-        scene = self.v.scene
-        lights = scene.lights[:index] + (light,) + scene.lights[index + 1:]
-        v = dataclasses.replace(self.v, scene=dataclasses.replace(scene, lights=lights))
+        v, fb = self.c.view, self.c.fb
+        v = dataclasses.replace(v, scene=_with_light(v.scene, index, light))
         p = self.params
-        reason = sv_mod.stencil_pass(v, self.fb, self.cs, index, p["mode"], p["volumes"], self.extrusion)
-        return (self.fb.stencil.reshape(-1)[self.pixels] == 0).astype(np.float32), reason
+        reason = sv_mod.stencil_pass(v, fb, self.cs, index, p["mode"], p["volumes"], self.extrusion)
+        return (fb.stencil.reshape(-1)[self.pixels] == 0).astype(np.float32), reason
 
     def depth(self) -> np.ndarray:
-        cam = self.v.scene.camera
-        return sv_mod._scene_depth(self.fb.depth, cam) if self.extrusion == 0.0 else self.fb.depth
+        return sv_mod.frame_depth(self.c, self.extrusion)
 
 
 class _MapInner:
@@ -202,25 +198,26 @@ class _MapInner:
 
     pass_name = "shadow_depth+lookup"
 
-    def __init__(self, scene, params, shading, log, memo=None):
+    def __init__(self, scene, params, shading, memo=None):
         self.params = params
-        self.v = prepare(scene, log, 1, memo)
-        self.fb, vis = camera_pass(self.v, log)
-        self.s = surface(self.v, vis, shading, log)
-        self.nrm = sm_mod._geometric_normals(self.v, self.s)
+        self.c = open_frame(scene, shading, 1, memo)
+        self.nrm = geometric_normals(self.c.view, self.c.surface)
 
     def visibility(self, index: int, light) -> tuple[np.ndarray, str]:
-        scene = self.v.scene
-        lights = scene.lights[:index] + (light,) + scene.lights[index + 1:]
-        p = self.params
-        sm = sm_mod.render_depth(self.v.geo, dataclasses.replace(scene, lights=lights), index, p["resolution"],
-                                 p["slope_bias"], p["depth_format"], p["cull"], receivers=self.s.position)
-        f = sm_mod.lookup(sm, self.s.position, self.nrm, p["bias"], p["normal_offset"], p["pcf"],
-                          p["pcf_poisson"], p["quantize_receiver"])
-        return f, sm_mod._lookup_reason(sm, p, f"{p['bias']:g}") + f"; {sm.fit}"
+        v, pos, p = self.c.view, self.c.surface.position, self.params
+        sm = render_depth(v.geo, _with_light(v.scene, index, light), index, p["resolution"], p["slope_bias"],
+                          p["depth_format"], p["cull"], receivers=pos)
+        f = lookup(sm, pos, self.nrm, p["bias"], p["normal_offset"], p["pcf"], p["pcf_poisson"],
+                   p["quantize_receiver"])
+        return f, lookup_reason(sm, p, f"{p['bias']:g}") + f"; {sm.fit}"
 
     def depth(self) -> np.ndarray:
-        return self.fb.depth
+        return self.c.fb.depth
+
+
+def _with_light(scene, index: int, light):
+    """`scene` with `light` in place of scene light `index`."""
+    return dataclasses.replace(scene, lights=scene.lights[:index] + (light,) + scene.lights[index + 1:])
 
 
 def _check(params: dict) -> None:
@@ -235,85 +232,79 @@ def _check(params: dict) -> None:
         raise TechniqueError(f"parameter 'pcf': must be odd, got {params['pcf']}")
 
 
-def _log(log: PassLog, name: str, seconds: float, reason: str) -> None:
-    log.time_s[name] = log.time_s.get(name, 0.0) + seconds
-    log.passes.append({"name": name, "status": "ran", "reason": reason})
+def _samples(c: CameraPass, inner, index: int, light, params: dict, shading: str, radiance: np.ndarray) -> np.ndarray:
+    """Area light `index` as `samples` point lights: radiance (K, 3) float32 += Σ_s
+    vis_s·direct_s; returns its (K,) float32 shadow factor (the weighted fraction of
+    samples that see each fragment). Logs one entry for the samples' light-dependent
+    passes and one for their shading (summed times)."""
+    s, log, n = c.surface, c.log, params["samples"]
+    k, name = len(s.frags), label(light, index)
+    chunk = int(max(1, min(n, CHUNK_BYTES // max(1, 12 * k))))
+    pos, nrm, power, desc = light_samples(light, n, params["pattern"], params["seed"])
+    log.reuse("raster", f"{name}: the camera pass (depth, G-buffer) is drawn once and reused by all {n} samples")
+    weighted = np.zeros(k, np.float64)
+    total = np.zeros(k, np.float64)
+    t_shadow = t_shade = 0.0
+    reason = ""
+    p = np.ascontiguousarray(s.position, np.float64)
+    for start in range(0, n, chunk):
+        stop = min(n, start + chunk)
+        vis = np.empty((k, stop - start), np.float32)
+        t0 = time.perf_counter()
+        for j, i in enumerate(range(start, stop)):
+            vis[:, j], reason = inner.visibility(index, PointLight(tuple(pos[i]), (1.0, 1.0, 1.0), f"{name}[{i}]"))
+        t1 = time.perf_counter()
+        em = _emitters(pos[start:stop], nrm[start:stop], power[start:stop])
+        direct = direct_lighting(dataclasses.replace(c.view, emitters=em), s.frags, s.position, s.normal, s.object,
+                                 shading)
+        _accumulate(vis, direct, p, pos[start:stop], nrm[start:stop], isinstance(light, SphereLight),
+                    radiance, weighted, total)
+        t_shade += time.perf_counter() - t1
+        t_shadow += t1 - t0
+    frac = np.where(total > 0, weighted / np.where(total > 0, total, 1.0), 1.0)
+    log.ran(f"{inner.pass_name}:{name}", t_shadow, f"{desc}: {n} light-dependent {params['inner']} passes (time "
+                                                   f"summed) over the reused camera pass; last: {reason}")
+    log.ran(f"shade:{name}", t_shade, f"direct light of the {n} samples (kind 3 one-sided patches, power "
+                                      f"share L·A/{n}) times each sample's visibility; shadow factor = "
+                                      "weighted fraction of samples that see the point")
+    return np.clip(frac, 0.0, 1.0).astype(np.float32)
 
 
 def render(scene, params: dict, shading: str, memo=None):
     _check(params)
-    log = PassLog()
-    inner = (_VolumeInner if params["inner"] == "shadow_volume" else _MapInner)(scene, params, shading, log, memo)
-    v: View = inner.v
-    s = inner.s
-    k = len(s.frags)
-    n_lights = len(scene.lights)
-    shadow = np.ones((k, n_lights), np.float32)
-    hard = np.ones((k, n_lights), np.float32)  # multiplies s.direct; 0 for area lights
-    area_radiance = np.zeros((k, 3), np.float32)
-    n = params["samples"]
-    chunk = int(max(1, min(n, CHUNK_BYTES // max(1, 12 * k))))
+    inner = (_VolumeInner if params["inner"] == "shadow_volume" else _MapInner)(scene, params, shading, memo)
+    c: CameraPass = inner.c
+    shadow = c.unshadowed()
+    hard = c.unshadowed()  # multiplies s.direct; 0 for area lights
+    area_radiance = np.zeros((len(c.surface.frags), 3), np.float32)
     for index, light in enumerate(scene.lights):
-        label = light.name or f"light{index}"
-        name = f"{inner.pass_name}:{label}"
-        if not isinstance(light, (RectLight, SphereLight)):
-            with log.run(name):
-                hard[:, index], reason = inner.visibility(index, light)
-            sv_mod._note(log, f"hard light: one sample, the inner {params['inner']}'s own hard shadow; {reason}")
-            shadow[:, index] = hard[:, index]
+        if is_area(light):
+            hard[:, index] = 0.0
+            shadow[:, index] = _samples(c, inner, index, light, params, shading, area_radiance)
             continue
-        hard[:, index] = 0.0
-        pos, nrm, power, desc = light_samples(light, n, params["pattern"], params["seed"])
-        log.reuse("raster", f"{label}: the camera pass (depth, G-buffer) is drawn once and reused by all {n} samples")
-        weighted = np.zeros(k, np.float64)
-        total = np.zeros(k, np.float64)
-        t_shadow = t_shade = 0.0
-        reason = ""
-        p = np.ascontiguousarray(s.position, np.float64)
-        for start in range(0, n, chunk):
-            stop = min(n, start + chunk)
-            vis = np.empty((k, stop - start), np.float32)
-            t0 = time.perf_counter()
-            for j, i in enumerate(range(start, stop)):
-                vis[:, j], reason = inner.visibility(index, PointLight(tuple(pos[i]), (1.0, 1.0, 1.0), f"{label}[{i}]"))
-            t1 = time.perf_counter()
-            em = _emitters(pos[start:stop], nrm[start:stop], power[start:stop])
-            direct = _lighting(dataclasses.replace(v, emitters=em), s.frags, s.position, s.normal, s.object, shading)
-            _accumulate(vis, direct, p, pos[start:stop], nrm[start:stop], isinstance(light, SphereLight),
-                        area_radiance, weighted, total)
-            t_shade += time.perf_counter() - t1
-            t_shadow += t1 - t0
-        frac = np.where(total > 0, weighted / np.where(total > 0, total, 1.0), 1.0)
-        shadow[:, index] = np.clip(frac, 0.0, 1.0).astype(np.float32)
-        _log(log, name, t_shadow, f"{desc}: {n} light-dependent {params['inner']} passes (time summed) over the "
-                                  f"reused camera pass; last: {reason}")
-        _log(log, f"shade:{label}", t_shade, f"direct light of the {n} samples (kind 3 one-sided patches, power "
-                                             f"share L·A/{n}) times each sample's visibility; shadow factor = "
-                                             "weighted fraction of samples that see the point")
-    bg = background(v, log)
-    with log.run("lighting"):
-        radiance = (lit(s, hard) + area_radiance).astype(np.float32)
-    sv_mod._note(log, "ambient + emission + Σ hard-light shadow·direct + Σ area samples visibility·direct")
-    return assemble(v, s, radiance, bg, inner.depth(), shadow, TECHNIQUE.name, params, shading, log)
+        with c.log.run(f"{inner.pass_name}:{label(light, index)}"):
+            hard[:, index], reason = inner.visibility(index, light)
+        c.log.note(f"hard light: one sample, the inner {params['inner']}'s own hard shadow; {reason}")
+        shadow[:, index] = hard[:, index]
+    return close_frame(c, TECHNIQUE.name, params, shading, shadow,
+                       lambda: (lit(c.surface, hard) + area_radiance).astype(np.float32), depth=inner.depth(),
+                       lighting="ambient + emission + Σ hard-light shadow·direct + Σ area samples "
+                                "visibility·direct")
 
 
 _SV = sv_mod.TECHNIQUE.params
 _SM = sm_mod.TECHNIQUE.params
 
-TECHNIQUE = Technique(
-    name="multi_light",
-    summary="Soft shadows: an area light as many point lights, each shadowed by shadow volumes or shadow maps",
-    render=render,
-    params={
-        "samples": Param(16, "point lights per area light (stratified over an a×b grid, a·b = samples)",
-                         minimum=1, maximum=4096),
-        "pattern": Param("jittered", "one sample per cell: jittered (uniform in the cell) or regular (cell centre)",
-                         choices=PATTERNS),
-        "seed": Param(0, "seed of the jittered pattern", minimum=0, maximum=2**32 - 1),
-        "inner": Param("shadow_volume", "hard-shadow technique per sample", choices=INNER),
-        **{key: dataclasses.replace(_SV[key], doc=f"inner=shadow_volume: {_SV[key].doc}") for key in VOLUME_KEYS},
-        **{key: dataclasses.replace(_SM[key], doc=f"inner=shadow_map: {_SM[key].doc}") for key in MAP_KEYS},
-        "resolution": Param(512, "inner=shadow_map: cube-map texels per side per face, per sample",
-                            minimum=16, maximum=8192),
-    },
-)
+TECHNIQUE = Technique("multi_light", "Soft shadows: an area light as many point lights, each shadowed by shadow "
+                      "volumes or shadow maps", render, {
+    "samples": Param(16, "point lights per area light (stratified over an a×b grid, a·b = samples)",
+                     minimum=1, maximum=4096),
+    "pattern": Param("jittered", "one sample per cell: jittered (uniform in the cell) or regular (cell centre)",
+                     choices=PATTERNS),
+    "seed": Param(0, "seed of the jittered pattern", minimum=0, maximum=2**32 - 1),
+    "inner": Param("shadow_volume", "hard-shadow technique per sample", choices=INNER),
+    **{key: dataclasses.replace(_SV[key], doc=f"inner=shadow_volume: {_SV[key].doc}") for key in VOLUME_KEYS},
+    **{key: dataclasses.replace(_SM[key], doc=f"inner=shadow_map: {_SM[key].doc}") for key in MAP_KEYS},
+    "resolution": Param(512, "inner=shadow_map: cube-map texels per side per face, per sample",
+                        minimum=16, maximum=8192),
+})

@@ -1,10 +1,11 @@
 """`pcss`: percentage-closer soft shadows (Fernando 2005, "Percentage-Closer Soft
 Shadows", SIGGRAPH sketch; the NVIDIA implementation notes of Bavoil 2008,
-"Integrating Realistic Soft Shadows into Your Game Engine"), built on `shadow_map`'s
-depth pass. Pass structure as the lecture's:
+"Integrating Realistic Soft Shadows into Your Game Engine"), built on the shadow-map
+library (rasterizer.shadowmaps, rasterizer.shadowlookup). Pass structure as the
+lecture's:
 
-1. camera visibility pass and G-buffer (`passes.camera_pass`, `passes.surface`):
-   ambient + emission and the unshadowed direct light per light;
+1. camera visibility pass and G-buffer (`passes.open_frame`): ambient + emission and
+   the unshadowed direct light per light;
 2. per light, a depth-only pass from the light's centre (a perspective `ShadowMap`),
    then per camera fragment (one numba kernel, `_pcss`):
    a. blocker search — `blocker_samples` taps over the light's footprint, seen from the
@@ -29,19 +30,19 @@ Light frusta:
   (they see the emitter at < cos 80° and get almost no light);
 - sphere: the same, along the mean direction from its centre to the camera-visible
   fragments; the kernel is a disc of the sphere's diameter (its silhouette);
-- spot (cutoff ≤ 60°): `shadow_map.render_depth`'s spot frustum; point, wide spot,
-  directional: `shadow_map`'s cube / ortho maps. Their `light_size` is 0 → the hard
-  result (`shadow_map.lookup` with pcf = 1 and the same bias). A `light_size` > 0 on a
+- spot (cutoff ≤ 60°): `shadowmaps.render_depth`'s spot frustum; point, wide spot,
+  directional: its cube / ortho maps. Their `light_size` is 0 → the hard
+  result (`shadowlookup.lookup` with pcf = 1 and the same bias). A `light_size` > 0 on a
   narrow spot runs PCSS on its spot map; on cube / ortho maps it is not supported and
   stays hard (said in the pass reason).
-Near/far planes as shadow_map's (no geometry is near-clipped). A light's own emitter is
+Near/far planes as rasterizer.shadowmaps' (no geometry is near-clipped). A light's own emitter is
 not drawn into its map.
 
 Blocker-search plane: Fernando searches the light's footprint on the near plane; here the
 plane is the nearest stored depth of the map (never in front of the near plane, a tighter
 region with the same blockers: nothing is nearer than it).
 
-Comparisons are shadow_map's: lit where z_receiver − bias ≤ z_stored (window depth, GL
+Comparisons are rasterizer.shadowlookup's: lit where z_receiver − bias ≤ z_stored (window depth, GL
 LEQUAL), taps outside the map are lit (border depth 1); `slope_bias` is the polygon
 offset of the depth pass. Receiver-plane depth (after Isidoro 2006, "Shadow Mapping:
 GPU-based Tips and Techniques", GDC): the receiver's depth at a tap is that of its
@@ -66,13 +67,14 @@ import numpy as np
 from scenes.model import RectLight, SphereLight
 
 from .. import transforms
-from ..frame import Frame, PassLog
-from ..framebuffer import Framebuffer
-from ..pipeline import draw
-from ..passes import assemble, background, camera_pass, lit, prepare, surface
-from ..state import Cull, PipelineState, PolygonOffset
-from . import Param, Technique, TechniqueError
-from . import shadow_map as smap
+from ..lights import is_area, position
+from ..passes import CameraPass, geometric_normals
+from ..shadowlookup import lookup
+from ..shadowmaps import (KIND_NAMES, KIND_PERSPECTIVE, ShadowMap, depth_reason, draw_map, light_triangles, near_far,
+                          render_depth)
+from ..transforms import up_for
+from ..passes import shadow_technique
+from ..schema import Param, TechniqueError, area_samples
 
 #: Widest half-angle of a rect/sphere light's frustum (degrees).
 MAX_HALF_ANGLE = 80.0
@@ -85,13 +87,13 @@ PATTERN_SEED = 20050731
 
 @functools.lru_cache(maxsize=64)
 def _pattern(n: int, kind: str, disc: bool) -> np.ndarray:
-    pts = _make_pattern(n, kind, disc)
+    pts = make_pattern(n, kind, disc)
     pts.flags.writeable = False
     return pts
 
 
 def pattern(n: int, kind: str, disc: bool) -> np.ndarray:
-    """(S, 2) float64 read-only sample offsets (cached; see `_make_pattern`)."""
+    """(S, 2) float64 read-only sample offsets (cached; see `make_pattern`)."""
     return _pattern(int(n), str(kind), bool(disc))
 
 
@@ -103,7 +105,7 @@ def blocker_pattern(n: int, kind: str, disc: bool) -> np.ndarray:
     return np.ascontiguousarray(np.vstack([np.zeros((1, 2)), pattern(n - 1, kind, disc)]))
 
 
-def _make_pattern(n: int, kind: str, disc: bool) -> np.ndarray:
+def make_pattern(n: int, kind: str, disc: bool) -> np.ndarray:
     """(S, 2) float64 sample offsets in the unit square [−1, 1]² (disc=False) or the unit
     disc (disc=True). poisson: n Mitchell best-candidate points (10·i + 1 candidates for
     point i, seeded); grid: a k×k grid of cell centres, k = round(√n) (disc: the ones
@@ -137,12 +139,12 @@ def _make_pattern(n: int, kind: str, disc: bool) -> np.ndarray:
 # ----------------------------------------------------------------------------- frusta
 
 
-def frustum_terms(sm: smap.ShadowMap) -> np.ndarray:
+def frustum_terms(sm: ShadowMap) -> np.ndarray:
     """(12,) float64 of a perspective ShadowMap (symmetric, square frustum), read from its
     clip-from-world matrix: right (3), up (3), forward (3) unit world axes of the light's
     eye space, tan(half fov), and (a, b) with NDC z = a + b / d at eye depth d (so
     d = b / (2·z_window − 1 − a))."""
-    if sm.kind != smap.KIND_PERSPECTIVE:
+    if sm.kind != KIND_PERSPECTIVE:
         raise TechniqueError("pcss needs a perspective shadow map")
     vp = sm.view_proj[0]
     fwd = vp[3, :3]  # clip w = eye depth = forward · (p − origin)
@@ -154,22 +156,22 @@ def frustum_terms(sm: smap.ShadowMap) -> np.ndarray:
 
 
 def area_depth(geo, scene, light_index: int, resolution: int, slope_bias: float,
-               receivers: np.ndarray) -> tuple[smap.ShadowMap, int]:
+               receivers: np.ndarray) -> tuple[ShadowMap, int]:
     """The depth pass of a rect or sphere light from its centre (see the module doc):
-    a perspective ShadowMap (usable by `shadow_map.lookup` too) and the number of
+    a perspective ShadowMap (usable by `shadowlookup.lookup` too) and the number of
     receivers (K, 3) outside its frustum (left lit)."""
     light = scene.lights[light_index]
-    origin = np.asarray(light.position, np.float64)
+    origin = position(light)
     rel = np.asarray(receivers, np.float64).reshape(-1, 3) - origin
     if isinstance(light, RectLight):
         axis = light.normal
-        up = smap._unit(light.v)
+        up = transforms.unit(light.v)
         what = "rect: perspective from its centre along its normal, x/y along u/v"
     else:
         dist = np.linalg.norm(rel, axis=1)
         mean = (rel / np.where(dist > 0, dist, 1.0)[:, None]).sum(axis=0) if len(rel) else np.zeros(3)
-        axis = smap._unit(mean) if np.linalg.norm(mean) > 1e-9 else np.array([0.0, -1.0, 0.0])
-        up = smap._up_for(axis)
+        axis = transforms.unit(mean) if np.linalg.norm(mean) > 1e-9 else np.array([0.0, -1.0, 0.0])
+        up = up_for(axis)
         what = "sphere: perspective from its centre along the mean direction to the visible fragments"
     view = transforms.look_at(origin, origin + axis, up)
     e = rel @ view[:3, :3].T  # eye space; depth = −z
@@ -181,27 +183,16 @@ def area_depth(geo, scene, light_index: int, resolution: int, slope_bias: float,
     tan_half = min(1.03 * float(t[inside].max()) if inside.any() else 1.0, tmax)
     tan_half = max(tan_half, 1e-3)
     outside = int(front.sum() - inside.sum())
-    tris = smap._light_triangles(geo, light_index)
-    near, far = smap._near_far(origin, geo.positions[tris], 1.0 / math.sqrt(1.0 + 2.0 * tan_half**2))
+    tris = light_triangles(geo, light_index)
+    near, far = near_far(origin, geo.positions[tris], 1.0 / math.sqrt(1.0 + 2.0 * tan_half**2))
     fov = 2.0 * math.degrees(math.atan(tan_half))
     vp = transforms.perspective(fov, 1.0, near, far) @ view
     r = int(resolution)
-    state = PipelineState(color_mask=(False, False, False, False), cull=Cull.NONE,
-                          offset=PolygonOffset(factor=float(slope_bias), units=0.0))
-    fb = Framebuffer.create(r, r)
-    draw(fb, geo.positions, tris, vp, state)
-    depth = np.ascontiguousarray(fb.depth, np.float32)[None].copy()
-    depth.flags.writeable = False
-    vps = np.ascontiguousarray(vp[None])
-    vps.flags.writeable = False
-    origin = origin.copy()
-    origin.flags.writeable = False
     fit = (f"{what}, fov {fov:.4g}° fitted to {int(front.sum())} fragments in front of it"
            + (f" ({outside} beyond {MAX_HALF_ANGLE:g}°: lit)" if outside else "")
            + f", near {near:.3g}, far {far:.3g}; {r}² float32, slope_bias {slope_bias:g}; its own emitter not drawn")
-    sm = smap.ShadowMap(light_index, smap.KIND_PERSPECTIVE, depth, vps, origin, 2.0 * tan_half / r, r,
-                        "float32", float(slope_bias), "none", fit)
-    return sm, outside
+    return draw_map(geo, light_index, KIND_PERSPECTIVE, tris, vp[None], origin, 2.0 * tan_half / r, r, slope_bias,
+                    fit), outside
 
 
 # ----------------------------------------------------------------------------- kernel
@@ -318,7 +309,7 @@ def _pcss(pos, nrm, vp, depth, origin, terms, half_u, half_v, disc, z_search, bi
         out[ku] = np.float32(lit_n / n_f)
 
 
-def pcss_lookup(sm: smap.ShadowMap, position: np.ndarray, normal: np.ndarray | None, light_size,
+def pcss_lookup(sm: ShadowMap, position: np.ndarray, normal: np.ndarray | None, light_size,
                 disc: bool, bias: float = 0.0, blocker_samples: int = 16, filter_samples: int = 32,
                 kind: str = "poisson") -> np.ndarray:
     """(K,) float32 PCSS factors of world points `position` (K, 3) in perspective map
@@ -364,62 +355,63 @@ def _light_extent(light, override: float) -> tuple[tuple[float, float], bool, st
     return own, disc, f"light_size {own[0]:.3g}×{own[1]:.3g} (the light's own), {shape} kernel"
 
 
-def render(scene, params: dict, shading: str, memo=None) -> Frame:
-    log = PassLog()
-    v = prepare(scene, log, params["area_samples"], memo)
-    fb, vis = camera_pass(v, log)
-    s = surface(v, vis, shading, log)  # ambient + emission and unshadowed direct light
-    nrm = np.ascontiguousarray(v.geo.face_normals[s.frags.tri], np.float64)
-    shadow = np.ones((len(s.frags), len(scene.lights)), np.float32)
-    for index, light in enumerate(scene.lights):
+def _depth_map(c: CameraPass, index: int, params: dict) -> ShadowMap:
+    """Light `index`'s map: from the centre of an area light (area_depth), else
+    shadowmaps.render_depth's."""
+    v = c.view
+    if is_area(v.scene.lights[index]):
+        return area_depth(v.geo, v.scene, index, params["resolution"], params["slope_bias"], c.surface.position)[0]
+    return render_depth(v.geo, v.scene, index, params["resolution"], params["slope_bias"], receivers=c.surface.position)
+
+
+def _lookup_reason(sm: ShadowMap, hard: bool, size_text: str, params: dict) -> str:
+    if hard:
+        why = f"{size_text}: hard shadow (shadow_map lookup, one compare, bias {params['bias']:g})"
+    elif sm.kind != KIND_PERSPECTIVE:
+        why = (f"{size_text}, but a {KIND_NAMES[sm.kind]} map: PCSS needs a perspective map, "
+               f"hard shadow (one compare, bias {params['bias']:g})")
+    else:
+        why = (f"PCSS: {size_text}, {params['blocker_samples']} blocker / {params['filter_samples']} filter "
+               f"{params['pattern']} samples, bias {params['bias']:g}, receiver-plane depth")
+    return f"light {sm.light}: {why}"
+
+
+def shadow_factors(c: CameraPass, params: dict) -> np.ndarray:
+    """The shadow provider: (K, L) float32 PCSS factors (hard ones where the light has no
+    size or its map is not perspective), per light a depth pass and a lookup."""
+    s, log = c.surface, c.log
+    nrm = geometric_normals(c.view, s)
+    shadow = c.unshadowed()
+    for index, light in enumerate(c.view.scene.lights):
         size, disc, size_text = _light_extent(light, params["light_size"])
         with log.run("shadow_depth"):
-            if isinstance(light, (RectLight, SphereLight)):
-                sm, _ = area_depth(v.geo, scene, index, params["resolution"], params["slope_bias"], s.position)
-            else:
-                sm = smap.render_depth(v.geo, scene, index, params["resolution"], params["slope_bias"],
-                                       receivers=s.position)
-        log.passes[-1]["reason"] = f"light {index} ({light.name or type(light).__name__}): {sm.fit}"
+            sm = _depth_map(c, index, params)
+        log.note(depth_reason(light, sm))
         hard = size[0] <= 0.0 and size[1] <= 0.0
         with log.run("shadow_lookup"):
-            if hard or sm.kind != smap.KIND_PERSPECTIVE:
-                shadow[:, index] = smap.lookup(sm, s.position, None, params["bias"], 0.0, 1)
+            if hard or sm.kind != KIND_PERSPECTIVE:
+                shadow[:, index] = lookup(sm, s.position, None, params["bias"], 0.0, 1)
             else:
                 shadow[:, index] = pcss_lookup(sm, s.position, nrm, size, disc, params["bias"],
                                                params["blocker_samples"], params["filter_samples"],
                                                params["pattern"])
-        if hard:
-            why = f"{size_text}: hard shadow (shadow_map lookup, one compare, bias {params['bias']:g})"
-        elif sm.kind != smap.KIND_PERSPECTIVE:
-            why = (f"{size_text}, but a {smap._KIND_NAMES[sm.kind]} map: PCSS needs a perspective map, "
-                   f"hard shadow (one compare, bias {params['bias']:g})")
-        else:
-            why = (f"PCSS: {size_text}, {params['blocker_samples']} blocker / {params['filter_samples']} filter "
-                   f"{params['pattern']} samples, bias {params['bias']:g}, receiver-plane depth")
-        log.passes[-1]["reason"] = f"light {index}: {why}"
-    if not scene.lights:
+        log.note(_lookup_reason(sm, hard, size_text, params))
+    if not c.view.scene.lights:
         log.skip("shadow_depth", "scene has no lights")
-    bg = background(v, log)
-    # ambient + emission everywhere, diffuse + specular where lit
-    return assemble(v, s, lit(s, shadow), bg, fb.depth, shadow, TECHNIQUE.name, params, shading, log)
+    return shadow
 
 
-TECHNIQUE = Technique(
-    name="pcss",
-    summary="Percentage-closer soft shadows: blocker search, penumbra estimate, variable-size PCF",
-    render=render,
-    params={
-        "blocker_samples": Param(16, "taps of the blocker search", minimum=1, maximum=1024),
-        "filter_samples": Param(32, "taps of the variable-size PCF", minimum=1, maximum=1024),
-        "pattern": Param("poisson", "sample pattern: poisson (best-candidate) or grid", choices=("poisson", "grid")),
-        "resolution": Param(1024, "shadow-map texels per side", minimum=16, maximum=8192),
-        "bias": Param(1e-4, "constant depth bias in window-depth units, subtracted at lookup",
-                      minimum=-1.0, maximum=1.0),
-        "slope_bias": Param(2.0, "slope-scaled bias: polygon offset factor on the light's depth pass",
-                            minimum=-1000.0, maximum=1000.0),
-        "light_size": Param(-1.0, "light extent in world units (negative: the light's own — rect |u|×|v|, "
-                            "sphere diameter, others 0; 0: hard shadow)", minimum=-1.0, maximum=1000.0),
-        "area_samples": Param(16, "point samples per rect area light for the unshadowed shading",
-                              minimum=1, maximum=4096),
-    },
-)
+TECHNIQUE = shadow_technique("pcss", "Percentage-closer soft shadows: blocker search, penumbra estimate, variable-size "
+                             "PCF", shadow_factors, {
+    "blocker_samples": Param(16, "taps of the blocker search", minimum=1, maximum=1024),
+    "filter_samples": Param(32, "taps of the variable-size PCF", minimum=1, maximum=1024),
+    "pattern": Param("poisson", "sample pattern: poisson (best-candidate) or grid", choices=("poisson", "grid")),
+    "resolution": Param(1024, "shadow-map texels per side", minimum=16, maximum=8192),
+    "bias": Param(1e-4, "constant depth bias in window-depth units, subtracted at lookup",
+                  minimum=-1.0, maximum=1.0),
+    "slope_bias": Param(2.0, "slope-scaled bias: polygon offset factor on the light's depth pass",
+                        minimum=-1000.0, maximum=1000.0),
+    "light_size": Param(-1.0, "light extent in world units (negative: the light's own — rect |u|×|v|, "
+                        "sphere diameter, others 0; 0: hard shadow)", minimum=-1.0, maximum=1000.0),
+    "area_samples": area_samples("point samples per rect area light for the unshadowed shading"),
+})

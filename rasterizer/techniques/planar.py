@@ -58,14 +58,15 @@ from __future__ import annotations
 import numpy as np
 
 from .. import transforms
-from ..lights import homogeneous_position as light_point
-from ..lights import label as light_label
 from ..frame import PassLog
 from ..framebuffer import Framebuffer
-from ..passes import assemble, background, camera_pass, lit, prepare, surface
+from ..lights import homogeneous_position, label
+from ..passes import CameraPass
 from ..pipeline import draw
-from ..state import Cull, DepthState, Func, PipelineState, PolygonOffset, StencilFace, StencilOp, StencilState
-from . import Param, Technique
+from ..state import (STENCIL_MAX, Cull, DepthState, Func, PipelineState, PolygonOffset, StencilFace, StencilOp,
+                     StencilState)
+from ..passes import shadow_technique
+from ..schema import SHADING_SAMPLES_DOC, Param, area_samples
 
 NO_COLOR = (False, False, False, False)
 #: Clip plane on post-model homogeneous positions keeping w ≥ 0 (see the module doc).
@@ -219,7 +220,7 @@ def projected_shadow(fb: Framebuffer, view_proj, geo, receiver: int, occ_tris, p
     """The hard planar shadow on one receiver (steps a–c above) with the next free
     stencil value after `ref` (the stencil is cleared when the 8 bits run out).
     Returns (shadowed (H·W,) bool, the value used)."""
-    if ref == 255:
+    if ref == STENCIL_MAX:
         fb.clear(stencil=0)
         ref = 0
     ref += 1
@@ -228,53 +229,68 @@ def projected_shadow(fb: Framebuffer, view_proj, geo, receiver: int, occ_tris, p
                           pos, tris, m, planes, ref, offset), ref
 
 
-def render(scene, params: dict, shading: str, memo=None):
-    log = PassLog()
-    v = prepare(scene, log, params["area_samples"], memo)
-    fb, vis = camera_pass(v, log)
-    s = surface(v, vis, shading, log)
-    g = v.geo
-    shadow = np.ones((len(s.frags), v.emitters.n_lights), np.float32)
-    pixels = s.frags.pixels
-    h, w = fb.height, fb.width
-    receivers = receivers_of(scene, log)
-    offset = PolygonOffset(factor=-1.0, units=-float(params["offset"]))
+def lift(units: float) -> PolygonOffset:
+    """The polygon offset lifting a projected shadow towards the eye (step b)."""
+    return PolygonOffset(factor=-1.0, units=-float(units))
 
+
+class StencilShadow:
+    """One light's hard planar shadows, receiver after receiver, in the camera pass's
+    stencil (cleared here): `add` draws one receiver's (steps a–c) with the next free
+    stencil value; in_shadow (H·W,) bool collects the shadowed pixels. Mutable: the work
+    of one light, local to one render."""
+
+    def __init__(self, c: CameraPass, offset: PolygonOffset):
+        c.fb.clear(stencil=0)
+        self.c, self.offset, self.ref = c, offset, 0
+        self.in_shadow = np.zeros(c.fb.height * c.fb.width, bool)
+
+    def add(self, receiver: int, occ_tris: np.ndarray, plane, light_h, clip_false: bool) -> None:
+        v = self.c.view
+        shadowed, self.ref = projected_shadow(self.c.fb, v.view_proj, v.geo, receiver, occ_tris, plane, light_h,
+                                              clip_false, self.offset, self.ref)
+        self.in_shadow |= shadowed
+
+    def apply(self, shadow: np.ndarray, light: int) -> None:
+        """shadow (K, L) float32 ← 0 for `light` on the fragments in its shadow."""
+        shadow[self.in_shadow[self.c.surface.frags.pixels], light] = 0.0
+
+
+def _false_shadow_note(geo, occ_tris, plane, light_h, note: str, clip_false: bool) -> str:
+    above, behind = false_shadow_vertices(geo.positions, occ_tris, plane, light_h)
+    notes = [note] if note else []
+    if above or behind:
+        what = "clipped" if clip_false else "not clipped (clip_false = false)"
+        notes.append(f"false-shadow geometry {what}: {above} occluder vertices at or above the "
+                     f"light's plane (w <= 0), {behind} behind the receiver")
+    return "; ".join(notes)
+
+
+def shadow_factors(c: CameraPass, params: dict) -> np.ndarray:
+    """The shadow provider: (K, L) float32 factors, 0 on a planar receiver's pixels in a
+    light's projected shadow."""
+    scene, g, log = c.view.scene, c.view.geo, c.log
+    shadow = c.unshadowed()
+    receivers = receivers_of(scene, log)
+    offset = lift(params["offset"])
     for li, light in enumerate(scene.lights):
-        lname = light_label(light, li)
-        light_h, note = light_point(light)
-        fb.clear(stencil=0)
-        in_shadow = np.zeros(h * w, bool)
-        ref = 0
+        light_h, note = homogeneous_position(light)
+        hard = StencilShadow(c, offset)
         for r, name, plane, _, occ_tris in shadowed_receivers(
-                scene, g, receivers, light_h, lname, log,
+                scene, g, receivers, light_h, label(light, li), log,
                 "receiver is not planar: planar projection cannot shadow it (shadow factor stays 1)"):
             with log.run(name):
-                shadowed, ref = projected_shadow(fb, v.view_proj, g, r, occ_tris, plane, light_h,
-                                                 params["clip_false"], offset, ref)
-                in_shadow |= shadowed
-            above, behind = false_shadow_vertices(g.positions, occ_tris, plane, light_h)
-            notes = [note] if note else []
-            if above or behind:
-                what = "clipped" if params["clip_false"] else "not clipped (clip_false = false)"
-                notes.append(f"false-shadow geometry {what}: {above} occluder vertices at or above the "
-                             f"light's plane (w <= 0), {behind} behind the receiver")
-            log.passes[-1]["reason"] = "; ".join(notes)
-        shadow[in_shadow[pixels], li] = 0.0
-    bg = background(v, log)
-    return assemble(v, s, lit(s, shadow), bg, fb.depth, shadow, TECHNIQUE.name, params, shading, log)
+                hard.add(r, occ_tris, plane, light_h, params["clip_false"])
+            log.note(_false_shadow_note(g, occ_tris, plane, light_h, note, params["clip_false"]))
+        hard.apply(shadow, li)
+    return shadow
 
 
-TECHNIQUE = Technique(
-    name="planar",
-    summary="Planar projected shadows (Blinn '88) with stencil and polygon offset",
-    render=render,
-    params={
-        "offset": Param(4.0, "polygon offset units lifting the projected shadow towards the eye "
-                             "(PolygonOffset(factor=-1, units=-offset))", minimum=0.0, maximum=1e6),
-        "clip_false": Param(True, "clip false shadows: occluder parts above the light (w ≤ 0 after "
-                                  "projection) and behind the receiver plane"),
-        "area_samples": Param(16, "point samples per rect area light for shading (rounded to a square)",
-                              minimum=1, maximum=4096),
-    },
-)
+TECHNIQUE = shadow_technique("planar", "Planar projected shadows (Blinn '88) with stencil and polygon "
+                             "offset", shadow_factors, {
+    "offset": Param(4.0, "polygon offset units lifting the projected shadow towards the eye "
+                         "(PolygonOffset(factor=-1, units=-offset))", minimum=0.0, maximum=1e6),
+    "clip_false": Param(True, "clip false shadows: occluder parts above the light (w ≤ 0 after "
+                              "projection) and behind the receiver plane"),
+    "area_samples": area_samples(SHADING_SAMPLES_DOC),
+})

@@ -59,16 +59,15 @@ import numpy as np
 
 from scenes.model import RectLight, SphereLight
 
-from ..frame import PassLog
 from ..framebuffer import Framebuffer
-from ..passes import assemble, background, camera_pass, lit, prepare, surface
+from ..lights import area_kind, homogeneous_position, label
+from ..passes import CameraPass
 from ..pipeline import draw
-from ..state import Cull, DepthState, Func, PipelineState, PolygonOffset
-from . import Param, Technique
+from ..state import Cull, DepthState, Func, PipelineState
+from ..passes import shadow_technique
+from ..schema import SHADING_SAMPLES_DOC, Param, area_samples
 from . import planar
-from ..lights import homogeneous_position as light_point
-from ..lights import label as light_label
-from .planar import clip_to_front, projected_shadow
+from .planar import clip_to_front
 
 #: The occluders are cut at this fraction of the light's height (see step 2).
 TOP_FRACTION = 1.0 - 1e-3
@@ -220,84 +219,75 @@ def receiver_texture(receiver_positions, s, q, tris, frame, width_scale: float, 
     return factor, float(lo[0]), float(hi[1]), float(du), float(dv)
 
 
-def render(scene, params: dict, shading: str, memo=None):
-    log = PassLog()
-    v = prepare(scene, log, params["area_samples"], memo)
-    fb, vis = camera_pass(v, log)
-    s = surface(v, vis, shading, log)
-    g = v.geo
-    shadow = np.ones((len(s.frags), v.emitters.n_lights), np.float32)
-    pixels = s.frags.pixels
-    h, w = fb.height, fb.width
-    receivers = planar.receivers_of(scene, log)
-    offset = PolygonOffset(factor=-1.0, units=-float(planar.TECHNIQUE.params["offset"].default))
-    res = int(params["resolution"])
+def _soft_receiver(c: CameraPass, shadow: np.ndarray, li: int, r: int, plane, occ_ids: list[int], light_h,
+                   size: float, params: dict) -> int:
+    """Steps 1–4 for receiver r and light li: shadow[fragments of r, li] ← the minimum of
+    it and each texture's factor; returns how many textures reached the receiver."""
+    g, s, res = c.view.geo, c.surface, int(params["resolution"])
+    frame = plane_frame(plane)
+    rec_pos = g.positions[np.unique(g.object_triangles([r]))]
+    mine = np.flatnonzero(s.object == r)
+    uv = to_plane(s.position[mine], frame)
+    groups = [[i] for i in occ_ids] if params["fit"] == "occluder" else [occ_ids]
+    reached = 0
+    for group in groups:
+        sp, q, tris = project_occluders(g.positions, g.object_triangles(group), plane, light_h[:3])
+        tex = receiver_texture(rec_pos, sp, q, tris, frame, params["radius_scale"] * size, res,
+                               whole=params["fit"] == "receiver")
+        if tex is None or not len(mine):
+            continue
+        reached += 1
+        factor, u0, v1, du, dv = tex
+        fj = (uv[:, 0] - u0) / du - 0.5
+        fi = (v1 - uv[:, 1]) / dv - 0.5
+        inside = (fj > -0.5) & (fj < res - 0.5) & (fi > -0.5) & (fi < res - 0.5)
+        val = np.ones(len(mine), np.float32)
+        val[inside] = bilinear(factor, fi[inside], fj[inside])
+        # Textures of several occluders combine by their minimum: the lower
+        # envelope of all the cones, as one texture holds them.
+        shadow[mine, li] = np.minimum(shadow[mine, li], val)
+    return reached
 
+
+def shadow_factors(c: CameraPass, params: dict) -> np.ndarray:
+    """The shadow provider: (K, L) float32 factors on the planar receivers — plateau
+    textures for area lights, planar's hard stencil shadow for point-like ones."""
+    scene, g, log = c.view.scene, c.view.geo, c.log
+    shadow = c.unshadowed()
+    receivers = planar.receivers_of(scene, log)
+    offset = planar.lift(planar.TECHNIQUE.params["offset"].default)
+    res = int(params["resolution"])
     for li, light in enumerate(scene.lights):
-        lname = light_label(light, li)
-        light_h, _ = light_point(light)
+        light_h, _ = homogeneous_position(light)
         size = light_size(light)
-        fb.clear(stencil=0)
-        in_shadow = np.zeros(h * w, bool)
-        ref = 0
+        hard = planar.StencilShadow(c, offset)
         for r, name, plane, occ_ids, occ_tris in planar.shadowed_receivers(
-                scene, g, receivers, light_h, lname, log,
+                scene, g, receivers, light_h, label(light, li), log,
                 "receiver is not planar: plateaus need a receiver plane (shadow factor stays 1)"):
             if size == 0.0:
                 # Point-like light: plateau width 0 → the hard planar shadow (planar's stencil pass).
                 with log.run(name):
-                    shadowed, ref = projected_shadow(fb, v.view_proj, g, r, occ_tris, plane, light_h,
-                                                     True, offset, ref)
-                    in_shadow |= shadowed
-                log.passes[-1]["reason"] = ("point-like light (size 0): plateau width 0, the hard planar "
-                                            "shadow (planar's stencil projection)")
+                    hard.add(r, occ_tris, plane, light_h, True)
+                log.note("point-like light (size 0): plateau width 0, the hard planar shadow (planar's stencil "
+                         "projection)")
                 continue
             with log.run(name):
-                frame = plane_frame(plane)
-                rec_pos = g.positions[np.unique(g.object_triangles([r]))]
-                mine = np.flatnonzero(s.object == r)
-                uv = to_plane(s.position[mine], frame)
-                groups = [[i] for i in occ_ids] if params["fit"] == "occluder" else [occ_ids]
-                reached = 0
-                for group in groups:
-                    sp, q, tris = project_occluders(g.positions, g.object_triangles(group), plane, light_h[:3])
-                    tex = receiver_texture(rec_pos, sp, q, tris, frame, params["radius_scale"] * size, res,
-                                           whole=params["fit"] == "receiver")
-                    if tex is None or not len(mine):
-                        continue
-                    reached += 1
-                    factor, u0, v1, du, dv = tex
-                    fj = (uv[:, 0] - u0) / du - 0.5
-                    fi = (v1 - uv[:, 1]) / dv - 0.5
-                    inside = (fj > -0.5) & (fj < res - 0.5) & (fi > -0.5) & (fi < res - 0.5)
-                    val = np.ones(len(mine), np.float32)
-                    val[inside] = bilinear(factor, fi[inside], fj[inside])
-                    # Textures of several occluders combine by their minimum: the lower
-                    # envelope of all the cones, as one texture holds them.
-                    shadow[mine, li] = np.minimum(shadow[mine, li], val)
-            kind = "rect" if isinstance(light, RectLight) else "sphere"
-            log.passes[-1]["reason"] = (
-                f"{kind} area light: hard shadow projected from its centre, plateau penumbra of width "
-                f"radius_scale·size·h/(H−h), size {size:.4g}, {reached} texture(s) of {res}² (fit "
-                f"{params['fit']})" + ("" if reached else "; no occluder projects onto the receiver"))
-        shadow[in_shadow[pixels], li] = 0.0
-    bg = background(v, log)
-    return assemble(v, s, lit(s, shadow), bg, fb.depth, shadow, TECHNIQUE.name, params, shading, log)
+                reached = _soft_receiver(c, shadow, li, r, plane, occ_ids, light_h, size, params)
+            log.note(f"{area_kind(light)} area light: hard shadow projected from its centre, plateau penumbra of "
+                     f"width radius_scale·size·h/(H−h), size {size:.4g}, {reached} texture(s) of {res}² (fit "
+                     f"{params['fit']})" + ("" if reached else "; no occluder projects onto the receiver"))
+        hard.apply(shadow, li)
+    return shadow
 
 
-TECHNIQUE = Technique(
-    name="plateaus",
-    summary="Soft planar shadows using plateaus (Haines 2001): hard projected shadow + height-scaled penumbra",
-    render=render,
-    params={
-        "resolution": Param(256, "receiver-plane shadow texture size (texels per side)", minimum=16, maximum=4096),
-        "radius_scale": Param(1.0, "penumbra width = radius_scale · light size · h/(H − h) (1: the geometric width)",
-                              minimum=0.0, maximum=100.0),
-        "fit": Param("occluder", "what one texture covers: 'occluder' one texture per occluder object over the "
-                                 "part of the receiver its grown shadow reaches (combined by minimum), 'shadow' "
-                                 "one per receiver over all occluders' grown shadows, 'receiver' one per receiver "
-                                 "over its whole bounding rectangle", choices=("occluder", "shadow", "receiver")),
-        "area_samples": Param(16, "point samples per rect area light for shading (rounded to a square)",
-                              minimum=1, maximum=4096),
-    },
-)
+TECHNIQUE = shadow_technique("plateaus", "Soft planar shadows using plateaus (Haines 2001): hard projected shadow + "
+                             "height-scaled penumbra", shadow_factors, {
+    "resolution": Param(256, "receiver-plane shadow texture size (texels per side)", minimum=16, maximum=4096),
+    "radius_scale": Param(1.0, "penumbra width = radius_scale · light size · h/(H − h) (1: the geometric width)",
+                          minimum=0.0, maximum=100.0),
+    "fit": Param("occluder", "what one texture covers: 'occluder' one texture per occluder object over the "
+                             "part of the receiver its grown shadow reaches (combined by minimum), 'shadow' "
+                             "one per receiver over all occluders' grown shadows, 'receiver' one per receiver "
+                             "over its whole bounding rectangle", choices=("occluder", "shadow", "receiver")),
+    "area_samples": area_samples(SHADING_SAMPLES_DOC),
+})

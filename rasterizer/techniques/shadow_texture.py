@@ -45,22 +45,21 @@ import numpy as np
 from scenes.model import DirectionalLight
 
 from .. import transforms
-from ..frame import PassLog
 from ..framebuffer import Framebuffer
-from ..passes import assemble, background, camera_pass, lit, prepare, surface
+from ..lights import homogeneous_position, label
+from ..passes import CameraPass
 from ..pipeline import draw
 from ..state import Cull, DepthState, Func, PipelineState
-from . import Param, Technique
-from ..lights import homogeneous_position as light_point
-from ..lights import label as light_label
+from ..transforms import up_for
+from ..passes import shadow_technique
+from ..schema import SHADING_SAMPLES_DOC, Param, area_samples
 
 MAX_HALF_ANGLE = 80.0  # degrees: widest half-angle of a point light's shadow frustum
 COVER = PipelineState(depth=DepthState(False, Func.ALWAYS, False), cull=Cull.NONE)
-
-
-def _up_for(axis: np.ndarray) -> np.ndarray:
-    """A vector not parallel to `axis` to build the light's view with."""
-    return np.array([0.0, 1.0, 0.0]) if abs(axis[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
+#: transforms.up_for's limit for the light's view: world X from |axis_y| ≥ 0.9 on (the
+#: largest double below 0.9, as up_for compares with >). The image's rotation about the
+#: axis follows from it, so it stays what this technique has always used.
+SHADOW_TEXTURE_UP_LIMIT = float(np.nextafter(0.9, 0.0))
 
 
 def light_depths(points: np.ndarray, light_h: np.ndarray) -> np.ndarray:
@@ -80,7 +79,7 @@ def light_frustum(points: np.ndarray, light_h: np.ndarray, resolution: int) -> t
     if light_h[3] == 0.0:  # directional: orthographic box along the light
         travel = -light_h[:3] / np.linalg.norm(light_h[:3])
         radius = float(np.linalg.norm(hi - lo)) / 2.0 + 1.0
-        view = transforms.look_at(centre - travel * 2.0 * radius, centre, _up_for(travel))
+        view = transforms.look_at(centre - travel * 2.0 * radius, centre, up_for(travel, SHADOW_TEXTURE_UP_LIMIT))
         e = points @ view[:3, :3].T + view[:3, 3]
         half = float(max(np.abs(e[:, 0]).max(), np.abs(e[:, 1]).max(), 1e-6)) * margin
         near, far = float(-e[:, 2].max()), float(-e[:, 2].min())
@@ -109,7 +108,7 @@ def light_frustum(points: np.ndarray, light_h: np.ndarray, resolution: int) -> t
     near = 0.5 * float(front.min()) if front.size else 1e-3
     near = max(near, 1e-6 * float(dist.max()), 1e-9)
     far = 2.0 * float(dist.max()) + near
-    view = transforms.look_at(eye, eye + axis, _up_for(axis))
+    view = transforms.look_at(eye, eye + axis, up_for(axis, SHADOW_TEXTURE_UP_LIMIT))
     fov = 2.0 * math.degrees(math.atan(half_tan))
     return transforms.perspective(fov, 1.0, near, far) @ view, note
 
@@ -188,25 +187,43 @@ def occluders_of(scene, receiver: int, occluders: list[int], light_h: np.ndarray
     return out
 
 
-def render(scene, params: dict, shading: str, memo=None):
-    log = PassLog()
-    v = prepare(scene, log, params["area_samples"], memo)
-    fb, vis = camera_pass(v, log)
-    s = surface(v, vis, shading, log)
-    g = v.geo
+def _skip_non_receivers(c: CameraPass, receivers: list[int]) -> None:
+    if not receivers:
+        c.log.skip("shadow", "no receivers (every object has role 'occluder')")
+    for i, o in enumerate(c.view.scene.objects):
+        if i not in receivers:
+            c.log.skip(f"receive:{o.name}", "role 'occluder': not shadowed")
+
+
+def _shadow_image(c: CameraPass, occ: list[int], light, light_h, note: str, res: int):
+    """Pass "shadow_image:…": the coverage image (res, res) bool of occluders `occ` from
+    the light and its clip-from-world (4, 4)."""
+    g = c.view.geo
+    tris = g.object_triangles(occ)
+    used = g.positions[np.unique(tris)]
+    light_vp, frustum_note = light_frustum(used, light_h, res)
+    image = Framebuffer.create(res, res)
+    coverage = draw(image, g.positions, tris, light_vp, COVER).mask
+    return (coverage, light_vp), "; ".join(x for x in (f"{res}x{res} {_kind(light)} coverage image", note,
+                                                        frustum_note) if x)
+
+
+def _kind(light) -> str:
+    return "orthographic" if isinstance(light, DirectionalLight) else "perspective"
+
+
+def shadow_factors(c: CameraPass, params: dict) -> np.ndarray:
+    """The shadow provider: (K, L) float32 factors, 1 − the coverage of the receiver's
+    occluders' shadow image per light."""
+    scene, s, log = c.view.scene, c.surface, c.log
     res = params["resolution"]
     bilinear = params["filter"] == "bilinear"
-    shadow = np.ones((len(s.frags), v.emitters.n_lights), np.float32)
+    shadow = c.unshadowed()
     receivers, occluders = roles(scene)
-    if not receivers:
-        log.skip("shadow", "no receivers (every object has role 'occluder')")
-    for i, o in enumerate(scene.objects):
-        if i not in receivers:
-            log.skip(f"receive:{o.name}", "role 'occluder': not shadowed")
-
+    _skip_non_receivers(c, receivers)
     for li, light in enumerate(scene.lights):
-        lname = light_label(light, li)
-        light_h, note = light_point(light)
+        lname = label(light, li)
+        light_h, note = homogeneous_position(light)
         images = {}  # occluder set → (coverage (res, res) bool, clip-from-world (4, 4))
         for r in receivers:
             obj = scene.objects[r]
@@ -221,31 +238,18 @@ def render(scene, params: dict, shading: str, memo=None):
                 log.reuse(f"shadow_image:{lname}:{names}", f"same occluders as an earlier receiver ({obj.name})")
             else:
                 with log.run(f"shadow_image:{lname}:{names}"):
-                    tris = g.object_triangles(occ)
-                    used = g.positions[np.unique(tris)]
-                    light_vp, frustum_note = light_frustum(used, light_h, res)
-                    image = Framebuffer.create(res, res)
-                    coverage = draw(image, g.positions, tris, light_vp, COVER).mask
-                    images[key] = (coverage, light_vp)
-                kind = "orthographic" if isinstance(light, DirectionalLight) else "perspective"
-                log.passes[-1]["reason"] = "; ".join(
-                    x for x in (f"{res}x{res} {kind} coverage image", note, frustum_note) if x)
+                    images[key], reason = _shadow_image(c, occ, light, light_h, note, res)
+                log.note(reason)
             with log.run(f"shadow:{lname}:{obj.name}"):
                 coverage, light_vp = images[key]
                 mine = np.flatnonzero(s.object == r)
                 shadow[mine, li] = 1.0 - lookup(coverage, light_vp, s.position[mine], bilinear)
-    bg = background(v, log)
-    return assemble(v, s, lit(s, shadow), bg, fb.depth, shadow, TECHNIQUE.name, params, shading, log)
+    return shadow
 
 
-TECHNIQUE = Technique(
-    name="shadow_texture",
-    summary="Projective shadow image: occluders' coverage from the light, projected onto receivers",
-    render=render,
-    params={
-        "resolution": Param(512, "shadow image size in texels (square)", minimum=4, maximum=8192),
-        "filter": Param("bilinear", "shadow image lookup", choices=("nearest", "bilinear")),
-        "area_samples": Param(16, "point samples per rect area light for shading (rounded to a square)",
-                              minimum=1, maximum=4096),
-    },
-)
+TECHNIQUE = shadow_technique("shadow_texture", "Projective shadow image: occluders' coverage from the light, projected "
+                             "onto receivers", shadow_factors, {
+    "resolution": Param(512, "shadow image size in texels (square)", minimum=4, maximum=8192),
+    "filter": Param("bilinear", "shadow image lookup", choices=("nearest", "bilinear")),
+    "area_samples": area_samples(SHADING_SAMPLES_DOC),
+})

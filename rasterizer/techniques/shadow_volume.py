@@ -11,7 +11,7 @@ pixel, the volume faces between the eye and the visible point (z-pass) or behind
 Passes (the lecture's structure: ambient pass, find the shadowed pixels, then add
 diffuse + specular where lit — `lit(s, shadow)` combines them):
 
-1. camera pass (`passes.camera_pass`): depth of everything, drawn with this technique's
+1. camera pass (`passes.open_frame`): depth of everything, drawn with this technique's
    camera projection (below). Every object receives.
 2. per light: clear the stencil, build the volumes of every caster (`casters`: every
    object by default, as the ground truth's shadow rays hit every shape — a "receiver"
@@ -87,16 +87,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scenes.model import RectLight, SphereLight
-
 from .. import transforms
-from ..lights import homogeneous_position
-from ..frame import PassLog
 from ..geometry import SceneGeometry
-from ..passes import View, assemble, background, camera_pass, lit, prepare, surface
+from ..lights import LightPoint, is_area, label, light_point
+from ..passes import CameraPass, View, close_frame, open_frame
 from ..pipeline import draw
 from ..state import Cull, DepthState, Func, PipelineState, StencilFace, StencilOp, StencilState
-from . import Param, Technique
+from ..schema import Param, Technique, area_samples
 
 NO_COLOR = (False, False, False, False)
 _DEPTH_LESS_NO_WRITE = DepthState(test=True, func=Func.LESS, write=False)
@@ -184,9 +181,9 @@ def casters(v: View, which: str = "all") -> list[Caster]:
     ids = [i for i, o in enumerate(v.scene.objects) if which == "all" or o.role != "receiver"]
     names = {i: o.name for i, o in enumerate(v.scene.objects)}
     for index, light in enumerate(v.scene.lights):
-        if isinstance(light, (RectLight, SphereLight)):
+        if is_area(light):
             ids.append(g.n_objects + index)
-            names[g.n_objects + index] = f"emitter of {light.name or f'light{index}'}"
+            names[g.n_objects + index] = f"emitter of {label(light, index)}"
     out = []
     for obj in ids:
         tris = g.triangles[g.tri_object == obj]
@@ -198,27 +195,7 @@ def casters(v: View, which: str = "all") -> list[Caster]:
     return out
 
 
-# --- lights ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class LightPoint:
-    """What the volumes need of a light: position (3,) float64 for point-like lights, or
-    the unit travel direction (3,) float64 for a directional one; a note ('' when the
-    light is handled exactly)."""
-
-    position: np.ndarray | None
-    direction: np.ndarray | None
-    note: str = ""
-
-
-def light_point(light) -> LightPoint:
-    """The light as a position (point-like lights, area lights at their centre) or a
-    unit travel direction (directional), from rasterizer.lights."""
-    l, note = homogeneous_position(light)
-    if l[3] == 0.0:
-        return LightPoint(None, -l[:3], note)
-    return LightPoint(l[:3], None, note)
+# --- lights (rasterizer.lights.light_point: a position or a travel direction) ----------
 
 
 def _extruded(positions: np.ndarray, lp: LightPoint, extrusion: float) -> np.ndarray:
@@ -255,7 +232,7 @@ def _side_quads(u: np.ndarray, v: np.ndarray, n: int) -> np.ndarray:
     The diagonal always runs from a = min(u, v) to b∞ (b = max) and both triangles start
     at a, so the two copies of an edge shared by two per-triangle volumes are the same
     triangles with vertices 1 and 2 swapped: the rasterizer sets them up identically
-    (raster._setup reorders to a positive area, keeping vertex 0), so unclipped copies
+    (its triangle setup reorders to a positive area, keeping vertex 0), so unclipped copies
     cover the same pixels at bit-identical depths and cancel exactly. (Clipped copies
     can differ in the last float64 bits, which the float32 depth test almost never sees.)"""
     a, b = np.minimum(u, v), np.maximum(u, v)
@@ -362,7 +339,7 @@ def meets(planes: np.ndarray | None, points: np.ndarray) -> bool:
 # --- the technique ------------------------------------------------------------------------
 
 
-def _scene_depth(depth_inf: np.ndarray, cam) -> np.ndarray:
+def scene_depth(depth_inf: np.ndarray, cam) -> np.ndarray:
     """Window depth of the infinite-far projection (ε = 0: d = 1 − n/z_eye) → the scene
     camera's window depth at the same eye distance (1 where nothing was drawn)."""
     d = depth_inf.astype(np.float64)
@@ -371,11 +348,6 @@ def _scene_depth(depth_inf: np.ndarray, cam) -> np.ndarray:
     n, f = cam.near, cam.far
     ndc = (f + n) / (f - n) - 2.0 * f * n / ((f - n) * z)
     return np.where(hit, np.clip(ndc * 0.5 + 0.5, 0.0, 1.0), 1.0).astype(np.float32)
-
-
-def _note(log: PassLog, reason: str) -> None:
-    """Attach a reason to the pass that just ran."""
-    log.passes[-1]["reason"] = reason
 
 
 def view_for(v: View, extrusion: float) -> View:
@@ -418,50 +390,56 @@ def stencil_pass(v: View, fb, cs: list[Caster], index: int, mode: str = "auto", 
     return "; ".join(x for x in (lp.note, reason or "no casters") if x)
 
 
-def render(scene, params: dict, shading: str, memo=None):
-    log = PassLog()
+def frame_depth(c: CameraPass, extrusion: float) -> np.ndarray:
+    """(H, W) float32 window depth of the frame: the camera pass's, in the scene camera's
+    projection (scene_depth, for the infinite far plane of extrusion 0)."""
+    return scene_depth(c.fb.depth, c.view.scene.camera) if extrusion == 0.0 else c.fb.depth
+
+
+def caster_pass(c: CameraPass, which: str) -> list[Caster]:
+    """Pass "volumes": the casters (see `casters`) of the scene."""
+    with c.log.run("volumes"):
+        cs = casters(c.view, which)
+    c.log.note("; ".join(f"{x.name}: {'closed' if x.closed else 'open'}" for x in cs) or "no casters")
+    return cs
+
+
+def shadow_factors(c: CameraPass, params: dict) -> np.ndarray:
+    """The shadow provider: (K, L) float32 0/1 factors of the camera fragments, 1 where
+    light l's stencil count is 0 (c must be drawn with view_for(·, extrusion))."""
+    cs = caster_pass(c, params["casters"])
+    pixels = c.surface.frags.pixels
+    shadow = c.unshadowed()
     extrusion = float(params["extrusion"])
-    v = view_for(prepare(scene, log, params["area_samples"], memo), extrusion)
-    fb, vis = camera_pass(v, log)
-    _note(log, "camera depth with the far plane at infinity" if extrusion == 0.0
-          else "camera depth with the scene camera's projection")
-    s = surface(v, vis, shading, log)
-
-    with log.run("volumes"):
-        cs = casters(v, params["casters"])
-    _note(log, "; ".join(f"{c.name}: {'closed' if c.closed else 'open'}" for c in cs) or "no casters")
-
-    pixels = s.frags.pixels
-    shadow = np.ones((len(s.frags), v.emitters.n_lights), np.float32)
-    for index, light in enumerate(scene.lights):
-        with log.run(f"stencil:{light.name or f'light{index}'}"):
-            reason = stencil_pass(v, fb, cs, index, params["mode"], params["volumes"], extrusion)
-            shadow[:, index] = fb.stencil.reshape(-1)[pixels] == 0
-        _note(log, reason)
-
-    bg = background(v, log)
-    with log.run("lighting"):
-        radiance = lit(s, shadow)
-    _note(log, "ambient + emission, plus diffuse + specular of each light where its stencil count is 0")
-    depth = _scene_depth(fb.depth, scene.camera) if extrusion == 0.0 else fb.depth
-    return assemble(v, s, radiance, bg, depth, shadow, TECHNIQUE.name, params, shading, log)
+    for index, light in enumerate(c.view.scene.lights):
+        with c.log.run(f"stencil:{label(light, index)}"):
+            reason = stencil_pass(c.view, c.fb, cs, index, params["mode"], params["volumes"], extrusion)
+            shadow[:, index] = c.fb.stencil.reshape(-1)[pixels] == 0
+        c.log.note(reason)
+    return shadow
 
 
-TECHNIQUE = Technique(
-    name="shadow_volume",
-    summary="Stencil shadow volumes: z-pass / z-fail (Carmack's reverse), silhouette or per-triangle, "
-            "extruded to infinity",
-    render=render,
-    params={
-        "mode": Param("auto", "stencil counting: zpass, zfail (Carmack's reverse), or auto (z-fail for the casters "
-                      "whose volume may cross the near-plane rectangle)", choices=("auto", "zpass", "zfail")),
-        "volumes": Param("silhouette", "silhouette-edge volumes for closed meshes (open ones fall back to "
-                         "per-triangle), or per-triangle volumes for all", choices=("silhouette", "triangle")),
-        "extrusion": Param(0.0, "volume length: 0 = to infinity (w = 0 vertices, infinite-far camera projection); "
-                           "d > 0 = d beyond each vertex, with the scene camera's projection", minimum=0.0),
-        "casters": Param("all", "which objects cast: all (as the ground truth's shadow rays see them) or roles "
-                         "(every object whose role is not \"receiver\")", choices=("all", "roles")),
-        "area_samples": Param(16, "point samples per rect area light for the unshadowed direct light (rounded to a "
-                              "square)", minimum=1, maximum=4096),
-    },
-)
+def render(scene, params: dict, shading: str, memo=None):
+    extrusion = float(params["extrusion"])
+    c = open_frame(scene, shading, params["area_samples"], memo, adapt=lambda v: view_for(v, extrusion))
+    c.log.note("camera depth with the far plane at infinity" if extrusion == 0.0
+               else "camera depth with the scene camera's projection", name="raster")
+    shadow = shadow_factors(c, params)
+    return close_frame(c, TECHNIQUE.name, params, shading, shadow, depth=frame_depth(c, extrusion),
+                       lighting="ambient + emission, plus diffuse + specular of each light where its stencil "
+                                "count is 0")
+
+
+TECHNIQUE = Technique("shadow_volume", "Stencil shadow volumes: z-pass / z-fail (Carmack's reverse), silhouette or "
+                      "per-triangle, extruded to infinity", render, {
+    "mode": Param("auto", "stencil counting: zpass, zfail (Carmack's reverse), or auto (z-fail for the casters "
+                  "whose volume may cross the near-plane rectangle)", choices=("auto", "zpass", "zfail")),
+    "volumes": Param("silhouette", "silhouette-edge volumes for closed meshes (open ones fall back to "
+                     "per-triangle), or per-triangle volumes for all", choices=("silhouette", "triangle")),
+    "extrusion": Param(0.0, "volume length: 0 = to infinity (w = 0 vertices, infinite-far camera projection); "
+                       "d > 0 = d beyond each vertex, with the scene camera's projection", minimum=0.0),
+    "casters": Param("all", "which objects cast: all (as the ground truth's shadow rays see them) or roles "
+                     "(every object whose role is not \"receiver\")", choices=("all", "roles")),
+    "area_samples": area_samples("point samples per rect area light for the unshadowed direct light (rounded "
+                                 "to a square)"),
+})

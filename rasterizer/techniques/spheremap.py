@@ -35,7 +35,7 @@ from ..frame import PassLog
 from ..passes import View
 from ..reflect import PER_CHOICES
 from ..textures import sample_equirect
-from . import Param, Technique
+from ..schema import Param, Technique, area_samples
 from .equirect import render_reflections
 
 EPS = 1e-9  # m below this is the singular direction (m ≈ 2·angle to eye −z for small angles)
@@ -132,13 +132,9 @@ def render(scene, params: dict, shading: str, memo=None):
     return render_reflections(scene, params, shading, TECHNIQUE.name, _env_along(params["resolution"]), memo)
 
 
-TECHNIQUE = Technique(
-    name="spheremap",
-    summary="environment map: OpenGL sphere map (GL_SPHERE_MAP) generated for the view",
-    render=render,
-    params={
-        "resolution": Param(256, "side of the sphere map in texels", minimum=4, maximum=8192),
-        "per": Param("pixel", "evaluate R per pixel, or per vertex and interpolate it", choices=PER_CHOICES),
-        "area_samples": Param(16, "point samples per rect area light (rounded to a square)", minimum=1, maximum=4096),
-    },
-)
+TECHNIQUE = Technique("spheremap", "environment map: OpenGL sphere map (GL_SPHERE_MAP) generated for the "
+                      "view", render, {
+    "resolution": Param(256, "side of the sphere map in texels", minimum=4, maximum=8192),
+    "per": Param("pixel", "evaluate R per pixel, or per vertex and interpolate it", choices=PER_CHOICES),
+    "area_samples": area_samples(),
+})

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import scenes
-from rasterizer import render
+from rasterizer import cubefaces, render
 from rasterizer.techniques import TechniqueError, cubemap
 
 SIZE = 128
@@ -52,8 +52,8 @@ def seam_and_corner_directions(rng, n=200):
 
 
 def test_lecture_example_selects_plus_z_with_s_0_6875_t_0_625_measured_upward():
-    face, s, t = cubemap.face_st(np.array([0.3, 0.2, 0.8]))
-    assert cubemap.FACE_NAMES[int(face)] == "+Z"
+    face, s, t = cubefaces.face_st(np.array([0.3, 0.2, 0.8]))
+    assert cubefaces.FACE_NAMES[int(face)] == "+Z"
     assert s == pytest.approx(0.6875)
     # GL: tc = −ry, so t = (−0.2/0.8 + 1)/2 = 0.375 counted from the face's first row
     # (the top of the face image); the slide measures t upward: 1 − 0.375 = 0.625.
@@ -64,17 +64,17 @@ def test_lecture_example_selects_plus_z_with_s_0_6875_t_0_625_measured_upward():
 def test_face_table_matches_the_spec_and_round_trips():
     rng = np.random.default_rng(6)
     d = np.concatenate([rng.normal(size=(2000, 3)), seam_and_corner_directions(rng)])
-    face, s, t = cubemap.face_st(d)
+    face, s, t = cubefaces.face_st(d)
     for k in range(len(d)):
         f, s_ref, t_ref = gl_table(d[k])
         assert face[k] == f
         assert s[k] == pytest.approx(s_ref, abs=1e-12) and t[k] == pytest.approx(t_ref, abs=1e-12)
     assert np.all((s >= 0) & (s <= 1) & (t >= 0) & (t <= 1))
-    np.testing.assert_allclose(cubemap.face_direction(face, s, t), _unit(d), atol=1e-12)
+    np.testing.assert_allclose(cubefaces.face_direction(face, s, t), _unit(d), atol=1e-12)
     # ... and back: a face's texel centres select that face at those coordinates.
     n = 8
-    dirs = cubemap.texel_directions(n)
-    f2, s2, t2 = cubemap.face_st(dirs)
+    dirs = cubefaces.texel_directions(n)
+    f2, s2, t2 = cubefaces.face_st(dirs)
     c = (np.arange(n) + 0.5) / n
     np.testing.assert_array_equal(f2, np.broadcast_to(np.arange(6)[:, None, None], (6, n, n)))
     np.testing.assert_allclose(s2, np.broadcast_to(c[None, None, :], (6, n, n)), atol=1e-12)
@@ -118,7 +118,7 @@ def test_no_cracks_across_face_seams_and_corners(n):
     samples is no bigger than the smooth function's own change over a few steps, far
     below the jump a per-face clamp-to-edge filter makes at a seam (≈ one texel's change)."""
     env = lambda d: np.stack([1 + d[..., 0], 1 + 0.5 * d[..., 1] + 0.5 * d[..., 2] ** 2, 2 + d[..., 2]], -1)
-    faces = env(cubemap.texel_directions(n)).astype(np.float32)
+    faces = env(cubefaces.texel_directions(n)).astype(np.float32)
     paths = great_circles(np.random.default_rng(7))
     values = cubemap.lookup(faces, paths)
     assert np.isfinite(values).all()

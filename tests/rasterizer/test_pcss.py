@@ -9,13 +9,12 @@ import numpy as np
 import pytest
 
 import scenes
-from rasterizer import render
+from rasterizer import render, shadowlookup
 from rasterizer.frame import PassLog
 from rasterizer.geometry import scene_geometry
 from rasterizer.passes import camera_pass, prepare, surface
 from rasterizer.techniques import TechniqueError, get
 from rasterizer.techniques import pcss
-from rasterizer.techniques import shadow_map as smod
 from scenes import shapes
 from scenes.model import Camera, Material, Object, RectLight, Scene
 
@@ -66,7 +65,7 @@ def test_small_light_converges_to_hard_shadow_map():
     scene = sized("area_light", 64)
     v, s, nrm = fragments(scene)
     sm, _ = pcss.area_depth(v.geo, scene, 0, 512, 2.0, s.position)
-    hard = smod.lookup(sm, s.position, None, 1e-4, 0.0, 1)
+    hard = shadowlookup.lookup(sm, s.position, None, 1e-4, 0.0, 1)
     assert 0.02 < (hard < 0.5).mean() < 0.5  # the map really shadows something
     maes = []
     for size in (0.6, 0.1, 0.01, 1e-6):
@@ -178,7 +177,7 @@ def test_patterns():
     for disc in (False, True):
         pts = pcss.pattern(32, "poisson", disc)
         assert pts.shape == (32, 2) and np.isfinite(pts).all()
-        assert np.array_equal(pts, pcss._make_pattern(32, "poisson", disc))  # seeded
+        assert np.array_equal(pts, pcss.make_pattern(32, "poisson", disc))  # seeded
         r = np.hypot(pts[:, 0], pts[:, 1]) if disc else np.abs(pts).max(axis=1)
         assert r.max() <= 1.0
         d = np.sqrt(((pts[:, None] - pts[None]) ** 2).sum(-1)) + np.eye(32) * 9

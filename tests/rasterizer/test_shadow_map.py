@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 import scenes
-from rasterizer import render
-from rasterizer import transforms
+from rasterizer import cubefaces, render, shadowlookup, shadowmaps, transforms
 from rasterizer.frame import PassLog
 from rasterizer.geometry import scene_geometry
 from rasterizer.passes import camera_pass, prepare, surface
@@ -44,20 +43,20 @@ def test_cube_faces_follow_the_gl_table():
     """Each face's matrix maps a direction in that face to NDC (sc/|ma|, tc/|ma|) of
     GL's table, and matches the usual look_at orientation of cube-map faces."""
     origin = np.array([0.3, -1.2, 2.0])
-    views = smod.cube_views(origin)
+    views = cubefaces.cube_views(origin)
     ups = [(0, -1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1), (0, -1, 0), (0, -1, 0)]
     for f in range(6):
-        np.testing.assert_allclose(views[f], transforms.look_at(origin, origin + smod.FACE_MA[f], ups[f]), atol=1e-12)
+        np.testing.assert_allclose(views[f], transforms.look_at(origin, origin + cubefaces.FACE_MA[f], ups[f]), atol=1e-12)
     proj = transforms.perspective(90.0, 1.0, 0.1, 10.0)
     rng = np.random.default_rng(3)
     d = rng.normal(size=(2000, 3))
     for v in d:
         f = int(np.argmax(np.abs(v))) * 2 + int(v[np.argmax(np.abs(v))] < 0)
-        ma = smod.FACE_MA[f] @ v
+        ma = cubefaces.FACE_MA[f] @ v
         assert ma == pytest.approx(np.abs(v).max())
         clip = proj @ views[f] @ np.append(origin + v, 1.0)
         ndc = clip[:2] / clip[3]
-        np.testing.assert_allclose(ndc, [smod.FACE_SC[f] @ v / ma, smod.FACE_TC[f] @ v / ma], atol=1e-12)
+        np.testing.assert_allclose(ndc, [cubefaces.FACE_SC[f] @ v / ma, cubefaces.FACE_TC[f] @ v / ma], atol=1e-12)
         assert np.all(np.abs(ndc) <= 1 + 1e-12)
 
 
@@ -77,18 +76,18 @@ def test_cube_map_has_no_seams_on_a_plane_with_no_occluder():
     up = np.tile([0.0, 1.0, 0.0], (len(pts), 1))
     for res in (256, 1024):
         for pcf in (1, 3, 5, 7):
-            sm = smod.render_depth(geo, scene, 0, res, slope_bias=(pcf + 1) / 2 + 0.5)
-            assert sm.kind == smod.KIND_CUBE and sm.depth.shape == (6, res, res)
-            lit = smod.lookup(sm, pts, up, pcf=pcf)
+            sm = shadowmaps.render_depth(geo, scene, 0, res, slope_bias=(pcf + 1) / 2 + 0.5)
+            assert sm.kind == shadowmaps.KIND_CUBE and sm.depth.shape == (6, res, res)
+            lit = shadowlookup.lookup(sm, pts, up, pcf=pcf)
             assert lit.min() == 1.0, (res, pcf, float(lit[seam].min()))
-            poisson = smod.lookup(sm, pts, up, pcf=pcf, pcf_poisson=True)
+            poisson = shadowlookup.lookup(sm, pts, up, pcf=pcf, pcf_poisson=True)
             assert poisson.min() == 1.0
     # And through the whole technique: the camera's floor is lit everywhere.
     frame = render(scene, "shadow_map", {"slope_bias": 3.0, "pcf": 3})
     assert np.all(frame.shadow[0] == 1.0)
     # Without bias the same floor is covered in acne: the test above is not vacuous.
-    sm = smod.render_depth(geo, scene, 0, 256)
-    assert (smod.lookup(sm, pts, up) < 0.5).mean() > 0.3
+    sm = shadowmaps.render_depth(geo, scene, 0, 256)
+    assert (shadowlookup.lookup(sm, pts, up) < 0.5).mean() > 0.3
 
 
 def test_cube_map_shadow_of_a_box_is_found_in_every_face():
@@ -96,13 +95,13 @@ def test_cube_map_shadow_of_a_box_is_found_in_every_face():
     shadowed, a point along another axis is lit."""
     light_pos = np.array([0.0, 3.0, 0.0])
     for f in range(6):
-        axis = smod.FACE_MA[f]
+        axis = cubefaces.FACE_MA[f]
         blocker = place("b", shapes.box((0.5, 0.5, 0.5)), translate=tuple(light_pos + 1.5 * axis))
         scene = floor_scene(PointLight(tuple(light_pos), (1.0, 1.0, 1.0)), (blocker,))
-        sm = smod.render_depth(scene_geometry(scene), scene, 0, 256, slope_bias=2.0)
+        sm = shadowmaps.render_depth(scene_geometry(scene), scene, 0, 256, slope_bias=2.0)
         behind = light_pos + 2.5 * axis + np.array([0.05, -0.03, 0.02])
         beside = light_pos + 2.5 * np.roll(axis, 1)  # another face's axis, above the floor
-        np.testing.assert_array_equal(smod.lookup(sm, np.array([behind, beside])), [0.0, 1.0])
+        np.testing.assert_array_equal(shadowlookup.lookup(sm, np.array([behind, beside])), [0.0, 1.0])
 
 
 # ----------------------------------------------------------------------------- frusta
@@ -114,13 +113,13 @@ def test_directional_fit_covers_exactly_the_visible_points():
     v = prepare(scene, log)
     fb, vis = camera_pass(v, log)
     s = surface(v, vis, "phong", log)
-    sm = smod.render_depth(v.geo, scene, 0, 512, receivers=s.position)
-    assert sm.kind == smod.KIND_ORTHO and "camera-visible points" in sm.fit
+    sm = shadowmaps.render_depth(v.geo, scene, 0, 512, receivers=s.position)
+    assert sm.kind == shadowmaps.KIND_ORTHO and "camera-visible points" in sm.fit
     clip = np.c_[s.position, np.ones(len(s.position))] @ sm.view_proj[0].T
     ndc = clip[:, :3] / clip[:, 3:]
     # Every visible point is inside, the bounds are tight up to the 8-texel padding.
     assert np.all(np.abs(ndc) < 1.0)
-    inner = 1.0 - 2.0 * smod.ORTHO_PAD_TEXELS / 512
+    inner = 1.0 - 2.0 * shadowmaps.ORTHO_PAD_TEXELS / 512
     for axis in (0, 1):
         assert ndc[:, axis].min() == pytest.approx(-inner, abs=1e-6)
         assert ndc[:, axis].max() == pytest.approx(inner, abs=1e-6)
@@ -132,15 +131,15 @@ def test_spot_frustum_and_points_outside_it_are_lit():
     spot = SpotLight((0.0, 4.0, 0.0), (0.0, -1.0, 0.0), (10.0, 10.0, 10.0), 30.0, 20.0)
     blocker = place("b", shapes.box((1.0, 0.2, 1.0)), translate=(0.0, 2.0, 0.0))
     scene = floor_scene(spot, (blocker,))
-    sm = smod.render_depth(scene_geometry(scene), scene, 0, 256, slope_bias=2.0)
-    assert sm.kind == smod.KIND_PERSPECTIVE and "fov 60°" in sm.fit
+    sm = shadowmaps.render_depth(scene_geometry(scene), scene, 0, 256, slope_bias=2.0)
+    assert sm.kind == shadowmaps.KIND_PERSPECTIVE and "fov 60°" in sm.fit
     pts = np.array([[0.0, 0.0, 0.0],  # under the blocker
                     [2.0, 0.0, 0.0],  # in the cone, beside the blocker's shadow
                     [9.0, 0.0, 0.0],  # outside the frustum
                     [0.0, 6.0, 0.0]])  # behind the light
-    np.testing.assert_array_equal(smod.lookup(sm, pts), [0.0, 1.0, 1.0, 1.0])
+    np.testing.assert_array_equal(shadowlookup.lookup(sm, pts), [0.0, 1.0, 1.0, 1.0])
     wide = dataclasses.replace(scene, lights=(dataclasses.replace(spot, cutoff_angle=80.0),))
-    assert smod.render_depth(scene_geometry(wide), wide, 0, 64).kind == smod.KIND_CUBE
+    assert shadowmaps.render_depth(scene_geometry(wide), wide, 0, 64).kind == shadowmaps.KIND_CUBE
 
 
 def test_area_lights_are_points_at_their_centre_without_their_emitter():
@@ -158,12 +157,12 @@ def test_area_lights_are_points_at_their_centre_without_their_emitter():
 
 def test_quantize_formats():
     z = np.linspace(0.0, 1.0, 10007)
-    q16 = smod.quantize(z, "unorm16")
+    q16 = shadowmaps.quantize(z, "unorm16")
     np.testing.assert_allclose(q16 * 65535.0, np.rint(q16 * 65535.0), atol=1e-3)
     assert np.abs(q16 - z).max() <= 0.5 / 65535 + 1e-7
-    q24 = smod.quantize(z, "unorm24")
+    q24 = shadowmaps.quantize(z, "unorm24")
     assert np.abs(q24 - z).max() <= 0.5 / (2**24 - 1) + 6e-8
-    assert np.array_equal(smod.quantize(z, "float32"), z.astype(np.float32))
+    assert np.array_equal(shadowmaps.quantize(z, "float32"), z.astype(np.float32))
 
 
 @pytest.mark.parametrize("pcf,poisson", [(1, False), (3, False), (5, False), (7, False), (3, True), (7, True)])
@@ -172,15 +171,15 @@ def test_pcf_offsets_are_centred(pcf, poisson):
     −k//2 … k//2 in both axes (point-symmetric, mean exactly 0); pcf = 1 is the one centre
     sample. The Poisson disc (16 fixed points, not point-symmetric) is scaled by pcf/2
     and centred too: its mean is 0 (the published set's centroid is subtracted)."""
-    off = smod.pcf_offsets(pcf, poisson)
+    off = shadowlookup.pcf_offsets(pcf, poisson)
     assert off.ndim == 2 and off.shape[1] == 2 and np.isfinite(off).all()
     if pcf == 1:
         np.testing.assert_array_equal(off, np.zeros((1, 2)))
         return
     if poisson:
         r = pcf / 2.0
-        assert len(off) == len(smod.POISSON_16) == 16
-        np.testing.assert_allclose(off, smod.POISSON_16 * r, rtol=0, atol=1e-12)
+        assert len(off) == len(shadowlookup.POISSON_16) == 16
+        np.testing.assert_allclose(off, shadowlookup.POISSON_16 * r, rtol=0, atol=1e-12)
         np.testing.assert_allclose(off.mean(axis=0), 0.0, atol=1e-12)
         return
     h = pcf // 2
@@ -213,8 +212,8 @@ def test_pcf_darkening_is_point_symmetric_about_a_straight_shadow_edge(pcf):
     res = 128
     g = np.linspace(-4.0, 4.0, 9)
     receivers = np.array([[x, 0.0, z] for x in g for z in g])
-    sm = smod.render_depth(scene_geometry(scene), scene, 0, res, receivers=receivers)
-    assert sm.kind == smod.KIND_ORTHO
+    sm = shadowmaps.render_depth(scene_geometry(scene), scene, 0, res, receivers=receivers)
+    assert sm.kind == shadowmaps.KIND_ORTHO
 
     def window(p):
         clip = np.c_[p, np.ones(len(p))] @ sm.view_proj[0].T
@@ -244,8 +243,8 @@ def test_pcf_darkening_is_point_symmetric_about_a_straight_shadow_edge(pcf):
     lit_side = np.array([[x_of(edge + side * t), 0.0, 0.3] for t in d])
     dark_side = np.array([[x_of(edge - side * t), 0.0, 0.3] for t in d])
     up = np.tile([0.0, 1.0, 0.0], (len(d), 1))
-    f_lit = smod.lookup(sm, lit_side, up, bias=bias, pcf=pcf).astype(np.float64)
-    f_dark = smod.lookup(sm, dark_side, up, bias=bias, pcf=pcf).astype(np.float64)
+    f_lit = shadowlookup.lookup(sm, lit_side, up, bias=bias, pcf=pcf).astype(np.float64)
+    f_dark = shadowlookup.lookup(sm, dark_side, up, bias=bias, pcf=pcf).astype(np.float64)
     np.testing.assert_allclose(f_lit + f_dark, 1.0, atol=1e-6)
     assert np.all(f_lit[d > h] == 1.0) and np.all(f_dark[d > h] == 0.0)
     # The darkening really varies across the kernel (not a hard edge: the test sees PCF).
@@ -260,18 +259,18 @@ def test_normal_offset_and_slope_bias_each_remove_acne_on_a_floor():
     xz = rng.uniform(-6, 6, (50_000, 2))
     pts = np.stack([xz[:, 0], np.zeros(len(xz)), xz[:, 1]], 1)
     up = np.tile([0.0, 1.0, 0.0], (len(pts), 1))
-    plain = smod.render_depth(geo, scene, 0, 512)
-    acne = (smod.lookup(plain, pts, up) < 0.5).mean()
+    plain = shadowmaps.render_depth(geo, scene, 0, 512)
+    acne = (shadowlookup.lookup(plain, pts, up) < 0.5).mean()
     assert acne > 0.2
-    assert (smod.lookup(plain, pts, up, normal_offset=1.5) < 0.5).mean() == 0.0
-    assert (smod.lookup(plain, pts, -up, normal_offset=1.5) < 0.5).mean() == 0.0  # flipped to face the light
-    offset = smod.render_depth(geo, scene, 0, 512, slope_bias=1.0)
-    assert (smod.lookup(offset, pts, up) < 0.5).mean() == 0.0
+    assert (shadowlookup.lookup(plain, pts, up, normal_offset=1.5) < 0.5).mean() == 0.0
+    assert (shadowlookup.lookup(plain, pts, -up, normal_offset=1.5) < 0.5).mean() == 0.0  # flipped to face the light
+    offset = shadowmaps.render_depth(geo, scene, 0, 512, slope_bias=1.0)
+    assert (shadowlookup.lookup(offset, pts, up) < 0.5).mean() == 0.0
     # PCF gives fractional factors, in steps of 1/9 for a 3×3 kernel.
-    f3 = smod.lookup(plain, pts, up, pcf=3)
+    f3 = shadowlookup.lookup(plain, pts, up, pcf=3)
     np.testing.assert_allclose(f3 * 9, np.rint(f3 * 9), atol=1e-4)
     assert 0.0 < f3.mean() < 1.0 and np.unique(f3).size > 3
-    fp = smod.lookup(plain, pts, up, pcf=5, pcf_poisson=True)
+    fp = shadowlookup.lookup(plain, pts, up, pcf=5, pcf_poisson=True)
     np.testing.assert_allclose(fp * 16, np.rint(fp * 16), atol=1e-4)
     assert 0.0 < fp.mean() < 1.0
 
@@ -393,10 +392,10 @@ def test_raising_the_bias_peter_pans(truth):
 
 
 @pytest.mark.mitsuba
-@pytest.mark.parametrize("name,kind", [("box_on_plane", smod.KIND_CUBE), ("stairs", smod.KIND_PERSPECTIVE)])
+@pytest.mark.parametrize("name,kind", [("box_on_plane", shadowmaps.KIND_CUBE), ("stairs", shadowmaps.KIND_PERSPECTIVE)])
 def test_point_and_spot_lights_with_a_sensible_bias(truth, name, kind):
     scene, _ = truth(name)
-    assert smod.render_depth(scene_geometry(scene), scene, 0, 16).kind == kind
+    assert shadowmaps.render_depth(scene_geometry(scene), scene, 0, 16).kind == kind
     found = rates(truth, name, [{}] + TUNING + [{"slope_bias": 2.0, "pcf": 3}])
     assert found[0]["acne_rate"] > 0.05  # no bias: acne here too
     best = found[1 + tuned(found[1:])]

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rasterizer import render
+from rasterizer import lights, render
 from rasterizer.frame import PassLog
 from rasterizer.passes import camera_pass, prepare
 from rasterizer.techniques import TechniqueError, registry
@@ -206,18 +206,18 @@ def test_near_clip_volume_rule():
     v = sv.view_for(prepare(scene, PassLog()), 0.0)
     rect = sv.near_rectangle(v)
     assert np.allclose(np.linalg.norm(rect[0] - rect[2]), 2 * 0.1 * np.tan(np.radians(30)) * np.sqrt(2))
-    point = sv.near_clip_planes(rect, sv.light_point(scene.lights[0]))
+    point = sv.near_clip_planes(rect, lights.light_point(scene.lights[0]))
     above = np.array([[-0.1, 5, 0.4], [0.1, 5, 0.4], [0, 5.2, 0.6]])  # between the light (y = 8) and the eye
     assert sv.meets(point, above)
     assert not sv.meets(point, above + [0, -4.5, 0])  # below the eye
     assert not sv.meets(point, above + [3, 0, 0])  # off to the side
-    sun = sv.near_clip_planes(rect, sv.LightPoint(None, np.array([0.0, -1.0, 0.0])))
+    sun = sv.near_clip_planes(rect, lights.LightPoint(None, np.array([0.0, -1.0, 0.0])))
     column = rect.mean(axis=0) + np.array([[-0.01, 100, 0], [0.01, 100, 0], [0, 100.1, 0.01]])
     assert sv.meets(sun, column)  # straight above the near rectangle, however high
     assert not sv.meets(sun, above)  # above the eye's side but not over the rectangle
     assert not sv.meets(sun, column - [0, 101, 0])  # below it
     # A light in the near plane: degenerate, conservatively z-fail.
-    in_plane = sv.LightPoint(rect.mean(axis=0) + (rect[1] - rect[0]) * 10, None)
+    in_plane = lights.LightPoint(rect.mean(axis=0) + (rect[1] - rect[0]) * 10, None)
     assert sv.near_clip_planes(rect, in_plane) is None and sv.meets(None, above)
 
 

@@ -1,0 +1,238 @@
+"""Shadow-map lookup: projective texturing of the camera fragments into a ShadowMap
+(rasterizer.shadowmaps), depth comparison and percentage-closer filtering.
+
+Bias (all 0 by default, so acne can be measured):
+- `slope_bias` (the depth pass's polygon offset, see rasterizer.shadowmaps);
+- `bias`: a constant in window-depth units, subtracted from the receiver's depth at
+  lookup;
+- `normal_offset`: the receiver point moves along its geometric normal (flipped to face
+  the light) by that many shadow-map texels, measured as the world size of one texel at
+  that point (ortho: extent/resolution; perspective: 2·d·tan(fov/2)/resolution at eye
+  depth d; cube: 2·|ma|/resolution), before it is projected (Holbert, "Normal Offset
+  Shadows", GDC 2010; "Saying Goodbye to Shadow Acne", GDC 2011).
+The comparison is GL's LEQUAL compare mode: lit where z_receiver − bias ≤ z_stored; the
+reference depth is clamped to [0, 1] (as GL does for fixed-point depth textures);
+samples outside the map are lit (CLAMP_TO_BORDER with border depth 1).
+
+Filtering: percentage-closer filtering (Reeves, Salesin & Cook 1987): `pcf` × `pcf`
+nearest texels around the lookup, each compared, then averaged (`pcf` = 1: one plain
+compare); `pcf_poisson` takes 16 Poisson-disc samples of radius pcf/2 texels instead
+(the disc of opengl-tutorial.org, tutorial 16). In a cube map every PCF sample is a direction
+displaced within the primary face; its face is chosen again by its own major axis
+(rasterizer.cubefaces) and the receiver's depth *in that face* is compared there, so a
+kernel that crosses a seam does in the next face what it does within one (no
+lit/shadow discontinuity at seams).
+
+Depth formats: by default the receiver's depth is compared unrounded, as GL does (D_ref
+is only clamped, GL 4.6 §8.23.1): a stored depth rounded down by up to half a step then
+shows as extra acne at a just-sufficient bias. `quantize_receiver=true` rounds both
+sides; that is monotone and equal codes compare lit, so with bias 0 unorm_n can then only
+show *less* acne than float32.
+
+`lookup` with an array of biases shares the projection and texel fetches between them
+(a sweep over the bias costs one lookup).
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from .cubefaces import direction_st, face_axes, face_point, major_face
+from .shadowmaps import DEPTH_FORMATS, KIND_CUBE, KIND_NAMES, KIND_ORTHO, KIND_PERSPECTIVE, ShadowMap
+from .schema import TechniqueError
+
+#: The lookup parameters of a shadow-map technique (what `lookup` takes besides the map).
+LOOKUP_KEYS = ("bias", "normal_offset", "pcf", "pcf_poisson", "quantize_receiver")
+
+#: 16-sample Poisson disc (the point set of opengl-tutorial.org, tutorial 16, which lies in
+#: [−1, 1]², radius up to 1.23), moved so its centroid is 0: the set as published is off
+#: centre by (−0.006, −0.020), which would shift every filtered shadow edge.
+_POISSON_16_PUBLISHED = np.array([
+    [-0.94201624, -0.39906216], [0.94558609, -0.76890725], [-0.094184101, -0.92938870],
+    [0.34495938, 0.29387760], [-0.91588581, 0.45771432], [-0.81544232, -0.87912464],
+    [-0.38277543, 0.27676845], [0.97484398, 0.75648379], [0.44323325, -0.97511554],
+    [0.53742981, -0.47373420], [-0.26496911, -0.41893023], [0.79197514, 0.19090188],
+    [-0.24188840, 0.99706507], [-0.81409955, 0.91437590], [0.19984126, 0.78641367],
+    [0.14383161, -0.14100790],
+], np.float64)
+POISSON_16 = _POISSON_16_PUBLISHED - _POISSON_16_PUBLISHED.mean(axis=0)
+POISSON_16.flags.writeable = False
+
+
+@nb.njit(cache=True, inline="always")
+def _q(z, scale):
+    """Clamp to [0, 1] and quantize (scale = 2ⁿ − 1, or 0 for float32); float64 result."""
+    z = min(max(z, 0.0), 1.0)
+    if scale > 0.0:
+        return np.float64(np.float32(np.rint(z * scale) / scale))
+    return np.float64(np.float32(z))
+
+
+@nb.njit(cache=True, inline="always")
+def _cube_sample(wx, wy, wz, px, py, pz, depth, vp, scale, r):
+    """(receiver depth, stored depth) of one cube-map sample: the texel is the one
+    direction w (from the light, never zero) falls in, in the face of w's major axis;
+    the receiver depth is that of the receiver point p in that same face. (0, 1) — lit —
+    where p is not in front of that face's light plane."""
+    f, s, t = direction_st(wx, wy, wz)
+    # Texel (column s·R, row (1 − t)·R: window row 0 is the top, t = 1).
+    col = min(max(int(math.floor(s * r)), 0), r - 1)
+    row = min(max(int(math.floor((1.0 - t) * r)), 0), r - 1)
+    cz = vp[f, 2, 0] * px + vp[f, 2, 1] * py + vp[f, 2, 2] * pz + vp[f, 2, 3]
+    cw = vp[f, 3, 0] * px + vp[f, 3, 1] * py + vp[f, 3, 2] * pz + vp[f, 3, 3]
+    if not cw > 0.0:
+        return 0.0, 1.0
+    return _q((cz / cw + 1.0) * 0.5, scale), np.float64(depth[f, np.uint64(row), np.uint64(col)])
+
+
+@nb.njit(cache=True, parallel=True)
+def _lookup(pos, nrm, kind, vp, depth, origin, texel_scale, biases, normal_offset, offsets, scale, out):
+    """Shadow factors of each fragment for each bias.
+
+    pos (K, 3) float64 world positions; nrm (K, 3) float64 unit geometric normals facing
+    the light (zero: no normal offset); vp (F, 4, 4); depth (F, R, R) float32; origin
+    (3,) light position; biases (B,) float64; offsets (S, 2) float64 PCF sample offsets
+    in texels (column, row); out (K, B) float32 ← mean over the S samples of
+    [z_receiver − bias ≤ z_stored]. Projection and fetch are shared by the biases."""
+    r = depth.shape[1]
+    n_s = offsets.shape[0]
+    n_b = biases.shape[0]
+    inv_s = 1.0 / n_s
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    for k in nb.prange(pos.shape[0]):
+        ku = np.uint64(k)
+        for b in range(n_b):
+            out[ku, b] = 0.0
+        px, py, pz = pos[ku, 0], pos[ku, 1], pos[ku, 2]
+        # World size of one texel at p, then the normal offset.
+        if kind == KIND_CUBE:
+            texel = texel_scale * max(abs(px - ox), max(abs(py - oy), abs(pz - oz)))
+        elif kind == KIND_PERSPECTIVE:
+            texel = texel_scale * (vp[0, 3, 0] * px + vp[0, 3, 1] * py + vp[0, 3, 2] * pz + vp[0, 3, 3])
+        else:
+            texel = texel_scale
+        d = normal_offset * texel
+        px += d * nrm[ku, 0]
+        py += d * nrm[ku, 1]
+        pz += d * nrm[ku, 2]
+        if kind == KIND_CUBE:
+            vx, vy, vz = px - ox, py - oy, pz - oz
+            f = major_face(vx, vy, vz)
+            ma, sc, tc = face_axes(f, vx, vy, vz)
+            if not ma > 0.0:
+                for b in range(n_b):
+                    out[ku, b] = 1.0
+                continue
+            step = 2.0 * ma / r  # one texel along sc / tc at this point
+            for i in range(n_s):
+                # The sample's direction: p's, moved in this face by the offset (column
+                # +1 → s + 1/R, row +1 → t − 1/R). Its major axis picks its face, and
+                # there it is compared with p's own depth in that face — within a face
+                # exactly the usual PCF; across a seam the usual PCF of the next face,
+                # whose polygon offset matches its own depth slopes (no seam).
+                a = sc + offsets[i, 0] * step
+                c = tc - offsets[i, 1] * step
+                wx, wy, wz = face_point(f, ma, a, c)
+                zr, zs = _cube_sample(wx, wy, wz, px, py, pz, depth, vp, scale, r)
+                for b in range(n_b):
+                    if zr - biases[b] <= zs:
+                        out[ku, b] += 1.0
+        else:
+            cx = vp[0, 0, 0] * px + vp[0, 0, 1] * py + vp[0, 0, 2] * pz + vp[0, 0, 3]
+            cy = vp[0, 1, 0] * px + vp[0, 1, 1] * py + vp[0, 1, 2] * pz + vp[0, 1, 3]
+            cz = vp[0, 2, 0] * px + vp[0, 2, 1] * py + vp[0, 2, 2] * pz + vp[0, 2, 3]
+            cw = vp[0, 3, 0] * px + vp[0, 3, 1] * py + vp[0, 3, 2] * pz + vp[0, 3, 3]
+            if not cw > 0.0:
+                for b in range(n_b):
+                    out[ku, b] = 1.0  # behind a spot light: outside its cone
+                continue
+            # Window coordinates exactly as the rasterizer's viewport maps them.
+            xw = (cx / cw + 1.0) * 0.5 * r
+            yw = (1.0 - cy / cw) * 0.5 * r
+            zr = _q((cz / cw + 1.0) * 0.5, scale)
+            for i in range(n_s):
+                col = int(math.floor(xw + offsets[i, 0]))
+                row = int(math.floor(yw + offsets[i, 1]))
+                if col < 0 or col >= r or row < 0 or row >= r:
+                    zs = 1.0  # border: depth 1 (CLAMP_TO_BORDER)
+                else:
+                    zs = np.float64(depth[0, np.uint64(row), np.uint64(col)])
+                for b in range(n_b):
+                    if zr - biases[b] <= zs:
+                        out[ku, b] += 1.0
+        for b in range(n_b):
+            out[ku, b] = np.float32(out[ku, b] * inv_s)
+
+
+def pcf_offsets(pcf: int, poisson: bool = False) -> np.ndarray:
+    """(S, 2) float64 sample offsets in texels: the pcf×pcf grid of integer offsets, or
+    the 16 Poisson-disc samples (centroid 0) scaled by pcf/2 (pcf = 1: the one centre
+    sample). Both are centred: their mean is 0."""
+    if pcf < 1 or pcf % 2 == 0:
+        raise TechniqueError(f"parameter 'pcf': must be odd and ≥ 1, got {pcf}")
+    if pcf == 1:
+        return np.zeros((1, 2))
+    if poisson:
+        return POISSON_16 * (pcf / 2.0)
+    h = pcf // 2
+    g = np.arange(-h, h + 1, dtype=np.float64)
+    return np.stack(np.meshgrid(g, g, indexing="xy"), axis=-1).reshape(-1, 2)
+
+
+def lookup(sm: ShadowMap, position: np.ndarray, normal: np.ndarray | None = None, bias=0.0,
+           normal_offset: float = 0.0, pcf: int = 1, pcf_poisson: bool = False,
+           quantize_receiver: bool = False) -> np.ndarray:
+    """Shadow factors (1 = lit) of world points `position` (K, 3): (K,) float32 for a
+    scalar `bias`, (B, K) float32 for a 1-D array of B biases (one pass: the projection
+    and texel fetches are shared, only the compares repeat).
+
+    normal: (K, 3) unit geometric normals, used (flipped towards the light) for the
+    normal offset; bias in window-depth units; normal_offset in texels; pcf odd ≥ 1;
+    quantize_receiver: round the receiver's depth to the map's format too (else it stays
+    float32, as GL's D_ref does)."""
+    pos = np.ascontiguousarray(position, np.float64).reshape(-1, 3)
+    biases = np.atleast_1d(np.asarray(bias, np.float64))
+    if biases.ndim != 1 or not np.all(np.isfinite(biases)):
+        raise TechniqueError("bias must be a finite number or a 1-D array of them")
+    if normal is None or normal_offset == 0.0:
+        nrm = np.zeros_like(pos)
+        normal_offset = 0.0
+    else:
+        nrm = np.asarray(normal, np.float64).reshape(-1, 3)
+        if sm.kind == KIND_ORTHO:
+            # The ortho view looks along the light's travel direction f: clip z =
+            # 2/(far − near)·f·p + c, so towards the light is −(row 2 of view_proj).
+            to_light = np.broadcast_to(-sm.view_proj[0, 2, :3], pos.shape)
+        else:
+            to_light = sm.origin - pos
+        side = np.sign(np.einsum("kc,kc->k", nrm, to_light))
+        nrm = np.ascontiguousarray(nrm * np.where(side == 0, 1.0, side)[:, None])
+    bits = DEPTH_FORMATS[sm.depth_format]
+    scale = float(2**bits - 1) if bits and quantize_receiver else 0.0
+    out = np.empty((len(pos), len(biases)), np.float32)
+    if len(pos):
+        _lookup(pos, nrm, sm.kind, sm.view_proj, sm.depth, sm.origin, sm.texel_scale, biases,
+                float(normal_offset), pcf_offsets(pcf, pcf_poisson), scale, out)
+    if np.ndim(bias) == 0:
+        return out[:, 0].copy()
+    return np.ascontiguousarray(out.T)
+
+
+def kernel_text(params: dict) -> str:
+    """The filter of a parameter set (pcf, pcf_poisson), for pass reasons."""
+    if params["pcf"] == 1:
+        return "one compare"
+    if params["pcf_poisson"]:
+        return f"16-sample Poisson PCF, radius {params['pcf'] / 2:g} texels"
+    return f"{params['pcf']}×{params['pcf']} PCF"
+
+
+def lookup_reason(sm: ShadowMap, params: dict, bias_text: str) -> str:
+    """The pass reason of a lookup in `sm` with the lookup parameters of `params`
+    (LOOKUP_KEYS and depth_format); bias_text: how the bias is shown."""
+    return (f"light {sm.light}: {KIND_NAMES[sm.kind]} map, {kernel_text(params)}, bias {bias_text}, "
+            f"normal_offset {params['normal_offset']:g} texels"
+            + ("" if params["quantize_receiver"] or params["depth_format"] == "float32"
+               else ", receiver depth not quantized"))
