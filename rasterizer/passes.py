@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Callable, Mapping, Optional, Union
+from typing import Callable, Optional, Union
 
 import numpy as np
 
@@ -28,7 +28,6 @@ from .framebuffer import Framebuffer
 from .geometry import SceneGeometry, camera_matrices, camera_rays, scene_geometry
 from .interpolate import Fragments
 from .pipeline import VisBuffer, draw
-from .schema import Param, Technique
 from .shading import Emitters, build_emitters, combine, direct_radiance
 from .state import Cull, PipelineState
 from .textures import sample_equirect
@@ -350,16 +349,3 @@ def close_frame(c: CameraPass, technique: str, params: dict, shading: str, shado
         radiance = radiance()
     return assemble(c.view, c.surface, radiance, bg, c.fb.depth if depth is None else depth, shadow, technique,
                     params, shading, c.log, reflected)
-
-
-def shadow_technique(name: str, summary: str, shadows: Callable, params: Mapping[str, Param],
-                     check: Optional[Callable[[dict], None]] = None) -> Technique:
-    """A technique whose frame is passes.shadowed_frame with the shadow provider
-    `shadows` (CameraPass, params) → (K, L) float32 factors; check(params), if given,
-    first rejects values the schema cannot express (TechniqueError)."""
-    def render(scene, params: dict, shading: str, memo=None):
-        if check is not None:
-            check(params)
-        return shadowed_frame(name, shadows, scene, params, shading, memo)
-
-    return Technique(name, summary, render, params)

@@ -58,10 +58,20 @@ def _parse(kind: type, text: str) -> Any:
 
 @dataclass(frozen=True)
 class Technique:
+    """name; summary (one line); render(scene, params, shading, memo=None) → Frame;
+    params: the schema. A shadow technique declares its provider (`shadow`: a
+    rasterizer.compose.ShadowSpec), a reflection technique its render with a shadow
+    provider (`reflection`: (scene, params, shading, memo, Shadows | None) → Frame), so
+    that `reflection+shadow` composes them; not_composable: why a technique with shadows
+    is not a provider (multi_light replaces the scene's lights)."""
+
     name: str
     summary: str
     render: Callable
     params: Mapping[str, Param] = field(default_factory=dict)
+    shadow: Any = None
+    reflection: Optional[Callable] = None
+    not_composable: str = ""
 
     def resolve(self, params: Optional[Mapping[str, Any]]) -> dict:
         """Defaults overlaid with `params`, each checked; unknown names are an error."""

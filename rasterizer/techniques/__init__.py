@@ -7,9 +7,10 @@ rasterizer.schema's.
 """
 from __future__ import annotations
 
+from ..compose import compose
 from ..schema import Param, Technique, TechniqueError
 
-__all__ = ["Param", "Technique", "TechniqueError", "registry", "get"]
+__all__ = ["Param", "Technique", "TechniqueError", "registry", "get", "compositions"]
 
 
 def registry() -> dict[str, Technique]:
@@ -34,7 +35,22 @@ def registry() -> dict[str, Technique]:
 
 
 def get(name: str) -> Technique:
+    """The technique `name`: a registered one, or `reflection+shadow` (rasterizer.compose)."""
     techniques = registry()
+    if "+" in name:
+        parts = name.split("+")
+        if len(parts) != 2 or not all(parts):
+            raise TechniqueError(f"unknown technique '{name}': compose one reflection and one shadow provider, "
+                                 f"e.g. mirror+shadow_volume")
+        return compose(*(get(part) for part in parts))
     if name not in techniques:
-        raise TechniqueError(f"unknown technique '{name}' (known: {', '.join(sorted(techniques))})")
+        raise TechniqueError(f"unknown technique '{name}' (known: {', '.join(sorted(techniques))}, "
+                             f"or reflection+shadow, e.g. mirror+shadow_volume)")
     return techniques[name]
+
+
+def compositions() -> list[str]:
+    """Every `reflection+shadow` name that composes, sorted."""
+    techniques = registry()
+    return sorted(f"{r}+{s}" for r, rt in techniques.items() if rt.reflection is not None
+                  for s, st in techniques.items() if st.shadow is not None)

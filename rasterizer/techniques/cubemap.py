@@ -32,17 +32,19 @@ Reflection vectors per pixel or per vertex (rasterizer.reflect.reflection_vector
 from __future__ import annotations
 
 import dataclasses
+from typing import Optional
 
 import numba as nb
 import numpy as np
 
 from scenes.model import Camera
 
+from ..compose import Shadows, camera_shadows
 from ..cubefaces import FACE_MA, FACE_SC, FACE_TC, direction_st, st_direction, texel_directions
 from ..cubefaces import face_st  # noqa: F401 (tests/stress use cubemap.face_st)
 from ..geometry import camera_rays
 from ..lights import is_area
-from ..passes import CameraPass, close_frame, no_shadows, open_frame
+from ..passes import CameraPass, close_frame, open_frame
 from ..reflect import PER_CHOICES, mirror_fragments, reflection_vectors, with_reflection
 from ..textures import sample_equirect
 from ..schema import Param, Technique, area_samples
@@ -219,11 +221,11 @@ def reflections(c: CameraPass, params: dict, shading: str) -> tuple[np.ndarray, 
     return env, mask
 
 
-def render(scene, params: dict, shading: str, memo=None):
-    c = open_frame(scene, shading, params["area_samples"], memo)
-    shadow = no_shadows(c, "cubemap draws no shadows (lights reach every surface that faces them)")
+def render(scene, params: dict, shading: str, memo=None, shadows: Optional[Shadows] = None):
+    c = open_frame(scene, shading, params["area_samples"], memo, None if shadows is None else shadows.adapt)
+    shadow, depth = camera_shadows(c, shadows, "cubemap draws no shadows (lights reach every surface that faces them)")
     radiance, reflected = with_reflection(c, shadow, *reflections(c, params, shading))
-    return close_frame(c, TECHNIQUE.name, params, shading, shadow, radiance, reflected=reflected)
+    return close_frame(c, TECHNIQUE.name, params, shading, shadow, radiance, reflected=reflected, depth=depth)
 
 
 TECHNIQUE = Technique("cubemap", "cube environment map (OpenGL face table, seamless bilinear), static or rendered at "
@@ -233,4 +235,4 @@ TECHNIQUE = Technique("cubemap", "cube environment map (OpenGL face table, seaml
     "source": Param("static", "static: resample the environment; rendered: six 90° forward renders "
                     "from each mirror's centre without it", choices=("static", "rendered")),
     "area_samples": area_samples(),
-})
+}, reflection=render)

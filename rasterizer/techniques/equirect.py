@@ -13,12 +13,13 @@ that an `env_along` callback returns for the mirror fragments' reflection vector
 """
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, Optional
 
 import numpy as np
 
+from ..compose import Shadows, camera_shadows
 from ..frame import PassLog
-from ..passes import CameraPass, View, background, close_frame, no_shadows, open_frame
+from ..passes import CameraPass, View, background, close_frame, open_frame
 from ..reflect import PER_CHOICES, mirror_fragments, reflection_vectors, with_reflection
 from ..textures import sample_equirect
 from ..schema import Param, Technique, area_samples
@@ -44,16 +45,18 @@ def reflections(c: CameraPass, per: str, env_along: EnvAlong) -> tuple[np.ndarra
     return env, mask
 
 
-def render_reflections(scene, params: dict, shading: str, technique: str, env_along: EnvAlong, memo=None):
+def render_reflections(scene, params: dict, shading: str, technique: str, env_along: EnvAlong, memo=None,
+                       shadows: Optional[Shadows] = None):
     """Frame of `scene` with mirror reflections from `env_along` (see module doc).
     Passes: setup, raster, interpolate, shade, [shadow skipped], background, reflect,
     then whatever `env_along` logs; its `reflected` buffer holds the looked-up radiance
     on mirror pixels (0 elsewhere)."""
-    c = open_frame(scene, shading, params["area_samples"], memo)
-    shadow = no_shadows(c, "environment mapping draws no shadows (every light reaches every surface facing it)")
+    c = open_frame(scene, shading, params["area_samples"], memo, None if shadows is None else shadows.adapt)
+    shadow, depth = camera_shadows(c, shadows, "environment mapping draws no shadows (every light reaches every "
+                                               "surface facing it)")
     bg = background(c.view, c.log)
     radiance, reflected = with_reflection(c, shadow, *reflections(c, params["per"], env_along))
-    return close_frame(c, technique, params, shading, shadow, radiance, reflected=reflected, bg=bg)
+    return close_frame(c, technique, params, shading, shadow, radiance, reflected=reflected, bg=bg, depth=depth)
 
 
 def _env_along(v: View, r: np.ndarray, log: PassLog) -> np.ndarray:
@@ -61,11 +64,11 @@ def _env_along(v: View, r: np.ndarray, log: PassLog) -> np.ndarray:
         return sample_equirect(v.scene.environment.image, r)
 
 
-def render(scene, params: dict, shading: str, memo=None):
-    return render_reflections(scene, params, shading, TECHNIQUE.name, _env_along, memo)
+def render(scene, params: dict, shading: str, memo=None, shadows: Optional[Shadows] = None):
+    return render_reflections(scene, params, shading, TECHNIQUE.name, _env_along, memo, shadows)
 
 
 TECHNIQUE = Technique("equirect", "environment map: direct lat-long (equirect) lookup along R (baseline)", render, {
     "per": Param("pixel", "evaluate R per pixel, or per vertex and interpolate it", choices=PER_CHOICES),
     "area_samples": area_samples(),
-})
+}, reflection=render)

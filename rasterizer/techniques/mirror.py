@@ -40,18 +40,21 @@ scene whose reflected shadows are small, or accept that error.
 """
 from __future__ import annotations
 
+from typing import Optional
+
 import numpy as np
 
 from .. import transforms
-from ..frame import PassLog
+from ..compose import ReflectedWorld, Shadows, camera_shadows
 from ..geometry import camera_rays
 from ..interpolate import Fragments
-from ..passes import CameraPass, View, close_frame, fragment_attributes, no_shadows, open_frame, shade_terms
+from ..passes import CameraPass, Surface, close_frame, fragment_attributes, open_frame, shade_terms
 from ..pipeline import blend, draw
 from ..reflect import mirror_fragments, reflected_image, shade_with_reflection
+from ..schema import Param, Technique, area_samples
+from ..shading import combine
 from ..state import Blend, Cull, DepthState, Func, PipelineState, StencilFace, StencilOp, StencilState
 from ..textures import sample_equirect
-from ..schema import Param, Technique, area_samples
 
 _NO_COLOR = (False, False, False, False)
 _ACCUMULATE = PipelineState(blend=Blend.ADD)
@@ -69,23 +72,15 @@ def planar_mirrors(scene) -> list[tuple[int, np.ndarray]]:
     return out
 
 
-def reflected_shading(v: View, frags: Fragments, eye: np.ndarray, shading: str) -> np.ndarray:
-    """(K, 3) float32 unshadowed radiance of the real-world points of a reflected draw's
-    fragments towards the virtual eye `eye` (3,) (world): ambient (with image-based
-    lighting) + emission + Σ direct, with the flat / Gouraud / Phong evaluation of
-    passes.surface (passes.fragment_attributes)."""
-    pos, nrm, obj = fragment_attributes(v, frags, shading)
-    ambient, emission, direct = shade_terms(v, frags, pos, nrm, obj, shading, eye)
-    return (ambient + emission + direct.sum(axis=1)).astype(np.float32)
-
-
 class _Recursion:
     """One render's recursion state (local to the call): the framebuffer whose depth and
     stencil the levels share, the reflected-radiance accumulation in fb.color, and the
     levels reached (stencil values used)."""
 
-    def __init__(self, v: View, fb, shading: str, depth: int, log: PassLog):
-        self.v, self.fb, self.shading, self.depth, self.log = v, fb, shading, depth, log
+    def __init__(self, c: CameraPass, shading: str, depth: int, shadows: Optional[Shadows] = None):
+        self.c, self.shadows = c, shadows
+        v, fb = c.view, c.fb
+        self.v, self.fb, self.shading, self.depth, self.log = v, fb, shading, depth, c.log
         self.mirrors = planar_mirrors(v.scene)
         self.mirror_tris = {o: v.geo.object_triangles([o]) for o, _ in self.mirrors}
         self.rays = camera_rays(v.scene.camera).reshape(-1, 3)
@@ -140,23 +135,17 @@ class _Recursion:
                 vis = draw(fb, g.positions, others, v.view_proj, state, model=child)
             self.draws.append((k, o_id, vis.fragments))
             self.levels.reshape(-1)[region] = k
-            # d. shade from the virtual eye; accumulate weight × radiance.
+            # d. shade from the virtual eye (shadowed by the provider, if any); accumulate
+            #    weight × radiance.
             child_eye = (np.linalg.inv(child) @ np.r_[eye, 1.0])[:3]
             with self.log.run("reflect_shade"):
-                frags = Fragments(vis)
-                # `others` indexes the full vertex arrays: map fragments back to g.triangles.
-                tri_ids = np.flatnonzero(g.tri_object != o_id)
-                frags.tri = tri_ids[frags.tri].astype(np.int32)
-                radiance = reflected_shading(v, frags, child_eye, self.shading)
-                blend(fb, vis, (w[frags.pixels] * radiance).astype(np.float32), _ACCUMULATE,
-                      pixels=frags.pixels)
-                if v.scene.environment is not None:
-                    missed = region.copy()
-                    missed[frags.pixels] = False
-                    dirs = self.rays[missed] @ np.linalg.inv(child)[:3, :3].T  # drawn → real directions
-                    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-                    env = sample_equirect(v.scene.environment.image, dirs)
-                    fb.color.reshape(-1, 4)[missed, :3] += (w[missed] * env).astype(np.float32)
+                world = self._reflected_surface(k, name, child, child_eye, vis, o_id)
+                if self.shadows is None:
+                    self._accumulate(vis, world.surface, None, w, region, child)
+            if self.shadows is not None:
+                shadow = self.shadows.reflected(self.c, world)
+                with self.log.run("reflect_shade"):
+                    self._accumulate(vis, world.surface, shadow, w, region, child)
             # e. mirrors seen in this mirror.
             if k < self.depth:
                 self._level(k + 1, child, keep_behind, w, False)
@@ -169,12 +158,42 @@ class _Recursion:
                 draw(fb, g.positions, tris, v.view_proj, restore, model=model)
 
 
-def reflections(c: CameraPass, params: dict, shading: str, shadow: np.ndarray):
+    def _reflected_surface(self, k: int, name: str, child: np.ndarray, child_eye: np.ndarray, vis,
+                           o_id: int) -> ReflectedWorld:
+        """The reflected draw's fragments at their real-world points, with their
+        unshadowed terms towards the virtual eye `child_eye` (3,) (passes.shade_terms)."""
+        v, g = self.v, self.v.geo
+        frags = Fragments(vis)
+        # the draw indexed the triangles of every object but the mirror: map back to g.triangles.
+        tri_ids = np.flatnonzero(g.tri_object != o_id)
+        frags.tri = tri_ids[frags.tri].astype(np.int32)
+        pos, nrm, obj = fragment_attributes(v, frags, self.shading)
+        terms = shade_terms(v, frags, pos, nrm, obj, self.shading, child_eye)
+        return ReflectedWorld(k, name, child, self.fb.depth.copy(), Surface(frags, pos, nrm, obj, *terms))
+
+    def _accumulate(self, vis, s: Surface, shadow, w: np.ndarray, region: np.ndarray, child: np.ndarray):
+        """fb.color += w × the reflected surface's radiance (ambient + emission + Σ shadow ·
+        direct), and w × the environment where the reflected ray meets no surface."""
+        v, fb = self.v, self.fb
+        radiance = combine(s.ambient + s.emission, s.direct, shadow)
+        blend(fb, vis, (w[s.frags.pixels] * radiance).astype(np.float32), _ACCUMULATE, pixels=s.frags.pixels)
+        if v.scene.environment is not None:
+            missed = region.copy()
+            missed[s.frags.pixels] = False
+            dirs = self.rays[missed] @ np.linalg.inv(child)[:3, :3].T  # drawn → real directions
+            dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+            env = sample_equirect(v.scene.environment.image, dirs)
+            fb.color.reshape(-1, 4)[missed, :3] += (w[missed] * env).astype(np.float32)
+
+
+def reflections(c: CameraPass, params: dict, shading: str, shadow: np.ndarray, shadows: Optional[Shadows] = None):
     """The reflection provider: the stencil-masked reflected worlds drawn into c.fb
     (whose depth and stencil they overwrite; colour accumulates the reflected radiance),
     then pass "merge". Returns (radiance (K, 3) float32, reflected (H, W, 3) float32 or
-    None without planar mirrors, the _Recursion)."""
-    rec = _Recursion(c.view, c.fb, shading, params["depth"], c.log)
+    None without planar mirrors, the _Recursion). shadow: (K, L) float32 factors of the
+    camera fragments; shadows: the provider that shadows the reflected worlds too (None:
+    they are drawn unshadowed)."""
+    rec = _Recursion(c, shading, params["depth"], shadows)
     if not rec.mirrors:
         c.log.skip("mirror", "scene has no planar mirror")
     else:
@@ -188,23 +207,23 @@ def reflections(c: CameraPass, params: dict, shading: str, shadow: np.ndarray):
     return radiance, reflected, rec
 
 
-def _render(scene, params: dict, shading: str, memo=None):
-    c = open_frame(scene, shading, params["area_samples"], memo)
+def _render(scene, params: dict, shading: str, memo=None, shadows: Optional[Shadows] = None):
+    c = open_frame(scene, shading, params["area_samples"], memo, None if shadows is None else shadows.adapt)
     camera_depth = c.fb.depth.copy()
-    shadow = no_shadows(c, "mirror draws no shadows (the reflected worlds are lit by every light)")
-    radiance, reflected, rec = reflections(c, params, shading, shadow)
-    return close_frame(c, TECHNIQUE.name, params, shading, shadow, radiance, depth=camera_depth,
-                       reflected=reflected), rec
+    shadow, depth = camera_shadows(c, shadows, "mirror draws no shadows (the reflected worlds are lit by every light)")
+    radiance, reflected, rec = reflections(c, params, shading, shadow, shadows)
+    return close_frame(c, TECHNIQUE.name, params, shading, shadow, radiance,
+                       depth=camera_depth if depth is None else depth, reflected=reflected), rec
 
 
-def render(scene, params: dict, shading: str, memo=None):
-    return _render(scene, params, shading, memo)[0]
+def render(scene, params: dict, shading: str, memo=None, shadows: Optional[Shadows] = None):
+    return _render(scene, params, shading, memo, shadows)[0]
 
 
-def render_levels(scene, params: dict | None = None, shading: str = "phong"):
+def render_levels(scene, params: dict | None = None, shading: str = "phong", shadows: Optional[Shadows] = None):
     """(Frame, levels (H, W) uint8 deepest stencil level reached per pixel, draws
     [(level, mirror object id, fragments)]) — for tests and reports."""
-    frame, rec = _render(scene, TECHNIQUE.resolve(params), shading)
+    frame, rec = _render(scene, TECHNIQUE.resolve(params), shading, shadows=shadows)
     return frame, rec.levels, rec.draws
 
 
@@ -212,4 +231,4 @@ TECHNIQUE = Technique("mirror", "planar mirrors: stencil-masked reflected worlds
                       "levels", render, {
     "depth": Param(2, "mirror recursion levels (mirrors seen in mirrors)", minimum=1, maximum=8),
     "area_samples": area_samples(),
-})
+}, reflection=render)

@@ -307,4 +307,4 @@ TECHNIQUE = Technique("multi_light", "Soft shadows: an area light as many point 
     **{key: dataclasses.replace(_SM[key], doc=f"inner=shadow_map: {_SM[key].doc}") for key in MAP_KEYS},
     "resolution": Param(512, "inner=shadow_map: cube-map texels per side per face, per sample",
                         minimum=16, maximum=8192),
-})
+}, not_composable="it replaces each area light by point lights; its shadows belong to those lights")

@@ -73,7 +73,7 @@ from ..shadowlookup import lookup
 from ..shadowmaps import (KIND_NAMES, KIND_PERSPECTIVE, ShadowMap, depth_reason, draw_map, light_triangles, near_far,
                           render_depth)
 from ..transforms import up_for
-from ..passes import shadow_technique
+from ..compose import shadow_technique
 from ..schema import Param, TechniqueError, area_samples
 
 #: Widest half-angle of a rect/sphere light's frustum (degrees).

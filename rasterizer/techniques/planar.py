@@ -65,7 +65,7 @@ from ..passes import CameraPass
 from ..pipeline import draw
 from ..state import (STENCIL_MAX, Cull, DepthState, Func, PipelineState, PolygonOffset, StencilFace, StencilOp,
                      StencilState)
-from ..passes import shadow_technique
+from ..compose import shadow_technique
 from ..schema import SHADING_SAMPLES_DOC, Param, area_samples
 
 NO_COLOR = (False, False, False, False)

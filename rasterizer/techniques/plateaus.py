@@ -64,7 +64,7 @@ from ..lights import area_kind, homogeneous_position, label
 from ..passes import CameraPass
 from ..pipeline import draw
 from ..state import Cull, DepthState, Func, PipelineState
-from ..passes import shadow_technique
+from ..compose import shadow_technique
 from ..schema import SHADING_SAMPLES_DOC, Param, area_samples
 from . import planar
 from .planar import clip_to_front

@@ -29,7 +29,7 @@ from ..frame import Frame, PassLog
 from ..passes import CameraPass, Surface, View, assemble, background, geometric_normals, lit, open_frame
 from ..shadowlookup import LOOKUP_KEYS, lookup, lookup_reason
 from ..shadowmaps import DEPTH_FORMATS, ShadowMap, depth_reason, render_depth
-from ..passes import shadow_technique
+from ..compose import shadow_technique
 from ..schema import Param, TechniqueError, area_samples
 
 DEPTH_KEYS = ("resolution", "slope_bias", "depth_format", "cull", "light_near", "light_far")

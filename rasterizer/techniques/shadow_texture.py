@@ -51,7 +51,7 @@ from ..passes import CameraPass
 from ..pipeline import draw
 from ..state import Cull, DepthState, Func, PipelineState
 from ..transforms import up_for
-from ..passes import shadow_technique
+from ..compose import shadow_technique
 from ..schema import SHADING_SAMPLES_DOC, Param, area_samples
 
 MAX_HALF_ANGLE = 80.0  # degrees: widest half-angle of a point light's shadow frustum

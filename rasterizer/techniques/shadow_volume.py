@@ -93,6 +93,7 @@ from ..lights import LightPoint, is_area, label, light_point
 from ..passes import CameraPass, View, close_frame, open_frame
 from ..pipeline import draw
 from ..state import Cull, DepthState, Func, PipelineState, StencilFace, StencilOp, StencilState
+from ..compose import ShadowSpec
 from ..schema import Param, Technique, area_samples
 
 NO_COLOR = (False, False, False, False)
@@ -442,4 +443,7 @@ TECHNIQUE = Technique("shadow_volume", "Stencil shadow volumes: z-pass / z-fail 
                      "(every object whose role is not \"receiver\")", choices=("all", "roles")),
     "area_samples": area_samples("point samples per rect area light for the unshadowed direct light (rounded "
                                  "to a square)"),
-})
+}, shadow=ShadowSpec(
+    shadow_factors, adapt=lambda v, p: view_for(v, float(p["extrusion"])),
+    depth=lambda c, p: frame_depth(c, float(p["extrusion"])),
+    reflected_params=lambda p: {**p, "mode": "zfail"}))  # compose: z-fail in mirrors' reflected worlds

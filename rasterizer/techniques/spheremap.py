@@ -128,8 +128,9 @@ def _env_along(resolution: int):
     return along
 
 
-def render(scene, params: dict, shading: str, memo=None):
-    return render_reflections(scene, params, shading, TECHNIQUE.name, _env_along(params["resolution"]), memo)
+def render(scene, params: dict, shading: str, memo=None, shadows=None):
+    return render_reflections(scene, params, shading, TECHNIQUE.name, _env_along(params["resolution"]), memo,
+                              shadows)
 
 
 TECHNIQUE = Technique("spheremap", "environment map: OpenGL sphere map (GL_SPHERE_MAP) generated for the "
@@ -137,4 +138,4 @@ TECHNIQUE = Technique("spheremap", "environment map: OpenGL sphere map (GL_SPHER
     "resolution": Param(256, "side of the sphere map in texels", minimum=4, maximum=8192),
     "per": Param("pixel", "evaluate R per pixel, or per vertex and interpolate it", choices=PER_CHOICES),
     "area_samples": area_samples(),
-})
+}, reflection=render)
