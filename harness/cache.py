@@ -1,7 +1,8 @@
 """Content-addressed cache of Mitsuba reference renders (docs/conventions.md, "The reference").
 
-An entry is a directory ``root/<key[:2]>/<key>/`` holding one EXR file per array and a
-``meta.json`` sidecar. Writers build the entry in ``root/tmp/`` and ``os.rename`` it into
+An entry is a directory ``root/<key[:2]>/<key>/`` holding one EXR file per array
+(scenes.files: (H, W, 3) as channel RGB, (H, W) as Y, float32) and a ``meta.json``
+sidecar. Writers build the entry in ``root/tmp/`` and ``os.rename`` the directory into
 place, so an entry is either absent or complete; ``meta.json`` is written last, and a
 directory without it is never returned. Each staging directory ``root/tmp/<name>/`` has a
 sibling ``root/tmp/<name>.lock`` that its writer holds with ``flock`` until it is done, so
@@ -26,12 +27,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import OpenEXR
+
+from scenes.files import read_exr, write_exr
 
 META = "meta.json"
 _KEY = re.compile(r"[0-9a-f]{64}")
 _ARRAY_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
-_EXR_HEADER = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
 
 
 def canonical(obj):
@@ -93,25 +94,6 @@ def default_cache_root(environ: Mapping[str, str] = os.environ) -> Path:
     """``$PENUMBRA_CACHE``, else ``~/.cache/penumbra/references``."""
     root = environ.get("PENUMBRA_CACHE")
     return Path(root).expanduser() if root else Path.home() / ".cache/penumbra/references"
-
-
-def write_exr(path: Path, array: np.ndarray) -> None:
-    """Write an (H, W, 3) array as channel 'RGB' or an (H, W) one as 'Y', float32."""
-    pixels = np.ascontiguousarray(array, dtype=np.float32)  # strided views write garbage
-    if pixels.ndim == 3 and pixels.shape[2] == 3:
-        channels = {"RGB": pixels}
-    elif pixels.ndim == 2:
-        channels = {"Y": pixels}
-    else:
-        raise ValueError(f"cache arrays are (H, W, 3) or (H, W), got shape {array.shape}")
-    OpenEXR.File(dict(_EXR_HEADER), channels).write(str(path))
-
-
-def read_exr(path: Path) -> np.ndarray:
-    """Read back what :func:`write_exr` wrote."""
-    channels = OpenEXR.File(str(path)).channels()
-    channel = channels["RGB"] if "RGB" in channels else channels["Y"]
-    return np.array(channel.pixels, dtype=np.float32)
 
 
 def _write_meta(directory: Path, names: list[str], key: str, meta: Mapping) -> dict:

@@ -53,13 +53,13 @@ Written atomically (temp file + rename).
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Optional
 
 import numpy as np
+
+from scenes.files import atomic_write
 
 from .check_input import (FORMS, CheckError, Threshold, load_results, load_thresholds, parse_results,
                           parse_thresholds)
@@ -67,7 +67,7 @@ from .check_input import (FORMS, CheckError, Threshold, load_results, load_thres
 STATUSES = ("pass", "warn", "fail", "cannot_resolve")
 __all__ = ["FORMS", "STATUSES", "CheckError", "Threshold", "load_results", "load_thresholds", "parse_results",
            "parse_thresholds", "metric_names", "evaluate", "exit_code", "format_result", "summary", "format_lines",
-           "junit_tree", "write_junit", "run_check", "main_check"]
+           "junit_tree", "write_junit", "run_check"]
 
 
 # --------------------------------------------------------------------- evaluation
@@ -327,18 +327,7 @@ def write_junit(results: list[dict], path) -> Path:
         raise CheckError(str(path), "", "--junit: the folder does not exist")
     if path.is_dir():
         raise CheckError(str(path), "", "--junit: is a directory")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            junit_tree(results).write(f, encoding="utf-8", xml_declaration=True)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
+    return atomic_write(path, lambda tmp: junit_tree(results).write(tmp, encoding="utf-8", xml_declaration=True))
 
 
 def _fail_percent(value: float) -> float:
@@ -359,10 +348,3 @@ def run_check(results_path, thresholds_path, junit_path=None, fail_percent: floa
         write_junit(results, junit_path)
     return exit_code(results, fail_percent, strict), results
 
-
-def main_check(results_path, thresholds_path, junit_path=None, fail_percent: float = 0.0,
-               strict: bool = False) -> tuple[int, list[str]]:
-    """What `penumbra check` does: (exit code 0 | 1, lines to print). Raises
-    CheckError for the CLI to turn into one line and exit code 2."""
-    code, results = run_check(results_path, thresholds_path, junit_path, fail_percent, strict)
-    return code, format_lines(results, fail_percent, strict)

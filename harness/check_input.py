@@ -35,11 +35,12 @@ from __future__ import annotations
 import fnmatch
 import json
 import math
-import numbers
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional
+
+from scenes import validation as v
 
 FORMS = ("max", "mean", "p95")
 LEVELS = ("warn", "fail")
@@ -50,27 +51,19 @@ class CheckError(ValueError):
     """A user mistake in a thresholds or results file: one line, the CLI's exit 2."""
 
     def __init__(self, source: str, key: str, problem: str):
-        # one line even for a key like "a\nb" (TOML quoted keys may hold any character)
-        key, problem = _printable(key), _printable(problem)
-        super().__init__(": ".join(part for part in (str(source), key, problem) if part))
+        key, problem = v.printable(key), v.printable(problem)  # one line, whatever the key holds
+        super().__init__(v.one_line(str(source), key, problem))
         self.source = str(source)
         self.key = key
         self.problem = problem
 
 
-def _printable(text: str) -> str:
-    """`text` with control characters (newlines, tabs, ...) escaped as in repr()."""
-    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
-
-
-def _describe(value: Any) -> str:
-    text = repr(value)
-    text = text if len(text) <= 40 else text[:37] + "..."
-    return f"{type(value).__name__} {text}"
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+def _checked(parse, data: Any, source: str):
+    """`parse(data, source)`, its `validation.Invalid` as a CheckError naming `source`."""
+    try:
+        return parse(data, source)
+    except v.Invalid as exc:
+        raise CheckError(source, exc.key, exc.problem) from None
 
 
 # --------------------------------------------------------------------- thresholds
@@ -106,116 +99,96 @@ class Threshold:
         if self.shading is not None and not fnmatch.fnmatchcase(str(record.get("shading") or ""), self.shading):
             return False
         have = record.get("params") or {}
-        return all(k in have and _param_equal(have[k], v) for k, v in self.params.items())
+        return all(k in have and _param_equal(have[k], want) for k, want in self.params.items())
 
 
 def _param_equal(have: Any, want: Any) -> bool:
     if isinstance(want, bool) or isinstance(have, bool):
         return isinstance(want, bool) and isinstance(have, bool) and have == want
-    if _is_number(want):
-        return _is_number(have) and _float(have) == _float(want)
+    if v.is_number(want):
+        return v.is_number(have) and v.to_float(have) == v.to_float(want)
     return type(have) is type(want) and have == want
 
 
-def _string(table: dict, name: str, key: str, source: str, required: bool = True) -> Optional[str]:
+def _string(table: dict, name: str, key: str, required: bool = True) -> Optional[str]:
     if name not in table:
         if required:
-            raise CheckError(source, key, f"missing required key '{name}'")
+            raise v.Invalid(key, f"missing required key '{name}'")
         return None
-    value = table[name]
-    if not isinstance(value, str) or not value:
-        raise CheckError(source, f"{key}.{name}", f"must be a non-empty string, got {_describe(value)}")
-    return value
+    return v.non_empty(table[name], f"{key}.{name}")
 
 
-def _float(value) -> float:
-    """float(value), ±inf for an int past float range (TOML ints are unbounded in
-    tomllib; float(10**400) raises OverflowError)."""
-    try:
-        return float(value)
-    except OverflowError:
-        return math.inf if value > 0 else -math.inf
-
-
-def _limit(value: Any, key: str, source: str) -> float:
-    if not _is_number(value):
-        raise CheckError(source, key, f"must be a number, got {_describe(value)}")
-    x = _float(value)
+def _limit(value: Any, key: str) -> float:
+    x = v.number(value, key)
     if not math.isfinite(x):
-        raise CheckError(source, key, f"must be finite, got {_describe(value)}")
+        raise v.Invalid(key, f"must be finite, got {v.describe(value)}")
     if x < 0:
-        raise CheckError(source, key, f"must be >= 0 (metrics are errors, lower is better), got {value!r}")
+        raise v.Invalid(key, f"must be >= 0 (metrics are errors, lower is better), got {value!r}")
     return x
 
 
-def _levels(value: Any, key: str, source: str) -> tuple[Optional[float], Optional[float]]:
+def _levels(value: Any, key: str) -> tuple[Optional[float], Optional[float]]:
     """(warn, fail) of a form: a number is the fail level; a table {warn, fail}."""
     if not isinstance(value, dict):
-        return None, _limit(value, key, source)
-    for name in value:
-        if name not in LEVELS:
-            raise CheckError(source, f"{key}.{name}", "unknown key (known: fail, warn)")
+        return None, _limit(value, key)
+    v.check_known(value, LEVELS, key)
     if not value:
-        raise CheckError(source, key, "needs a level: warn, fail or both")
-    warn, fail = (_limit(value[n], f"{key}.{n}", source) if n in value else None for n in LEVELS)
+        raise v.Invalid(key, "needs a level: warn, fail or both")
+    warn, fail = (_limit(value[n], f"{key}.{n}") if n in value else None for n in LEVELS)
     if warn is not None and fail is not None and warn > fail:
-        raise CheckError(source, f"{key}.warn", f"must be <= fail ({fail!r}), got {warn!r}")
+        raise v.Invalid(f"{key}.warn", f"must be <= fail ({fail!r}), got {warn!r}")
     return warn, fail
 
 
-def _params(value: Any, key: str, source: str) -> dict:
-    if not isinstance(value, dict):
-        raise CheckError(source, key, f"must be a table, got {_describe(value)}")
+def _params(value: Any, key: str) -> dict:
     out = {}
-    for name, v in value.items():
-        if isinstance(v, bool) or isinstance(v, str):
-            out[name] = v
-        elif _is_number(v):
-            if not math.isfinite(_float(v)):
-                raise CheckError(source, f"{key}.{name}", f"must be finite, got {_describe(v)}")
-            out[name] = v
+    for name, x in v.table(value, key).items():
+        if isinstance(x, bool) or isinstance(x, str):
+            out[name] = x
+        elif v.is_number(x):
+            if not math.isfinite(v.to_float(x)):
+                raise v.Invalid(f"{key}.{name}", f"must be finite, got {v.describe(x)}")
+            out[name] = x
         else:
-            raise CheckError(source, f"{key}.{name}", f"must be a number, string or bool, got {_describe(v)}")
+            raise v.Invalid(f"{key}.{name}", f"must be a number, string or bool, got {v.describe(x)}")
     return out
 
 
 def parse_thresholds(data: Any, source: str = "<thresholds>") -> list[Threshold]:
     """Validate parsed TOML (a dict) into Thresholds; raises CheckError."""
-    if not isinstance(data, dict):
-        raise CheckError(source, "", f"must be a table, got {_describe(data)}")
-    for name in data:
+    return _checked(_thresholds, data, source)
+
+
+def _thresholds(data: Any, source: str) -> list[Threshold]:
+    for name in v.table(data, ""):
         if name != "threshold":
-            raise CheckError(source, name, "unknown key (expected only [[threshold]] entries)")
+            raise v.Invalid(name, "unknown key (expected only [[threshold]] entries)")
     entries = data.get("threshold")
     if entries is None:
-        raise CheckError(source, "", "no [[threshold]] entries")
+        raise v.Invalid("", "no [[threshold]] entries")
     if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
-        raise CheckError(source, "threshold", f"must be an array of tables ([[threshold]]), got {_describe(entries)}")
+        raise v.Invalid("threshold", f"must be an array of tables ([[threshold]]), got {v.describe(entries)}")
     if not entries:
-        raise CheckError(source, "threshold", "no [[threshold]] entries")
-    out = []
-    for i, table in enumerate(entries):
-        key = f"threshold[{i}]"
-        for name in table:
-            if name not in _KEYS:
-                raise CheckError(source, f"{key}.{name}", f"unknown key (known: {', '.join(sorted(_KEYS))})")
-        scene = _string(table, "scene", key, source)
-        technique = _string(table, "technique", key, source)
-        allow = table.get("allow_degenerate", False)
-        if not isinstance(allow, bool):
-            raise CheckError(source, f"{key}.allow_degenerate", f"must be true or false, got {_describe(allow)}")
-        levels = {form: _levels(table[form], f"{key}.{form}", source) for form in FORMS if form in table}
-        limits = {form: fail for form, (_, fail) in levels.items() if fail is not None}
-        warns = {form: warn for form, (warn, _) in levels.items() if warn is not None}
-        metric = _string(table, "metric", key, source, required=not allow or bool(levels))
-        shading = _string(table, "shading", key, source, required=False)
-        params = _params(table["params"], f"{key}.params", source) if "params" in table else {}
-        if not levels and not allow:
-            raise CheckError(source, key, f"needs a limit: one or more of {', '.join(FORMS)}")
-        if levels and metric is None:
-            raise CheckError(source, key, "missing required key 'metric'")
-        out.append(Threshold(scene, technique, metric, limits, params, shading, source, key, allow, warns))
-    return out
+        raise v.Invalid("threshold", "no [[threshold]] entries")
+    return [_threshold(table, f"threshold[{i}]", source) for i, table in enumerate(entries)]
+
+
+def _threshold(table: dict, key: str, source: str) -> Threshold:
+    v.check_known(table, _KEYS, key)
+    scene = _string(table, "scene", key)
+    technique = _string(table, "technique", key)
+    allow = v.boolean(table.get("allow_degenerate", False), f"{key}.allow_degenerate")
+    levels = {form: _levels(table[form], f"{key}.{form}") for form in FORMS if form in table}
+    limits = {form: fail for form, (_, fail) in levels.items() if fail is not None}
+    warns = {form: warn for form, (warn, _) in levels.items() if warn is not None}
+    metric = _string(table, "metric", key, required=not allow or bool(levels))
+    shading = _string(table, "shading", key, required=False)
+    params = _params(table["params"], f"{key}.params") if "params" in table else {}
+    if not levels and not allow:
+        raise v.Invalid(key, f"needs a limit: one or more of {', '.join(FORMS)}")
+    if levels and metric is None:
+        raise v.Invalid(key, "missing required key 'metric'")
+    return Threshold(scene, technique, metric, limits, params, shading, source, key, allow, warns)
 
 
 def _read_bytes(path, kind: str) -> bytes:
@@ -249,39 +222,45 @@ def load_thresholds(path) -> list[Threshold]:
 def parse_results(data: Any, source: str = "<results>") -> list[dict]:
     """Validate a parsed results.json (``{"records": [...], "environment": {...}}``)
     as far as the check uses it; returns the records. Raises CheckError."""
+    return _checked(_results, data, source)
+
+
+def _object(value: Any, key: str) -> dict:
+    """A JSON object."""
+    if not isinstance(value, dict):
+        raise v.Invalid(key, f"must be an object, got {v.describe(value)}")
+    return value
+
+
+def _results(data: Any, source: str) -> list[dict]:
     if not isinstance(data, dict):
-        raise CheckError(source, "", f"must be a JSON object with 'records', got {_describe(data)}")
+        raise v.Invalid("", f"must be a JSON object with 'records', got {v.describe(data)}")
     if "records" not in data:
-        raise CheckError(source, "", "missing key 'records'")
+        raise v.Invalid("", "missing key 'records'")
     records = data["records"]
     if not isinstance(records, list):
-        raise CheckError(source, "records", f"must be a list, got {_describe(records)}")
+        raise v.Invalid("records", f"must be a list, got {v.describe(records)}")
     for i, rec in enumerate(records):
-        key = f"records[{i}]"
-        if not isinstance(rec, dict):
-            raise CheckError(source, key, f"must be an object, got {_describe(rec)}")
-        for name in ("scene", "technique"):
-            if not isinstance(rec.get(name), str) or not rec[name]:
-                raise CheckError(source, f"{key}.{name}", f"must be a non-empty string, got {_describe(rec.get(name))}")
-        if "shading" in rec and rec["shading"] is not None and not isinstance(rec["shading"], str):
-            raise CheckError(source, f"{key}.shading", f"must be a string, got {_describe(rec['shading'])}")
-        if not isinstance(rec.get("params", {}), dict):
-            raise CheckError(source, f"{key}.params", f"must be an object, got {_describe(rec['params'])}")
-        if rec.get("degenerate") is not None and not (isinstance(rec["degenerate"], str) and rec["degenerate"]):
-            raise CheckError(source, f"{key}.degenerate", f"must be a non-empty string, got {_describe(rec['degenerate'])}")
-        metrics = rec.get("metrics")
-        if not isinstance(metrics, dict):
-            raise CheckError(source, f"{key}.metrics", f"must be an object, got {_describe(metrics)}")
-        for name, value in metrics.items():
-            if name == "within_noise":
-                if not isinstance(value, dict):
-                    raise CheckError(source, f"{key}.metrics.within_noise", f"must be an object, got {_describe(value)}")
-                for flag, b in value.items():
-                    if not isinstance(b, bool):
-                        raise CheckError(source, f"{key}.metrics.within_noise.{flag}", f"must be true or false, got {_describe(b)}")
-            elif value is not None and not (_is_number(value) and math.isfinite(_float(value))):
-                raise CheckError(source, f"{key}.metrics.{name}", f"must be a finite number or null, got {_describe(value)}")
+        _record(rec, f"records[{i}]")
     return records
+
+
+def _record(rec: Any, key: str) -> None:
+    _object(rec, key)
+    for name in ("scene", "technique"):
+        v.non_empty(rec.get(name), f"{key}.{name}")
+    if "shading" in rec and rec["shading"] is not None and not isinstance(rec["shading"], str):
+        raise v.Invalid(f"{key}.shading", f"must be a string, got {v.describe(rec['shading'])}")
+    _object(rec.get("params", {}), f"{key}.params")
+    if rec.get("degenerate") is not None:
+        v.non_empty(rec["degenerate"], f"{key}.degenerate")
+    metrics = _object(rec.get("metrics"), f"{key}.metrics")
+    for name, value in metrics.items():
+        if name == "within_noise":
+            for flag, b in _object(value, f"{key}.metrics.within_noise").items():
+                v.boolean(b, f"{key}.metrics.within_noise.{flag}")
+        elif value is not None and not (v.is_number(value) and math.isfinite(v.to_float(value))):
+            raise v.Invalid(f"{key}.metrics.{name}", f"must be a finite number or null, got {v.describe(value)}")
 
 
 def load_results(path) -> list[dict]:

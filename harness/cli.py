@@ -17,7 +17,7 @@ from typing import Optional, Sequence
 
 from .cli_bench import cmd_bench
 from .cli_common import (ArgParser, UserError, activate_mitsuba, check_size, ground_truth_settings, load_scene,
-                         out_dir, parse_params, reference_cache, warn_degenerate)
+                         out_dir, parse_params, print_result, reference_cache, warn_degenerate)
 from .cli_run import cmd_run, cmd_sweep
 from .cli_scenes import cmd_scenes
 from .cli_tune import add_parser as add_tune_parser
@@ -61,12 +61,8 @@ def cmd_render(args) -> int:
     except OSError as exc:
         raise UserError(f"--out {out}: cannot write ({exc.strerror or exc})") from None
     result = {"out": str(out), "time_s": frame.time_s, "passes": frame.passes}
-    if args.json:
-        print(json.dumps(result, indent=2))
-    else:
-        print(f"wrote {out} ({scene.camera.width}×{scene.camera.height}, {args.technique}, "
-              f"{args.shading} shading) in {frame.time_s['total'] * 1e3:.1f} ms")
-    return 0
+    return print_result(args, result, f"wrote {out} ({scene.camera.width}×{scene.camera.height}, {args.technique}, "
+                                      f"{args.shading} shading) in {frame.time_s['total'] * 1e3:.1f} ms")
 
 
 def cmd_doctor(args) -> int:

@@ -6,6 +6,7 @@ and the reference cache.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 from pathlib import Path
@@ -23,6 +24,13 @@ class ArgParser(argparse.ArgumentParser):
         # main() adds "penumbra: error: "; name the subcommand only ("render: ...")
         where = self.prog.removeprefix("penumbra").strip()
         raise UserError(f"{where}: {message}" if where else message)
+
+
+def print_result(args, result: dict, text: str) -> int:
+    """What a command prints at the end: `result` as JSON with --json, else `text`.
+    Returns exit code 0."""
+    print(json.dumps(result, indent=2) if args.json else text)
+    return 0
 
 
 def load_scene(name: str, width: Optional[int] = None, height: Optional[int] = None):

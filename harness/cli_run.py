@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from .cli_common import UserError, check_jobs, load_scene, out_dir, parse_params, warn_degenerate
+from .cli_common import UserError, check_jobs, load_scene, out_dir, parse_params, print_result, warn_degenerate
 
 
 def _is_suite_file(path: Path) -> bool:
@@ -140,12 +140,8 @@ def cmd_run(args) -> int:
     warn_degenerate(result["records"])
     summary = {"out": str(out), "results": str(out / "results.json"), "report": str(out / "index.html"),
                "records": len(result["records"]), "skipped": len(result["skipped"]), "time_s": result["time_s"]}
-    if args.json:
-        print(json.dumps(summary, indent=2))
-    else:
-        print(f"{summary['records']} records ({summary['skipped']} cases skipped) in {summary['time_s']:.1f} s → "
-              f"{summary['report']}")
-    return 0
+    return print_result(args, summary, f"{summary['records']} records ({summary['skipped']} cases skipped) in "
+                                       f"{summary['time_s']:.1f} s → {summary['report']}")
 
 
 SWEEP_METRICS = ("acne_rate", "leak_rate", "acne_mae", "leak_mae", "edge_error", "penumbra_rmse", "env_rmse",

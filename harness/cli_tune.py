@@ -9,6 +9,8 @@ import sys
 import time
 from pathlib import Path
 
+from scenes.files import atomic_write
+
 from .cli_common import UserError, activate_mitsuba, check_size, load_scene, out_dir, parse_params, reference_cache
 from .tune import (DEFAULT_ROUNDS, DEFAULT_WEIGHTS, KNOBS, WEIGHTS, TuneError, check_bias, check_search, tune_bias,
                    tune_samples)
@@ -144,9 +146,7 @@ def cmd_tune(args) -> int:
 def _write(path: Path, result: dict) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(result, indent=2, allow_nan=False) + "\n")
-        tmp.replace(path)
+        atomic_write(path, json.dumps(result, indent=2, allow_nan=False) + "\n")
     except OSError as exc:
         raise UserError(f"--out {path.parent}: cannot write ({exc.strerror or exc})") from None
 

@@ -7,11 +7,12 @@ fingerprint; `--resume` continues from the journalled units of the same suite on
 from __future__ import annotations
 
 import json
-import os
 import shutil
 from pathlib import Path
 
 import numpy as np
+
+from scenes.files import atomic_write
 
 from .plan import Unit
 from .suite import Suite, fingerprint
@@ -43,13 +44,9 @@ class ResumeError(ValueError):
 def save_unit(journal: Path, unit: Unit, results) -> None:
     """Atomically journal a finished unit: records (JSON) + images (npz)."""
     arrays = {f"{i}/{name}": a for i, _, images in results for name, a in images.items()}
-    tmp = journal / f".{unit.key}.tmp.npz"
-    np.savez(tmp, **arrays)
-    os.replace(tmp, journal / f"{unit.key}.npz")
+    atomic_write(journal / f"{unit.key}.npz", lambda tmp: np.savez(tmp, **arrays))
     text = json.dumps([[i, record] for i, record, _ in results], allow_nan=False, default=json_default)
-    tmp = journal / f".{unit.key}.tmp.json"
-    tmp.write_text(text)
-    os.replace(tmp, journal / f"{unit.key}.json")  # the json marks the unit done
+    atomic_write(journal / f"{unit.key}.json", text)  # the json marks the unit done
 
 
 def load_unit(journal: Path, unit: Unit):

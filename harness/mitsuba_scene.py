@@ -17,13 +17,11 @@ Mitsuba's hits back to the rasterizer's object ids (lights: len(objects) + i).
 from __future__ import annotations
 
 import hashlib
-import os
-import secrets
 from pathlib import Path
 
 import numpy as np
 
-from scenes.envmaps import write_exr
+from scenes.files import write_exr
 from scenes.model import DirectionalLight, Material, PointLight, RectLight, Scene, SphereLight, SpotLight
 
 BSDF_NAME = "penumbra_blinn_phong"
@@ -207,14 +205,9 @@ def envmap_file(scene: Scene, folder: Path) -> Path:
     path = Path(folder) / f"env-{digest}.exr"
     if not path.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
-        # Write aside, then rename (atomic): a killed or concurrent writer must never leave a
+        # write_exr writes atomically: a killed or concurrent writer must never leave a
         # partial file at `path`, which every later render would trust (tests/stress/test_faults.py).
-        part = path.with_name(f"{path.name}.{os.getpid()}.{secrets.token_hex(4)}.part")
-        try:
-            write_exr(part, img)
-            os.replace(part, path)
-        finally:
-            part.unlink(missing_ok=True)
+        write_exr(path, img)
     return path
 
 

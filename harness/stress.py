@@ -95,16 +95,15 @@ def write_stress(out_dir, result: dict) -> None:
     """out_dir/stress.json, atomically, and its own report out_dir/stress/index.html
     (`penumbra run` into the same folder adds the stress section to the main report)."""
     import json
-    import os
     from pathlib import Path
+
+    from reports import write_report
+    from scenes.files import atomic_write
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    from reports import write_report
-
-    tmp = out / ".stress.json.tmp"
-    tmp.write_text(json.dumps(result, indent=1, default=str))
+    text = json.dumps(result, indent=1, default=str)
     write_report(out / "stress", [], stress=result["results"], title="penumbra stress",
                  environment={"cases": result["cases"], "holding": result["holding"], "broken": result["broken"],
                               "time (s)": round(result["time_s"], 1)})
-    os.replace(tmp, out / "stress.json")
+    atomic_write(out / "stress.json", text)

@@ -36,6 +36,8 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from scenes import validation as v
+
 SUITE_KEYS = {"size": (int, 8, 4096), "spp": (int, 1, 1 << 20), "seeds": (int, 2, 64),
               "area_samples": (int, 1, 1 << 16), "reference_seed": (int, 0, (1 << 15) - 1)}
 CASE_KEYS = {"scenes", "techniques", "shading", "params", "grid"}
@@ -48,9 +50,9 @@ class SuiteError(ValueError):
 
     def __init__(self, file: str, key: str, problem: str):
         # one line even when a key or value holds a newline (control characters escaped)
-        key, problem = ("".join(c if c.isprintable() else repr(c)[1:-1] for c in str(t)) for t in (key, problem))
+        key, problem = v.printable(key), v.printable(problem)
         self.file, self.key, self.problem = file, key, problem
-        super().__init__(f"{file}: {key}: {problem}" if key else f"{file}: {problem}")
+        super().__init__(v.one_line(file, key, problem))
 
 
 @dataclass(frozen=True)
@@ -101,15 +103,19 @@ def unique(cases) -> tuple:
 # --- values: lists and ranges ------------------------------------------------------------
 
 
-def _is_number(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool)
+def _known(keys, known, where: str, fail, listed=None) -> None:
+    """`fail` at the first of `keys` not in `known` (validation.check_known's message)."""
+    try:
+        v.check_known(keys, known, where, listed)
+    except v.Invalid as exc:
+        fail(exc.key, exc.problem)
 
 
 def expand_range(start, stop, num, log: bool, where) -> list:
     """num values from start to stop (inclusive), evenly or geometrically spaced; ints
     when start and stop are ints (rounded, duplicates dropped)."""
     for name, x in (("start", start), ("stop", stop)):
-        if not _is_number(x) or not math.isfinite(x):
+        if not v.is_number(x) or not math.isfinite(x):
             where(name, f"must be a finite number, got {x!r}")
     if not isinstance(num, int) or isinstance(num, bool) or not 1 <= num <= MAX_GRID:
         where("num", f"must be an integer from 1 to {MAX_GRID}, got {num!r}")
@@ -178,14 +184,11 @@ def load_suite(path) -> Suite:
     def fail(key, problem):
         raise SuiteError(name, key, problem)
 
-    unknown = sorted(set(data) - {"suite", "case"})
-    if unknown:
-        fail(unknown[0], "unknown key (known: suite, case)")
+    _known(sorted(data), {"suite", "case"}, "", fail, ("suite", "case"))
     settings = data.get("suite", {})
     if not isinstance(settings, dict):
         fail("suite", "must be a table")
-    for key in sorted(set(settings) - set(SUITE_KEYS) - {"name"}):
-        fail(f"suite.{key}", f"unknown key (known: name, {', '.join(SUITE_KEYS)})")
+    _known(sorted(settings), {"name", *SUITE_KEYS}, "suite", fail, ("name", *SUITE_KEYS))
     options = {}
     for key, (kind, lo, hi) in SUITE_KEYS.items():
         if key in settings:
@@ -227,8 +230,7 @@ def _expand_case(entry, key, path: Path, techniques, shading_modes, technique_er
 
     if not isinstance(entry, dict):
         fail(key, "must be a table")
-    for k in sorted(set(entry) - CASE_KEYS):
-        fail(f"{key}.{k}", f"unknown key (known: {', '.join(sorted(CASE_KEYS))})")
+    _known(sorted(entry), CASE_KEYS, key, fail)
     for k in ("scenes", "techniques"):
         if k not in entry:
             fail(f"{key}.{k}", "missing")
@@ -279,15 +281,14 @@ def grid_values(spec, key, fail) -> list:
     if isinstance(spec, list):
         if not spec:
             fail(key, "empty list")
-        for i, v in enumerate(spec):
-            if isinstance(v, (dict, list)):
+        for i, value in enumerate(spec):
+            if isinstance(value, (dict, list)):
                 fail(f"{key}[{i}]", "must be a number, string or boolean")
-            if isinstance(v, float) and not math.isfinite(v):
-                fail(f"{key}[{i}]", f"must be finite, got {v!r}")
+            if isinstance(value, float) and not math.isfinite(value):
+                fail(f"{key}[{i}]", f"must be finite, got {value!r}")
         return list(dict.fromkeys(spec))
     if isinstance(spec, dict):
-        for k in sorted(set(spec) - RANGE_KEYS):
-            fail(f"{key}.{k}", "unknown key (known: start, stop, num, log)")
+        _known(sorted(spec), RANGE_KEYS, key, fail, ("start", "stop", "num", "log"))
         for k in ("start", "stop", "num"):
             if k not in spec:
                 fail(f"{key}.{k}", "missing")

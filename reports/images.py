@@ -12,11 +12,14 @@ import math
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
+from PIL import Image, PngImagePlugin
+
+from .files import write_atomic
 
 #: How PNGs are made from linear values (stated in the report).
 TONE_MAPPING = ("linear Rec.709 RGB clipped to [0, 1], then encoded with the sRGB OETF "
-                "(IEC 61966-2-1); no exposure change and no tone curve; NaN/Inf shown as black")
+                "(IEC 61966-2-1); no exposure change and no tone curve; +Inf shown as white, "
+                "NaN as black")
 
 #: Rec.709 luminance weights (linear RGB).
 LUMINANCE_WEIGHTS = np.array([0.2126, 0.7152, 0.0722], np.float64)
@@ -47,9 +50,11 @@ SHADOW_LEGEND = (("acne (lit in the reference, dark here)", ACNE),
 
 
 def srgb_encode(linear) -> np.ndarray:
-    """Linear values (any shape) → sRGB-encoded uint8 of the same shape: NaN/Inf → 0,
-    clip to [0, 1], sRGB OETF, round."""
-    x = np.nan_to_num(np.asarray(linear, dtype=np.float64), nan=0.0, posinf=0.0, neginf=0.0)
+    """Linear values (any shape) → sRGB-encoded uint8 of the same shape: clip to [0, 1]
+    (so +Inf → 1, white, and −Inf → 0), NaN → 0 (black: an undefined value is shown as
+    nothing, not as a light), sRGB OETF, round half to even. The one sRGB encoding of
+    penumbra: the report's PNGs and `penumbra render --out x.png` (harness.images)."""
+    x = np.nan_to_num(np.asarray(linear, dtype=np.float64), nan=0.0, posinf=1.0, neginf=0.0)
     x = np.clip(x, 0.0, 1.0)
     v = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
     return np.clip(np.rint(v * 255.0), 0, 255).astype(np.uint8)
@@ -63,15 +68,18 @@ def _check_image(a: np.ndarray, name: str) -> np.ndarray:
     raise ValueError(f"{name} must be (H, W), (H, W, 3) or (H, W, 4), got shape {a.shape}")
 
 
-def write_png(path, rgb) -> Path:
-    """Write an already display-encoded uint8 (H, W) / (H, W, 3) / (H, W, 4) array."""
+def write_png(path, rgb, srgb_chunk: bool = False) -> Path:
+    """Write an already display-encoded uint8 (H, W) / (H, W, 3) / (H, W, 4) array,
+    atomically (the folder is made). `srgb_chunk` tags the file as sRGB (an sRGB chunk,
+    rendering intent 0: perceptual). The one PNG writer of penumbra."""
     a = _check_image(np.asarray(rgb), "rgb")
     if a.dtype != np.uint8:
         raise ValueError(f"write_png wants uint8, got {a.dtype}")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(np.ascontiguousarray(a)).save(path, format="PNG")
-    return path
+    info = PngImagePlugin.PngInfo()
+    if srgb_chunk:
+        info.add(b"sRGB", b"\x00")
+    image = Image.fromarray(np.ascontiguousarray(a))
+    return write_atomic(path, lambda tmp: image.save(tmp, format="PNG", pnginfo=info))
 
 
 def srgb_png(path, linear) -> Path:
@@ -154,35 +162,6 @@ def error_vmax(errors, percentile: float = 99.0) -> float:
 # ----------------------------------------------------------------------------- shadows
 
 
-def _offsets(radius: float) -> list[tuple[int, int]]:
-    if not (math.isfinite(radius) and radius >= 0):
-        raise ValueError(f"band_px must be finite and >= 0, got {radius}")
-    r = int(math.floor(radius))
-    return [(dy, dx) for dy in range(-r, r + 1) for dx in range(-r, r + 1)
-            if (dy or dx) and dy * dy + dx * dx <= radius * radius]
-
-
-def boundary_band(reference_lit, band_px: float = 2.0, valid=None) -> np.ndarray:
-    """(H, W) bool: pixels with a pixel of the other reference visibility within
-    `band_px` (Euclidean distance between pixel centres). With `valid`, only changes
-    between two valid pixels count (so the band holds valid pixels only)."""
-    lit = np.asarray(reference_lit).astype(bool)
-    if lit.ndim != 2:
-        raise ValueError(f"reference visibility must be (H, W), got shape {lit.shape}")
-    ok = np.ones(lit.shape, bool) if valid is None else np.asarray(valid).astype(bool)
-    if ok.shape != lit.shape:
-        raise ValueError(f"valid mask shape {ok.shape} differs from {lit.shape}")
-    h, w = lit.shape
-    out = np.zeros((h, w), bool)
-    for dy, dx in _offsets(band_px):
-        if abs(dy) >= h or abs(dx) >= w:
-            continue
-        p = (slice(max(0, -dy), h - max(0, dy)), slice(max(0, -dx), w - max(0, dx)))
-        q = (slice(max(0, dy), h + min(0, dy)), slice(max(0, dx), w + min(0, dx)))
-        out[p] |= (lit[p] != lit[q]) & ok[p] & ok[q]
-    return out
-
-
 def _field(x, shape, name) -> np.ndarray:
     a = np.asarray(x, dtype=np.float64)
     if a.shape != shape:
@@ -190,13 +169,25 @@ def _field(x, shape, name) -> np.ndarray:
     return a
 
 
-def shadow_classes(shadow, visibility, valid=None, band_px: float = 2.0) -> np.ndarray:
+def _mask(x, shape, name) -> np.ndarray:
+    """(H, W) bool of `x`; None: all True."""
+    if x is None:
+        return np.ones(shape, bool)
+    a = np.asarray(x).astype(bool)
+    if a.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
+    return a
+
+
+def shadow_classes(shadow, visibility, band, valid=None) -> np.ndarray:
     """Shadow-classification map, (H, W, 3) uint8.
 
     shadow: (H, W) float, the technique's shadow factor (>= 0.5 counts as lit; NaN/Inf
     always misclassified). visibility: (H, W) exact reference visibility, bool or float
-    (> 0.5 counts as lit; NaN as shadowed). valid: (H, W) bool or None (all valid).
-    band_px: the boundary band's radius in pixels (see boundary_band).
+    (> 0.5 counts as lit; NaN as shadowed). band: (H, W) bool, the boundary band — the
+    metrics' (harness.metrics.boundary_band of that lit mask and `valid`), which the
+    caller computes: this package defines no band of its own. valid: (H, W) bool or
+    None (all valid).
     Colours: ACNE red, LEAK blue, BAND grey (BAND_WRONG orange where misclassified in
     the band), LIT white, SHADOWED dark grey, INVALID black — the same classes as the
     acne_rate / leak_rate / edge_error metrics."""
@@ -205,12 +196,12 @@ def shadow_classes(shadow, visibility, valid=None, band_px: float = 2.0) -> np.n
         raise ValueError(f"shadow must be (H, W), got shape {s.shape}")
     vis = _field(visibility, s.shape, "visibility")
     lit = np.nan_to_num(vis, nan=0.0) > 0.5
-    ok = np.ones(s.shape, bool) if valid is None else np.asarray(valid).astype(bool)
-    if ok.shape != s.shape:
-        raise ValueError(f"valid must have shape {s.shape}, got {ok.shape}")
+    ok = _mask(valid, s.shape, "valid")
     with np.errstate(invalid="ignore"):
         wrong = ((s >= 0.5) != lit) | ~np.isfinite(s)
-    band = boundary_band(lit, band_px, ok)
+    if band is None:
+        raise ValueError("band is required: the metrics' boundary band (harness.metrics.boundary_band)")
+    band = _mask(band, s.shape, "band")
     out = np.empty(s.shape + (3,), np.uint8)
     out[:] = INVALID
     inside = ok & band

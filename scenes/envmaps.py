@@ -1,4 +1,4 @@
-"""Equirectangular environment maps in Mitsuba 3's `envmap` mapping, and EXR I/O.
+"""Equirectangular environment maps in Mitsuba 3's `envmap` mapping.
 
 Mapping (mitsuba3 src/emitters/envmap.cpp), for uv in [0, 1]Â² and a direction d in the
 map's frame (= world; no `to_world` rotation is used):
@@ -11,17 +11,13 @@ u = (j + 0.5)/W (texel centres; Mitsuba shifts u by half a texel) and v = i/(H â
 ("align corners"); `lookup` interpolates bilinearly exactly as Mitsuba's
 `eval_spectrum` does, wrapping in u.
 
-Images are (H, W, 3) float32 linear Rec.709 RGB radiance.
+Images are (H, W, 3) float32 linear Rec.709 RGB radiance (EXR files: scenes.files).
 """
 from __future__ import annotations
 
-import os
-import tempfile
-from typing import Sequence, Union
+from typing import Sequence
 
 import numpy as np
-
-PathLike = Union[str, os.PathLike]
 
 
 # --- the mapping -----------------------------------------------------------------
@@ -129,54 +125,3 @@ def checker(
     cv = np.minimum(np.floor(v * squares_v).astype(np.int64), squares_v - 1)
     a = ((cu + cv) % 2 == 0)[..., None]
     return np.where(a, np.asarray(color_a, np.float32), np.asarray(color_b, np.float32)).astype(np.float32)
-
-
-# --- EXR I/O ---------------------------------------------------------------------
-
-
-def read_exr(path: PathLike) -> np.ndarray:
-    """(H, W, 3) float32 RGB from an EXR (channels RGB, RGBA, R/G/B or Y). Raises
-    OSError if it cannot be read, ValueError if it has no usable channels."""
-    import OpenEXR  # lazy: only scenes with EXR files need it
-
-    path = os.fspath(path)
-    if not os.path.isfile(path):
-        raise OSError(f"no such EXR file: {path}")
-    try:
-        channels = OpenEXR.File(path).channels()
-    except Exception as exc:
-        raise OSError(f"cannot read EXR {path}: {exc}") from None
-    return _rgb(channels, path)
-
-
-def _rgb(channels, path: str) -> np.ndarray:
-    """The RGB (H, W, 3) float32 image from an OpenEXR channel dict."""
-    if "RGB" in channels or "RGBA" in channels:
-        img = channels["RGB" if "RGB" in channels else "RGBA"].pixels[..., :3]
-    elif all(c in channels for c in "RGB"):
-        img = np.stack([channels[c].pixels for c in "RGB"], axis=-1)
-    elif "Y" in channels:
-        img = np.repeat(channels["Y"].pixels[..., None], 3, axis=-1)
-    else:
-        raise ValueError(f"EXR {path} has no RGB or Y channels (has: {', '.join(channels)})")
-    return np.ascontiguousarray(img, dtype=np.float32)
-
-
-def write_exr(path: PathLike, img: np.ndarray) -> None:
-    """Write (H, W, 3) linear RGB as a float32 ZIP-compressed EXR, atomically (temp file
-    in the same directory, then os.replace)."""
-    import OpenEXR
-
-    img = np.ascontiguousarray(img, dtype=np.float32)  # a strided view writes garbage
-    if img.ndim != 3 or img.shape[2] != 3:
-        raise ValueError(f"expected an (H, W, 3) image, got shape {img.shape}")
-    path = os.fspath(path)
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    fd, tmp = tempfile.mkstemp(suffix=".exr", prefix=".tmp-", dir=os.path.dirname(os.path.abspath(path)))
-    os.close(fd)
-    try:
-        OpenEXR.File(header, {"RGB": img}).write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise

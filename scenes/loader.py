@@ -1,7 +1,7 @@
 """Scene files: TOML in, a validated `scenes.model.Scene` out.
 
 Format (every key is checked: unknown keys, missing required keys, wrong types, NaN/Inf,
-magnitudes above 1e12 (`_validate.MAX_MAGNITUDE`) and out-of-range values are errors;
+magnitudes above 1e12 (`validation.MAX_MAGNITUDE`) and out-of-range values are errors;
 ints are accepted where floats are, bools never; vectors are lists of 3 numbers unless
 stated)::
 
@@ -68,7 +68,6 @@ Errors are `SceneError`, one line: ``<file>: <key.path>: <problem>`` (key paths 
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import os
 import tomllib
 from pathlib import Path
@@ -77,21 +76,20 @@ from typing import Any, Callable, Mapping, Optional, Union
 
 import numpy as np
 
-from . import _validate as v
-from . import envmaps, shapes
+from . import shapes
+from . import validation as v
+from .environment import parse_environment
 from .features import infer_features
 from .model import (
-    FEATURES, Camera, DirectionalLight, Environment, Material, Object, PointLight,
+    FEATURES, Camera, DirectionalLight, Material, Object, PointLight,
     RectLight, Scene, SphereLight, SpotLight,
 )
 
 #: Where the built-in scenes live.
 LIBRARY_DIR = Path(__file__).resolve().parent / "library"
 
-_MAX_PIXELS = 8192
 ROLES = ("auto", "occluder", "receiver", "both")
 LIGHT_TYPES = ("point", "spot", "directional", "rect", "sphere")
-ENVIRONMENT_TYPES = ("sky", "checker", "file")
 
 
 class SceneError(Exception):
@@ -100,12 +98,12 @@ class SceneError(Exception):
 
     def __init__(self, file: str, key: str, problem: str):
         # one line even for a key like "a\nb" (TOML quoted keys may hold any character)
-        self.file, self.key = str(file), "".join(c if c.isprintable() else repr(c)[1:-1] for c in key)
+        self.file, self.key = str(file), v.printable(key)
         self.problem = " ".join(str(problem).split())
         super().__init__(self.file, key, self.problem)  # picklable: args rebuild it
 
     def __str__(self) -> str:
-        return ": ".join(part for part in (self.file, self.key, self.problem) if part)
+        return v.one_line(self.file, self.key, self.problem)
 
 
 # --- public entry points ---------------------------------------------------------
@@ -194,7 +192,7 @@ def _scene(data: dict, path: Path, overrides: Mapping[str, Optional[int]]) -> Sc
     materials = {name: _material(name, t) for name, t in top["materials"].items()}
     lights = tuple(_light(t, f"lights[{i}]") for i, t in enumerate(top["lights"]))
     objects = _objects(top["objects"], materials, path.parent)
-    environment = _environment(top["environment"], path.parent) if top["environment"] is not None else None
+    environment = parse_environment(top["environment"], path.parent) if top["environment"] is not None else None
     if not lights and environment is None:
         raise v.Invalid("lights", "the scene has no lights and no environment")
     scene = Scene(
@@ -227,7 +225,7 @@ def _quoted(names) -> str:
 
 # --- camera ----------------------------------------------------------------------
 
-_SIZE = v.integer(1, _MAX_PIXELS)
+_SIZE = v.integer(1, v.MAX_PIXELS)
 _CAMERA = MappingProxyType({
     "origin": (v.vector(3), v.REQUIRED),
     "target": (v.vector(3), v.REQUIRED),
@@ -306,19 +304,11 @@ _LIGHTS: Mapping[str, Mapping] = MappingProxyType({
 
 
 def _light(table: Any, where: str):
-    kind = _kind(table, where, LIGHT_TYPES)
+    kind = v.table_type(table, where, LIGHT_TYPES)
     spec = {"type": (v.text(), v.REQUIRED), "name": (v.text(), ""), **_LIGHTS[kind]}
     p = v.parse(table, spec, where)
     del p["type"]
     return _LIGHT_BUILDERS[kind](p, where)
-
-
-def _kind(table: Any, where: str, choices: tuple[str, ...]) -> str:
-    """The ``type`` of a light / environment table, checked first (it picks the spec)."""
-    table = v.table(table, where)
-    if "type" not in table:
-        raise v.Invalid(v.join(where, "type"), f"missing required key (one of: {', '.join(choices)})")
-    return v.text(choices)(table["type"], v.join(where, "type"))
 
 
 def _spot(p: dict, where: str) -> SpotLight:
@@ -410,61 +400,3 @@ def _object(table: Any, where: str, materials: Mapping[str, Material], base_dir:
         name=p["name"], shape=kind, params=params, transform=transform, material=p["material"],
         mesh=shapes.transform_mesh(local, transform), role=p["role"],
     )
-
-
-# --- environment -----------------------------------------------------------------
-
-
-def _defaults(fn: Callable) -> dict:
-    """Keyword defaults of `fn` (the procedural maps' parameter defaults)."""
-    return {k: p.default for k, p in inspect.signature(fn).parameters.items()}
-
-
-def _environment_specs() -> dict:
-    """The spec per environment type (built from the envmaps functions' defaults)."""
-    sky, chk = _defaults(envmaps.sky), _defaults(envmaps.checker)
-    size = {"width": (v.integer(2, _MAX_PIXELS), 256), "height": (v.integer(3, _MAX_PIXELS), 128)}
-    return {
-        "sky": {**size,
-                "sun_direction": (_DIRECTION, sky["sun_direction"]),
-                "sun_radiance": (_COLOR, sky["sun_radiance"]),
-                "sun_angular_radius_deg": (v.real(0.0, 90.0, lo_open=True, hi_open=True), sky["sun_angular_radius_deg"]),
-                "zenith": (_COLOR, sky["zenith"]), "horizon": (_COLOR, sky["horizon"]),
-                "ground": (_COLOR, sky["ground"])},
-        "checker": {**size,
-                    "squares_u": (v.integer(1, _MAX_PIXELS), chk["squares_u"]),
-                    "squares_v": (v.integer(1, _MAX_PIXELS), chk["squares_v"]),
-                    "color_a": (_COLOR, chk["color_a"]), "color_b": (_COLOR, chk["color_b"])},
-        "file": {"file": (v.text(), v.REQUIRED)},
-    }
-
-
-def _environment(table: Any, base_dir: Path) -> Environment:
-    kind = _kind(table, "environment", ENVIRONMENT_TYPES)
-    spec = {"type": (v.text(), v.REQUIRED), "scale": (v.real(0.0, lo_open=True), 1.0), **_environment_specs()[kind]}
-    p = v.parse(table, spec, "environment")
-    del p["type"]
-    scale = p.pop("scale")
-    path = None
-    if kind == "file":
-        path = str(base_dir / p["file"])
-        image = _read_envmap(path)
-    else:
-        image = (envmaps.sky if kind == "sky" else envmaps.checker)(**p)
-    image = np.ascontiguousarray(image * np.float32(scale), dtype=np.float32)
-    image.setflags(write=False)
-    return Environment(kind=kind, image=image, params=dict(p, scale=scale), path=path)
-
-
-def _read_envmap(path: str) -> np.ndarray:
-    """An EXR environment map, checked: at least 2 × 3 texels, finite, non-negative."""
-    try:
-        image = envmaps.read_exr(path)
-    except (OSError, ValueError) as exc:
-        raise v.Invalid("environment.file", str(exc)) from None
-    if image.shape[0] < 3 or image.shape[1] < 2:
-        raise v.Invalid("environment.file", f"{path}: must be at least 2 × 3 texels, got {image.shape[1]} × {image.shape[0]}")
-    if not np.isfinite(image).all() or (image < 0).any():
-        raise v.Invalid("environment.file", f"{path}: has non-finite or negative values")
-    return image
-

@@ -38,7 +38,7 @@ from typing import Any, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
-from . import _validate as v
+from . import validation as v
 from .model import Mesh
 
 _MAX_COUNT = 1024
@@ -101,7 +101,7 @@ def param_spec(kind: str) -> dict:
 def shape_params(kind: str, params: Mapping[str, Any]) -> dict:
     """Validate `params` for shape `kind` and fill in defaults (plus ``flat``).
 
-    Raises `scenes._validate.Invalid` with the parameter name as key (`kind` unknown:
+    Raises `scenes.validation.Invalid` with the parameter name as key (`kind` unknown:
     key "shape"; torus with minor_radius >= major_radius: key "minor_radius").
     """
     out = v.parse(params, param_spec(kind))

@@ -18,7 +18,7 @@ function, and relative imports are resolved against the file's package. The rule
     (`from . import clip as _clip`) is fine: the alias is the importer's own name, the
     module is public. A private *module* (a file named `_x.py`) is private to its
     package: the modules of that package (and of its sub-packages) may import it
-    (`scenes/loader.py`: `from . import _validate as v`), no module outside may.
+    (`from . import _helpers`), no module outside may.
 (c) **Layers**: `scenes` imports none of the other three; `rasterizer` imports `scenes`
     only; `reports` imports none of ours; `harness` may import all three.
 """

@@ -7,8 +7,8 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from harness.check import (CheckError, Threshold, evaluate, exit_code, format_result, load_results, load_thresholds,
-                           main_check, parse_thresholds, run_check, write_junit)
+from harness.check import (CheckError, Threshold, evaluate, exit_code, format_lines, format_result, load_results,
+                           load_thresholds, parse_thresholds, run_check, write_junit)
 
 
 def record(scene="box_on_plane", technique="shadow_map", params=None, noisy=(), shading="blinn_phong", **metrics):
@@ -283,15 +283,16 @@ def test_junit_counts(tmp_path):
                      ("*.*", "acne_rate.mean")]
     failure = cases[0].find("failure")
     assert failure.get("message").startswith("FAIL box_on_plane/shadow_map acne_rate = 0.0200 > max 0.0100")
-    assert not list(tmp_path.glob(".junit.xml.*"))  # no temp file left behind
+    assert [p.name for p in tmp_path.iterdir()] == ["junit.xml"]  # no temp file left behind
 
 
-def test_main_check_exit_codes(tmp_path):
+def test_check_exit_codes_and_lines(tmp_path):
     thresholds = write(tmp_path, "t.toml", GOOD)
     good = [record(technique="shadow_volume", edge_error=0.01),
             record(scene="x", params={"slope_bias": 1.0}, acne_rate=0.005),
             record(scene="y", params={"slope_bias": 1.0}, acne_rate=0.001)]
-    code, lines = main_check(results_file(tmp_path, good), thresholds)
+    code, results = run_check(results_file(tmp_path, good), thresholds)
+    lines = format_lines(results)
     assert code == 0
     assert lines[0].startswith("PASS box_on_plane/shadow_volume edge_error = 0.0100 <= max 0.0200 (-50.0 %)")
     assert lines[1].startswith("PASS */shadow_map {slope_bias=1.0} acne_rate mean over 2 records = 0.0030")
@@ -299,7 +300,8 @@ def test_main_check_exit_codes(tmp_path):
 
     bad = [dict(good[0], metrics={"edge_error": 0.05, "within_noise": {}})] + good[1:]
     junit = tmp_path / "out.xml"
-    code, lines = main_check(results_file(tmp_path, bad, "bad.json"), thresholds, junit)
+    code, results = run_check(results_file(tmp_path, bad, "bad.json"), thresholds, junit)
+    lines = format_lines(results)
     assert code == 1
     assert lines[0] == "FAIL box_on_plane/shadow_volume edge_error = 0.0500 > max 0.0200 (+150.0 %)"
     assert lines[-1] == "2 checks: 1 passed, 0 warned, 1 failed, 0 cannot resolve"
@@ -309,19 +311,19 @@ def test_main_check_exit_codes(tmp_path):
     assert code == 1 and [r["status"] for r in results] == ["fail", "pass"]
 
 
-def test_main_check_errors_write_nothing(tmp_path):
+def test_check_errors_write_nothing(tmp_path):
     thresholds = write(tmp_path, "t.toml", GOOD)
     junit = tmp_path / "out.xml"
     with pytest.raises(CheckError, match="no such results file"):
-        main_check(tmp_path / "missing.json", thresholds, junit)
+        run_check(tmp_path / "missing.json", thresholds, junit)
     no_bias_1 = [record(technique="shadow_volume", edge_error=0.01), record(params={"slope_bias": 2.0}, acne_rate=0.0)]
     with pytest.raises(CheckError, match=r"t\.toml: threshold\[1\]: matches no record"):
-        main_check(results_file(tmp_path, no_bias_1), thresholds, junit)
+        run_check(results_file(tmp_path, no_bias_1), thresholds, junit)
     assert not junit.exists()
     with pytest.raises(CheckError, match="folder does not exist"):
-        main_check(results_file(tmp_path, [record(technique="shadow_volume", edge_error=0.01),
-                                           record(params={"slope_bias": 1.0}, acne_rate=0.0)]),
-                   thresholds, tmp_path / "nope" / "out.xml")
+        run_check(results_file(tmp_path, [record(technique="shadow_volume", edge_error=0.01),
+                                          record(params={"slope_bias": 1.0}, acne_rate=0.0)]),
+                  thresholds, tmp_path / "nope" / "out.xml")
 
 
 def test_nan_in_limits_never_slips_through():
@@ -394,7 +396,8 @@ def test_fail_percent_tolerates_that_share_of_failing_checks(tmp_path):
     assert exit_code(results, fail_percent=20) == 0
     path = results_file(tmp_path, recs)
     tpath = write(tmp_path, "t.toml", '[[threshold]]\nscene="*"\ntechnique="*"\nmetric="acne_rate"\nmax=0.01\n')
-    code, lines = main_check(path, tpath, fail_percent=25)
+    code, results = run_check(path, tpath, fail_percent=25)
+    lines = format_lines(results, fail_percent=25)
     assert code == 0 and lines[-1].endswith("(2 failed: within --fail-percent 25)")
     with pytest.raises(CheckError, match="--fail-percent: must be a number from 0 to 100"):
         run_check(path, tpath, fail_percent=101)

@@ -9,7 +9,7 @@ import pytest
 import rasterizer
 import scenes
 from clitools import H, W, listing, read_exr, read_png
-from harness.images import srgb_encode
+from harness.images import exposed
 
 STATUSES = {"ran", "reused", "skipped"}
 
@@ -93,7 +93,7 @@ def test_exr_is_linear_not_clipped_or_encoded(penumbra, tmp_path):
     linear = read_exr(exr)
     assert linear.max() > 1.0
     *_, px = read_png(png)
-    np.testing.assert_array_equal(px, srgb_encode(linear))
+    np.testing.assert_array_equal(px, exposed(linear))
 
 
 @pytest.mark.parametrize("shading", ["flat", "gouraud", "phong"])
@@ -105,7 +105,7 @@ def test_png_equals_srgb_of_exr(penumbra, tmp_path, shading):
     linear = read_exr(exr)
     np.testing.assert_array_equal(linear, _frame("torus_self_shadow", shading=shading).color)
     *_, px = read_png(png)
-    np.testing.assert_array_equal(px, srgb_encode(linear))
+    np.testing.assert_array_equal(px, exposed(linear))
 
 
 def test_shading_modes_differ(penumbra, tmp_path):
@@ -126,8 +126,8 @@ def test_exposure_scales_png_only(penumbra, tmp_path):
     linear = read_exr(exr)
     np.testing.assert_array_equal(linear, _frame("box_on_plane").color)  # EXR ignores exposure
     *_, px = read_png(png)
-    np.testing.assert_array_equal(px, srgb_encode(linear, 1.5))
-    assert not np.array_equal(px, srgb_encode(linear))
+    np.testing.assert_array_equal(px, exposed(linear, 1.5))
+    assert not np.array_equal(px, exposed(linear))
 
 
 def test_param_reaches_technique(penumbra, tmp_path):

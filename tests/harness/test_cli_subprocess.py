@@ -12,7 +12,7 @@ import pytest
 import rasterizer
 import scenes
 from clitools import library_toml, listing, mutate, read_exr, read_png
-from harness.images import srgb_encode
+from harness.images import exposed
 
 REPO = Path(__file__).resolve().parents[2]
 CONSOLE_SCRIPT = Path(sys.executable).with_name("penumbra")
@@ -60,7 +60,7 @@ def test_good_render(entry, tmp_path):
     fmt, mode, size, _, px = read_png(tmp_path / "img" / "a.png")
     assert (fmt, mode, size) == ("PNG", "RGB", (24, 16))
     frame = rasterizer.render(scenes.load("box_on_plane", 24, 16))
-    np.testing.assert_array_equal(px, srgb_encode(frame.color))
+    np.testing.assert_array_equal(px, exposed(frame.color))
     assert listing(tmp_path) == ["img", "img/a.png"]
 
 

@@ -52,7 +52,8 @@ def intercept_compare(monkeypatch) -> list:
 def test_the_documented_band_is_the_default_of_compare_and_of_every_default_path(monkeypatch, tmp_path):
     band = documented_band_px()
     assert band > 0
-    # compare() itself, the metric functions and the report's classification map.
+    # compare() itself, the metric functions and the report's classification map (whose
+    # band harness.run computes with metrics.boundary_band at compare's default).
     assert default_of(compare_mod.compare) == band
     for f in (metrics.boundary_band, metrics.acne_rate, metrics.leak_rate, metrics.edge_error, metrics.acne_mae,
               metrics.leak_mae, metrics.hard_shadow_metrics):
@@ -60,8 +61,7 @@ def test_the_documented_band_is_the_default_of_compare_and_of_every_default_path
     from reports import SceneImages
     from reports import images as report_images
 
-    assert default_of(report_images.shadow_classes) == band
-    assert default_of(report_images.boundary_band) == band
+    assert not hasattr(report_images, "boundary_band")  # one band: harness.metrics'
     assert {f.name: f.default for f in dataclasses.fields(SceneImages)}["band_px"] == band
     # The tuner (which chose the default suite's shadow-map biases) measures with it too.
     assert default_of(tune.BiasProblem.__init__) == band

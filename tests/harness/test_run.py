@@ -26,6 +26,31 @@ def test_applicability_names_what_is_missing():
     assert applies("cubemap", ("reflective_curved", "environment")) is None
 
 
+def test_the_report_gets_the_metrics_band_of_each_records_light():
+    """The shadow-class picture's band is harness.metrics.boundary_band of the reference
+    visibility (> 0.5 lit, NaN shadowed) and the valid mask, at compare's band_px."""
+    import inspect
+
+    import numpy as np
+
+    from harness import metrics
+    from harness.compare import compare
+    from harness.run import _technique_images
+
+    rng = np.random.default_rng(3)
+    visibility = rng.random((12, 10)).astype(np.float32)
+    visibility[0, 0] = np.nan
+    valid = rng.random((12, 10)) > 0.2
+    images = {"image": np.zeros((12, 10, 3), np.float32), "shadow": rng.random((12, 10)).astype(np.float32),
+              "visibility": visibility, "valid": valid}
+    band_px = inspect.signature(compare).parameters["band_px"].default
+    got = _technique_images(images, band_px)
+    want = metrics.boundary_band(np.nan_to_num(visibility) > 0.5, band_px, valid)
+    assert got.band.any() and not (got.band & ~valid).any()
+    np.testing.assert_array_equal(got.band, want)
+    assert _technique_images({"image": images["image"]}, band_px).band is None  # no light: no picture
+
+
 def test_quick_run_on_two_library_scenes_writes_every_field_and_reuses_the_cache(penumbra, tmp_path, cache):
     first = penumbra("run", "box_on_plane", "area_light", "--quick", "--jobs", "1", "--out", tmp_path / "a", "--json")
     assert first.rc == 0, first.err

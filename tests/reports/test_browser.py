@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from harness.metrics import boundary_band
 from reports import SceneImages, TechniqueImages, record_key, write_report
 
 BROWSERS = ("chromium", "chromium-browser", "google-chrome")
@@ -193,8 +194,9 @@ def _synthetic(rng):
     for name in dict.fromkeys(r["scene"] for r in recs):
         ref = rng.random((16, 16, 3), dtype=np.float32)
         vis = (np.arange(16) >= 8).astype(np.float32)[None, :].repeat(16, 0)
+        band = boundary_band(vis > 0.5)  # the band the harness passes (reports computes none)
         techs = {record_key(r): TechniqueImages(image=np.clip(ref + rng.normal(0, 0.05, ref.shape), 0, 1),
-                                                shadow=vis, visibility=vis)
+                                                shadow=vis, visibility=vis, band=band)
                  for r in recs if r["scene"] == name}
         scenes[name] = SceneImages(reference=ref, techniques=techs)
     stress = [{"group": "depth range", "case": "unorm16 <near=1e-3>", "bound": "acne_rate ≤ 0.02", "value": 0.01,

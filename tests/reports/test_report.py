@@ -115,12 +115,63 @@ def test_srgb_png_roundtrip(tmp_path):
 # ----------------------------------------------------------------------------- shadow classes
 
 
-def test_boundary_band_vertical_edge_two_columns_each_side():
-    lit = np.zeros((5, 10), bool)
-    lit[:, 5:] = True
-    band = im.boundary_band(lit, 2.0)
-    assert band[:, 3:7].all()
-    assert not band[:, :3].any() and not band[:, 7:].any()
+def band_of(visibility, valid=None, **kw) -> np.ndarray:
+    """The band a producer passes shadow_classes: harness.metrics' (the test may import
+    harness; reports itself must not), of the visibility as the picture reads it."""
+    from harness import metrics as M
+
+    lit = np.nan_to_num(np.asarray(visibility, np.float64), nan=0.0) > 0.5
+    return M.boundary_band(lit, valid=valid, **kw)
+
+
+def test_srgb_encode_non_finite_values():
+    """+Inf is a value above 1: clipped to white; −Inf clipped to black; NaN (undefined)
+    black. harness.images (penumbra render) uses this same encoding."""
+    lin = np.array([[np.inf, -np.inf, np.nan, 1.0, 0.0]])
+    np.testing.assert_array_equal(im.srgb_encode(lin), [[255, 0, 0, 255, 0]])
+    assert "+Inf shown as white" in im.TONE_MAPPING and "NaN as black" in im.TONE_MAPPING
+
+
+def test_write_png_is_atomic_and_tags_srgb_on_request(tmp_path):
+    rgb = np.full((2, 3, 3), 7, np.uint8)
+    im.write_png(tmp_path / "a" / "plain.png", rgb)
+    im.write_png(tmp_path / "a" / "tagged.png", rgb, srgb_chunk=True)
+    with Image.open(tmp_path / "a" / "plain.png") as plain, Image.open(tmp_path / "a" / "tagged.png") as tagged:
+        assert "srgb" not in plain.info and tagged.info.get("srgb") == 0
+        assert np.array_equal(np.asarray(tagged), rgb)
+    assert sorted(f.name for f in (tmp_path / "a").iterdir()) == ["plain.png", "tagged.png"]  # no temp left
+
+
+def test_write_atomic_keeps_the_old_file_on_failure(tmp_path):
+    from reports.files import write_atomic
+
+    target = tmp_path / "index.html"
+    target.write_text("old")
+
+    def explode(tmp):
+        tmp.write_text("half")
+        raise RuntimeError("renderer failed")
+
+    with pytest.raises(RuntimeError, match="renderer failed"):
+        write_atomic(target, explode)
+    assert target.read_text() == "old" and [f.name for f in tmp_path.iterdir()] == ["index.html"]
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077], ids=oct)
+def test_report_files_have_the_mode_of_ordinary_new_files(tmp_path, umask):
+    import os
+    import stat
+
+    from reports.files import write_atomic
+
+    old = os.umask(umask)
+    try:
+        write_atomic(tmp_path / "index.html", lambda tmp: tmp.write_text("x"))
+        im.write_png(tmp_path / "a.png", np.zeros((2, 2, 3), np.uint8))
+    finally:
+        os.umask(old)
+    for name in ("index.html", "a.png"):
+        assert stat.S_IMODE((tmp_path / name).stat().st_mode) == 0o666 & ~umask
 
 
 def test_shadow_classes_tiny_case():
@@ -134,7 +185,7 @@ def test_shadow_classes_tiny_case():
     shadow[0, 5] = 1.0     # misclassified inside the band: edge error, not a leak
     valid = np.ones((h, w), bool)
     valid[3, 0] = False
-    out = shadow_classes(shadow, vis, valid, band_px=2.0)
+    out = shadow_classes(shadow, vis, band_of(vis, valid, band_px=2.0), valid)
     assert out.shape == (h, w, 3) and out.dtype == np.uint8
     colour = lambda i, j: tuple(int(c) for c in out[i, j])
     assert colour(1, 10) == im.ACNE
@@ -160,11 +211,31 @@ def test_shadow_classes_band_ignores_invalid_changes():
     vis[1, 1] = 1.0
     valid = np.ones((3, 3), bool)
     valid[1, 1] = False
-    out = shadow_classes(vis.copy(), vis, valid, band_px=1.5)
+    band = band_of(vis, valid, band_px=1.5)
+    assert not band.any()
+    out = shadow_classes(vis.copy(), vis, band, valid)
     assert tuple(out[1, 1]) == im.INVALID
     assert (out.reshape(-1, 3)[[0, 1, 2, 3, 5, 6, 7, 8]] == im.SHADOWED).all()
     with pytest.raises(ValueError):
-        shadow_classes(np.zeros((2, 2)), np.zeros((3, 3)))
+        shadow_classes(np.zeros((2, 2)), np.zeros((3, 3)), np.zeros((2, 2), bool))
+    with pytest.raises(ValueError):
+        shadow_classes(np.zeros((2, 2)), np.zeros((2, 2)), np.zeros((3, 3), bool))
+    with pytest.raises(ValueError, match="band is required"):
+        shadow_classes(np.zeros((2, 2)), np.zeros((2, 2)), None)
+
+
+def test_shadow_classes_paint_the_band_they_are_given():
+    """The picture draws the band it is given (it computes none): an empty band paints
+    no band pixel, a full one nothing but band pixels."""
+    vis = np.zeros((4, 6), np.float32)
+    vis[:, 3:] = 1.0
+    shadow = vis.copy()
+    shadow[0, 0] = 1.0  # a leak
+    none = shadow_classes(shadow, vis, np.zeros(vis.shape, bool))
+    assert not (_painted(none, im.BAND) | _painted(none, im.BAND_WRONG)).any()
+    assert _painted(none, im.LEAK).sum() == 1
+    full = shadow_classes(shadow, vis, np.ones(vis.shape, bool))
+    assert _painted(full, im.BAND).sum() == vis.size - 1 and _painted(full, im.BAND_WRONG).sum() == 1
 
 
 
@@ -179,6 +250,7 @@ def test_shadow_classes_paint_exactly_the_pixels_the_hard_metrics_count(seed, ba
     paints as acne / leak / band-wrong exactly the pixels acne_rate / leak_rate /
     edge_error count as wrong (so their numbers are value·count), and its lit + acne,
     shadowed + leak and band + band-wrong pixels are exactly the pixels each metric counts.
+    The band is harness.metrics.boundary_band's, as the harness passes it (band_of).
     None: both sides at their default band."""
     from harness import metrics as M  # the test may import both; reports itself must not
 
@@ -191,7 +263,7 @@ def test_shadow_classes_paint_exactly_the_pixels_the_hard_metrics_count(seed, ba
     shadow[rng.random((n, n)) < 0.005] = np.inf
     valid = rng.random((n, n)) < 0.9
     kw = {} if band_px is None else {"band_px": band_px}
-    out = shadow_classes(shadow, lit.astype(np.float32), valid, **kw)
+    out = shadow_classes(shadow, lit.astype(np.float32), band_of(lit.astype(np.float32), valid, **kw), valid)
     found = M.hard_shadow_metrics(shadow, lit, valid, **kw)
     acne, leak, edge = found["acne_rate"], found["leak_rate"], found["edge_error"]
     # The band is a proper part of the valid pixels, and every class occurs.
@@ -205,7 +277,6 @@ def test_shadow_classes_paint_exactly_the_pixels_the_hard_metrics_count(seed, ba
     assert (_painted(out, im.SHADOWED) | _painted(out, im.LEAK)).sum() == leak.count
     assert (_painted(out, im.BAND) | _painted(out, im.BAND_WRONG)).sum() == edge.count
     assert _painted(out, im.INVALID).sum() == (~valid).sum()
-    np.testing.assert_array_equal(im.boundary_band(lit, valid=valid, **kw), M.boundary_band(lit, valid=valid, **kw))
 
 
 # ----------------------------------------------------------------------------- plots
@@ -312,10 +383,11 @@ def built(tmp_path_factory):
         techs = {}
         for k, r in enumerate(recs):
             shadow = np.clip(vis + rng.normal(0, 0.3, (h, w)), 0, 1).astype(np.float32)
+            valid = rng.random((h, w)) > 0.1
             techs[record_key(r)] = TechniqueImages(
                 image=(ref + rng.normal(0, 0.05, ref.shape)).astype(np.float32),
-                shadow=shadow, visibility=vis, valid=rng.random((h, w)) > 0.1,
-                flip=rng.random((h, w), dtype=np.float32) if k == 0 else None)
+                shadow=shadow, visibility=vis, valid=valid,
+                flip=rng.random((h, w), dtype=np.float32) if k == 0 else None, band=band_of(vis, valid))
         scenes[name] = SceneImages(reference=ref, techniques=techs)
     thresholds = [
         {"scene": scene_a, "technique": "shadow_map", "metric": "acne_rate", "value": 0.2, "limit": 0.1, "status": "fail"},
@@ -451,6 +523,8 @@ def test_scene_images_validates_shapes():
         SceneImages(reference=ref, techniques={"x": TechniqueImages(image=np.zeros((4, 4, 3)))})
     with pytest.raises(ValueError):
         TechniqueImages(image=ref, shadow=np.zeros((5, 4)))
+    with pytest.raises(ValueError):
+        TechniqueImages(image=ref, band=np.zeros((5, 4)))
     s = SceneImages(reference=ref, techniques={"x": {"image": ref, "valid": np.ones((4, 5))}})
     assert s.techniques["x"].valid.dtype == bool
     with pytest.raises(Exception):

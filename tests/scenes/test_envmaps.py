@@ -1,6 +1,5 @@
-"""Equirectangular mapping (Mitsuba's envmap), procedural maps and EXR I/O."""
-import os
-
+"""Equirectangular mapping (Mitsuba's envmap) and procedural maps (EXR files:
+tests/scenes/test_files.py)."""
 import numpy as np
 import pytest
 
@@ -93,48 +92,3 @@ def test_checker_cells():
     assert (np.diff(row) != 0).sum() == 7  # 8 cells across
     col = img[:, 3, 0]
     assert (np.diff(col) != 0).sum() == 3  # 4 cells down (the last row joins the last cell)
-
-
-# --- EXR -------------------------------------------------------------------------
-
-
-def test_exr_round_trip_is_exact(tmp_path):
-    rng = np.random.default_rng(RNG_SEED)
-    img = (rng.uniform(0, 1, size=(17, 31, 3)) * 10.0 ** rng.integers(-6, 6, size=(17, 31, 3))).astype(np.float32)
-    path = tmp_path / "x.exr"
-    envmaps.write_exr(path, img)
-    back = envmaps.read_exr(path)
-    assert back.dtype == np.float32 and back.shape == img.shape
-    assert np.array_equal(back, img)
-    assert os.listdir(tmp_path) == ["x.exr"]  # no temp file left behind
-
-
-def test_exr_writes_strided_views_correctly(tmp_path):
-    rng = np.random.default_rng(RNG_SEED)
-    big = rng.uniform(size=(8, 20, 3)).astype(np.float32)
-    view = big[:, ::2]
-    envmaps.write_exr(tmp_path / "v.exr", view)
-    assert np.array_equal(envmaps.read_exr(tmp_path / "v.exr"), view)
-
-
-def test_exr_reads_separate_half_channels(tmp_path):
-    import OpenEXR
-
-    rng = np.random.default_rng(RNG_SEED)
-    r, g, b = (rng.uniform(size=(5, 6)).astype(np.float16) for _ in range(3))
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    OpenEXR.File(header, {"R": r, "G": g, "B": b}).write(str(tmp_path / "h.exr"))
-    img = envmaps.read_exr(tmp_path / "h.exr")
-    assert img.dtype == np.float32
-    assert np.array_equal(img, np.stack([r, g, b], axis=-1).astype(np.float32))
-
-
-def test_exr_errors(tmp_path):
-    with pytest.raises(OSError):
-        envmaps.read_exr(tmp_path / "missing.exr")
-    (tmp_path / "junk.exr").write_bytes(b"not an exr at all" * 4)
-    with pytest.raises(OSError):
-        envmaps.read_exr(tmp_path / "junk.exr")
-    with pytest.raises(ValueError):
-        envmaps.write_exr(tmp_path / "bad.exr", np.zeros((4, 4)))
-    assert not (tmp_path / "bad.exr").exists()

@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import scenes
-from scenes import envmaps, loader
+from scenes import envmaps, files, loader
 from scenes.loader import SceneError
 
 BASE = """\
@@ -168,7 +168,7 @@ def test_environment_is_generated_and_scaled(write):
 
 def test_environment_from_exr(write, tmp_path):
     img = np.random.default_rng(5).uniform(size=(6, 8, 3)).astype(np.float32)
-    envmaps.write_exr(tmp_path / "env.exr", img)
+    files.write_exr(tmp_path / "env.exr", img)
     env_table = BASE[BASE.index("[environment]"):]
     path = write((env_table, '[environment]\ntype = "file"\nfile = "env.exr"\n'))
     env = scenes.load(path).environment

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from scenes import shapes
-from scenes._validate import Invalid
+from scenes.validation import Invalid
 
 CLOSED = [
     ("box", {"size": [1.0, 2.0, 3.0]}),

@@ -153,7 +153,7 @@ def test_the_same_run_twice_gives_the_same_results(tmp_path):
     """`penumbra run SUITE --jobs 1` twice, each on its own empty cache (so the Mitsuba
     references and oracles are rendered twice too, here in two processes at once): the
     same records, metrics compared exactly, and bit-identical cache entries."""
-    from harness.cache import read_exr
+    from scenes.files import read_exr
     from harness.variant import choose_variant
 
     suite = tmp_path / "tiny.toml"

@@ -72,7 +72,8 @@ def _inject(faults: set[str], signals: Path, release: Path | None) -> None:
                   mean.exr is complete, its meta.json not yet written);
     die-before-rename  SIGKILL itself when the complete staging directory (EXRs and
                   meta.json) is about to be renamed into place;
-    die-mid-envmap     SIGKILL itself once the scene's environment EXR is half on disk.
+    die-mid-envmap     SIGKILL itself once the scene's environment EXR is half on disk
+                  (under the temporary name scenes.files.atomic_write renames from).
     """
     import harness.cache as cache
     import harness.mitsuba_scene as mitsuba_scene
@@ -118,10 +119,14 @@ def _inject(faults: set[str], signals: Path, release: Path | None) -> None:
             os.kill(os.getpid(), signal.SIGKILL)
         cache.ReferenceCache._publish = publish
     if "die-mid-envmap" in faults:
+        import scenes.files as files
+
         write_env = mitsuba_scene.write_exr
         def dying_env(path, image):
+            def torn(tmp, final):  # the EXR is on disk under its temporary name: tear it, die
+                die_half_written(tmp)
+            files.os.replace = torn  # atomic_write's rename, in this doomed process only
             write_env(path, image)
-            die_half_written(path)
         mitsuba_scene.write_exr = dying_env
 
 
@@ -209,7 +214,7 @@ def penumbra(capsys, monkeypatch, root: Path, *args) -> tuple[int, dict]:
 
 def arrays(entry_dir: Path) -> dict[str, np.ndarray]:
     """The float32 arrays of a cache entry, by name (mean, variance: (H, W, 3))."""
-    from harness.cache import read_exr
+    from scenes.files import read_exr
 
     names = json.loads((entry_dir / "meta.json").read_text())["arrays"]
     return {name: read_exr(entry_dir / f"{name}.exr") for name in names}

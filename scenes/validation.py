@@ -1,14 +1,17 @@
-"""Value checkers shared by the shape builders and the scene loader.
+"""The TOML validation toolkit: scene files (scenes.loader, scenes.shapes), suites
+(harness.suite) and thresholds (harness.check_input) check their input with it.
 
 Every checker takes a parsed TOML value and the key path it came from (for messages,
 e.g. ``objects[2].size``) and returns the value in canonical Python form, or raises
-`Invalid(key, problem)`. The loader turns `Invalid` into a one-line `SceneError`.
+`Invalid(key, problem)`. Each reader turns `Invalid` into its own one-line error,
+"FILE: key.path: problem" (`one_line`, with control characters in keys escaped by
+`printable`): `SceneError`, `SuiteError`, `CheckError`.
 """
 from __future__ import annotations
 
 import math
 import numbers
-from typing import Any, Callable, Mapping, Optional
+from typing import Any, Callable, Collection, Iterable, Mapping, Optional
 
 Checker = Callable[[Any, str], Any]
 
@@ -20,6 +23,9 @@ REQUIRED = object()
 #: the renderers (an OverflowError, or inf/NaN in every pixel); 1e12 squared is still
 #: far inside float32's range (3.4e38), which Mitsuba's rgb variants compute in.
 MAX_MAGNITUDE = 1e12
+
+#: The largest image side, in pixels (the camera's width and height, generated maps).
+MAX_PIXELS = 8192
 
 
 class Invalid(ValueError):
@@ -47,7 +53,58 @@ def describe(value: Any) -> str:
     return f"{type(value).__name__} {text}"
 
 
+def printable(text: Any) -> str:
+    """`text` with control characters (newlines, tabs, ...) escaped as in repr(), so a
+    message stays one line even for a key like "a\\nb" (TOML quoted keys may hold any
+    character)."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
+
+
+def one_line(*parts: str) -> str:
+    """The one-line error of the readers: its non-empty parts joined by ": "
+    ("FILE: key.path: problem", or "FILE: problem" without a key)."""
+    return ": ".join(str(part) for part in parts if part)
+
+
+def check_known(keys: Iterable[str], known: Collection[str], where: str = "",
+                listed: Optional[Iterable[str]] = None) -> None:
+    """Invalid at the first of `keys` not in `known` ("where.key", or "key" when `where`
+    is empty): "unknown key (known: a, b)", listing `listed` (default: `known`, sorted)."""
+    for key in keys:
+        if key not in known:
+            names = ", ".join(sorted(known) if listed is None else listed)
+            raise Invalid(f"{where}.{key}" if where else key, f"unknown key (known: {names})")
+
+
 # --- scalar checkers -------------------------------------------------------------
+
+
+def is_number(value: Any) -> bool:
+    """An int or float (a real number), never a bool."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def to_float(value: numbers.Real) -> float:
+    """float(value), ±inf for an int beyond float range (tomllib does not bound ints;
+    float(10**400) raises OverflowError)."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf if value > 0 else -math.inf
+
+
+def number(value: Any, key: str) -> float:
+    """A real number (int or float, never bool) as a float (maybe ±inf or NaN)."""
+    if not is_number(value):
+        raise Invalid(key, f"must be a number, got {describe(value)}")
+    return to_float(value)
+
+
+def non_empty(value: Any, key: str) -> str:
+    """A non-empty string (any content)."""
+    if not isinstance(value, str) or not value:
+        raise Invalid(key, f"must be a non-empty string, got {describe(value)}")
+    return value
 
 
 def real(
@@ -61,23 +118,18 @@ def real(
     [lo, hi], returned as float; `*_open` excludes an end."""
 
     def check(value: Any, key: str) -> float:
-        if isinstance(value, bool) or not isinstance(value, numbers.Real):
-            raise Invalid(key, f"must be a number, got {describe(value)}")
-        try:
-            x = float(value)
-        except OverflowError:  # an int beyond float range (tomllib does not bound ints)
-            x = math.inf if value > 0 else -math.inf
+        x = number(value, key)
         if math.isnan(x) or (math.isinf(x) and isinstance(value, float)):
             raise Invalid(key, f"must be finite, got {value!r}")
         if abs(x) > MAX_MAGNITUDE:
-            raise Invalid(key, f"must be between {-MAX_MAGNITUDE:g} and {MAX_MAGNITUDE:g}, got {_number(value)}")
+            raise Invalid(key, f"must be between {-MAX_MAGNITUDE:g} and {MAX_MAGNITUDE:g}, got {_shown(value)}")
         _check_range(x, key, lo, hi, lo_open, hi_open)
         return x
 
     return check
 
 
-def _number(x) -> str:
+def _shown(x) -> str:
     """`x` for a message: floats as %g, ints exactly unless huge (``1234…(400 digits)``);
     `format(huge_int, "g")` would raise OverflowError."""
     if isinstance(x, numbers.Integral):
@@ -100,9 +152,9 @@ def integer(lo: int, hi: Optional[int] = None) -> Checker:
 
 def _check_range(x, key, lo, hi, lo_open, hi_open) -> None:
     if lo is not None and (x <= lo if lo_open else x < lo):
-        raise Invalid(key, f"must be {'>' if lo_open else '>='} {lo:g}, got {_number(x)}")
+        raise Invalid(key, f"must be {'>' if lo_open else '>='} {lo:g}, got {_shown(x)}")
     if hi is not None and (x >= hi if hi_open else x > hi):
-        raise Invalid(key, f"must be {'<' if hi_open else '<='} {hi:g}, got {_number(x)}")
+        raise Invalid(key, f"must be {'<' if hi_open else '<='} {hi:g}, got {_shown(x)}")
 
 
 def boolean(value: Any, key: str) -> bool:
@@ -186,6 +238,15 @@ def table(value: Any, key: str) -> Mapping[str, Any]:
     if not isinstance(value, dict):
         raise Invalid(key, f"must be a table, got {describe(value)}")
     return value
+
+
+def table_type(value: Any, where: str, choices: tuple[str, ...]) -> str:
+    """The ``type`` key of the table `value` (a light, an environment), checked first
+    because it picks the rest of the spec."""
+    value = table(value, where)
+    if "type" not in value:
+        raise Invalid(join(where, "type"), f"missing required key (one of: {', '.join(choices)})")
+    return text(choices)(value["type"], join(where, "type"))
 
 
 def parse(values: Any, spec: Mapping[str, tuple[Checker, Any]], where: str = "") -> dict:

@@ -1,0 +1,164 @@
+"""One scene's section of the report: its records tables, its reference, a card of
+pictures per technique (written as PNGs under images/<scene>/) and its plots."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+from markupsafe import Markup
+
+from . import images as im
+from .plots import error_vs_time, plot_sweep, varying_params
+from .records import TIME_MS, format_number, metric_names, metric_value, params_text
+from .rows import env_value, record_row, shown_params, slug
+from .scene_images import SceneImages, TechniqueImages
+
+#: The colour bar every error map's caption shows (written once, under images/).
+COLOUR_BAR = "colour_bar.png"
+
+#: Technique-specific error metrics that get their own error-vs-time plot where a scene has them.
+FOCUS_METRICS = ("penumbra_rmse", "env_rmse")
+
+
+@dataclass(frozen=True)
+class Indexed:
+    """The report's records with what the sections look them up by: each record's key
+    (records.record_key) and anchor, and the check results."""
+    records: list
+    keys: list
+    anchors: list
+    thresholds: list
+
+
+def scene_section(name: str, scene_slug: str, ix: Indexed, images: SceneImages | None, img_dir: Path, *,
+                  error_metric, sweeps, study_figs: list[dict]) -> dict:
+    """The template's context of one scene (`images` may be None: tables and plots only)."""
+    idx = [i for i, r in enumerate(ix.records) if str(r.get("scene", "")) == name]
+    srecs = [ix.records[i] for i in idx]
+    ctx = {"name": name, "slug": scene_slug, **_tables(idx, ix),
+           "reference": None, "techniques": [], "plots": [], "sweeps": [], "ref_info": _reference_info(srecs),
+           "studies": []}
+    if images is not None:
+        ctx.update(_pictures(images, scene_slug, idx, ix, img_dir))
+    if srecs:
+        ctx.update(_plots(srecs, name, ctx["metrics"], error_metric, sweeps, study_figs))
+    return ctx
+
+
+def _tables(idx: list[int], ix: Indexed) -> dict:
+    """The scene's records table (this scene's metric columns) and relMSE-by-object table."""
+    srecs = [ix.records[i] for i in idx]
+    metrics = metric_names(srecs)
+    rows = [record_row(ix.records[i], ix.keys[i], metrics, ix.thresholds, ix.anchors[i]) for i in idx]
+    objects = list(dict.fromkeys(o for r in srecs for o in (r.get("relmse_by_object") or {})))
+    object_rows = [{"technique": row["technique"], "params": row["params"], "anchor": row["anchor"],
+                    "cells": [format_number((r.get("relmse_by_object") or {}).get(o)) for o in objects]}
+                   for r, row in zip(srecs, rows)]
+    return {"rows": rows, "metrics": metrics, "objects": objects, "object_rows": object_rows}
+
+
+def _reference_info(srecs: list[dict]) -> list | None:
+    """The first record's reference description as (name, text) pairs, or None."""
+    meta = next((r.get("reference") for r in srecs if r.get("reference")), None)
+    return [(k, env_value(v)) for k, v in meta.items()] if meta else None
+
+
+def _pictures(si: SceneImages, scene_slug: str, idx: list[int], ix: Indexed, img_dir: Path) -> dict:
+    """The reference picture and one card per technique; error maps share one scale."""
+    sdir, rel = img_dir / scene_slug, f"images/{scene_slug}"
+    im.srgb_png(sdir / "reference.png", si.reference)
+    h, w = si.reference.shape[:2]
+    zoom = max(1, min(4, 160 // max(w, 1)))  # small images shown at an integer zoom (pixelated)
+    w, h = w * zoom, h * zoom
+    errs = {key: im.abs_error(t.image, si.reference) for key, t in si.techniques.items()}
+    vmax = im.error_vmax(errs.values())
+    taken: set[str] = {"reference", "colour_bar"}
+    cards = []
+    for key, t in si.techniques.items():
+        f = slug(key, taken)
+        match = [i for i in idx if ix.keys[i] == key]
+        rec = ix.records[match[0]] if match else None
+        cards.append({
+            "key": key, "anchor": ix.anchors[match[0]] if match else f"{scene_slug}--img-{f}",
+            "label": str(rec.get("technique")) if rec else key,
+            "params": params_text(shown_params(rec)) if rec else "",
+            "figures": _figures(t, sdir, rel, f, errs[key], vmax, si.band_px), "w": w, "h": h})
+    return {"reference": {"src": f"{rel}/reference.png", "w": w, "h": h}, "techniques": cards,
+            "has_legend": any(fig.get("legend") for card in cards for fig in card["figures"])}
+
+
+def _figures(t: TechniqueImages, sdir: Path, rel: str, f: str, err: np.ndarray, vmax: float,
+             band_px: float) -> list[dict]:
+    """One technique's pictures, written as sdir/f….png and shown as rel/f….png: the
+    image, |test − reference|, FLIP, the shadow classes and the shadow error."""
+    bar = f"images/{COLOUR_BAR}"
+
+    def png(suffix: str, rgb: np.ndarray) -> str:
+        im.write_png(sdir / f"{f}{suffix}.png", rgb)
+        return f"{rel}/{f}{suffix}.png"
+
+    figs = [{"src": png("", im.srgb_encode(t.image)), "caption": "image (sRGB)"},
+            {"src": png("-abs_error", im.false_colour(err, vmax)), "caption": "|test − reference| luminance",
+             "bar": bar, "vmax": format_number(vmax)}]
+    if t.flip is not None:
+        figs.append({"src": png("-flip", im.false_colour(t.flip, 1.0)), "caption": "FLIP error", "bar": bar,
+                     "vmax": "1"})
+    if t.shadow is None or t.visibility is None:
+        return figs
+    if t.band is not None:
+        figs.append({"src": png("-shadow_classes", im.shadow_classes(t.shadow, t.visibility, t.band, t.valid)),
+                     "caption": f"shadow classes (band {format_number(band_px)} px; colours above)", "legend": True})
+    v = t.visibility
+    soft = bool(np.any((v > 0.02) & (v < 0.98)))
+    figs.append({"src": png("-shadow_error", im.false_colour(im.shadow_error(t.shadow, v, t.valid), 1.0)),
+                 "caption": "|shadow − visibility|" if soft else
+                 "acne / leak error: 1 − s where lit, s where shadowed (acne_mae, leak_mae)",
+                 "bar": bar, "vmax": "1"})
+    return figs
+
+
+def _plots(srecs: list[dict], scene: str, metrics: list[str], error_metric, sweeps, study_figs) -> dict:
+    """Error-vs-time plots, links to the scene's study figures and sweep plots (of the
+    parameters that vary and no study figure plots, unless `sweeps` names them)."""
+    em = error_metric.get(scene, "relmse") if isinstance(error_metric, Mapping) else error_metric
+    if not any(metric_value(r, em) is not None for r in srecs):
+        em = next((m for m in metrics if m != "noise_floor"
+                   and any(metric_value(r, m) is not None for r in srecs)), em)
+    mine = [f for f in study_figs if f["scene"] == scene]
+    in_studies = {p for f in mine for p in f["params"]}
+    plan = sweeps if sweeps is not None else [(p, _default_sweep_metrics(srecs)) for p in varying_params(srecs)
+                                              if p not in in_studies]
+    plots = _pareto_plots(srecs, scene, em)
+    drawn = []
+    for x_param, ms in plan:
+        svg = plot_sweep(srecs, x_param, ms, title=f"{scene}: sweep over {x_param}")
+        if svg:
+            drawn.append({"param": x_param, "svg": Markup(svg)})
+    return {"plots": plots, "studies": [{"anchor": f["anchor"], "title": f["title"]} for f in mine],
+            "sweeps": drawn}
+
+
+def _pareto_plots(srecs: list[dict], scene: str, metric: str) -> list[dict]:
+    """Error-vs-time plots of one scene: `metric`, then each FOCUS_METRICS name with
+    values; front points are annotated with the params the run set."""
+    out = []
+    for m in dict.fromkeys((metric,) + FOCUS_METRICS):
+        if m != metric and sum(metric_value(r, m) is not None for r in srecs) < 2:
+            continue
+        svg = error_vs_time(srecs, m, title=f"{scene}: {m} vs time",
+                            annotate=lambda r: params_text(r.get("params_set") or {}))
+        if svg:
+            out.append({"metric": m, "svg": Markup(svg)})
+    return out
+
+
+def _default_sweep_metrics(records) -> list[str]:
+    have = [m for m in metric_names(records) if any(metric_value(r, m) is not None for r in records)]
+    for group in (("acne_mae", "leak_mae", "acne_rate", "leak_rate"), ("penumbra_mae", "umbra_error", "lit_error"),
+                  ("env_rmse", "env_de2000_mean"), ("mirror_relmse", "relmse"), ("relmse", "flip")):
+        chosen = [m for m in group if m in have]
+        if chosen:
+            return chosen[:4] + [TIME_MS]
+    return [TIME_MS]
