@@ -40,12 +40,18 @@ NEEDS = {
 }
 
 
+def needs(technique: str) -> tuple:
+    """The NEEDS groups of a technique; a composition `reflection+shadow` needs both
+    parts' groups."""
+    return tuple(group for part in technique.split("+") for group in NEEDS.get(part, ()))
+
+
 def applies(technique: str, features) -> str | None:
     """None when `technique` applies to a scene with `features`, else the reason, naming
     each unmet group of NEEDS: "the scene has none of: a, b; and none of: c". A
     technique without an entry applies everywhere."""
     have = set(features)
-    unmet = [", ".join(group) for group in NEEDS.get(technique, ()) if not have & set(group)]
+    unmet = list(dict.fromkeys(", ".join(group) for group in needs(technique) if not have & set(group)))
     if not unmet:
         return None
     return "the scene has none of: " + "; and none of: ".join(unmet)

@@ -18,6 +18,7 @@ one), and `resume=True` continues from the journalled units.
 """
 from __future__ import annotations
 
+import inspect
 import json
 import multiprocessing
 import os
@@ -26,6 +27,10 @@ import shutil
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
+
+import numpy as np
+
+from scenes.files import atomic_write
 
 from .journal import journal_dir, json_default, load_unit, save_unit
 from .plan import plan
@@ -45,6 +50,7 @@ SWEEPS = (
     ("env_mirrors", "cubemap", {}, "resolution", (32, 64, 128, 256, 512)),
     ("env_mirrors", "spheremap", {}, "resolution", (32, 64, 128, 256, 512)),
     ("two_mirrors", "mirror", {}, "depth", (1, 2, 3, 4)),
+    ("two_mirrors", "mirror+shadow_volume", {}, "depth", (1, 2, 3, 4)),
 )
 
 #: The shadow map's case in the default suite, per scene with hard lights: the bias that
@@ -61,13 +67,21 @@ TUNED = {
 }
 
 
+def tuned(scene: str, technique: str) -> dict:
+    """The tuned parameters of a technique on a scene (a composition: its shadow part's)."""
+    return dict(TUNED.get((scene, technique.split("+")[-1]), {}))
+
+
 def default_suite(quick: bool = False) -> Suite:
-    """Every library scene × every registered technique (the shadow map at its tuned
-    bias), plus the sweeps."""
+    """Every library scene × every registered technique and every composition
+    (reflection+shadow; the shadow map at its tuned bias), plus the sweeps. Cases that
+    do not apply to a scene are skipped at planning, with the reason."""
     from rasterizer import registry
+    from rasterizer.techniques import compositions
     from scenes import library
 
-    cases = [Case(name, tech, dict(TUNED.get((name, tech), {}))) for name, _ in library() for tech in sorted(registry())]
+    techniques = sorted(registry()) + compositions()
+    cases = [Case(name, tech, tuned(name, tech)) for name, _ in library() for tech in techniques]
     for scene, tech, base, param, values in SWEEPS:
         for value in values[:3] if quick else values:
             cases.append(Case(scene, tech, {**base, param: value}))
@@ -217,10 +231,9 @@ def run(suite: Suite, out_dir, jobs: int = 1, progress=None, resume: bool = Fals
     elapsed = time.perf_counter() - start
     payload = {"records": records, "skipped": skipped, "environment": env, "time_s": elapsed}
     checks = _checks(records, thresholds)
-    tmp = out / ".results.json.tmp"
-    tmp.write_text(json.dumps(payload, indent=1, allow_nan=False, default=json_default))
+    text = json.dumps(payload, indent=1, allow_nan=False, default=json_default)
     _report(out, suite, records, skipped, finished, env, elapsed, checks)
-    os.replace(tmp, out / "results.json")  # last: results.json exists only when complete
+    atomic_write(out / "results.json", text)  # last: results.json exists only when complete
     shutil.rmtree(journal, ignore_errors=True)
     if checks is not None:
         payload["checks"] = checks
@@ -236,16 +249,33 @@ def _checks(records, thresholds):
     return evaluate(records, load_thresholds(thresholds))
 
 
-def _report(out: Path, suite: Suite, records, skipped, finished, env, elapsed, checks) -> None:
-    from reports import SceneImages, TechniqueImages, record_key, write_report
+def _technique_images(images: dict, band_px: float):
+    """A record's arrays for the report. The shadow-class picture's boundary band is the
+    metrics' (harness.metrics.boundary_band: the pixels edge_error counts) of the
+    reference visibility as the picture reads it (> 0.5 lit, NaN shadowed)."""
+    from reports import TechniqueImages
 
+    from .metrics import boundary_band
+
+    shadow, visibility, valid = images.get("shadow"), images.get("visibility"), images.get("valid")
+    band = None
+    if shadow is not None and visibility is not None:
+        band = boundary_band(np.nan_to_num(visibility, nan=0.0) > 0.5, band_px, valid)
+    return TechniqueImages(images["image"], shadow, visibility, valid, images.get("flip"), band)
+
+
+def _report(out: Path, suite: Suite, records, skipped, finished, env, elapsed, checks) -> None:
+    from reports import SceneImages, record_key, write_report
+
+    from .compare import compare
+
+    band_px = inspect.signature(compare).parameters["band_px"].default  # the records' band
     scenes: dict = {}
     for i in sorted(finished):
         record, images = finished[i]
         entry = scenes.setdefault(record["scene"], {"reference": images["reference"], "techniques": {}})
-        entry["techniques"][record_key(record)] = TechniqueImages(
-            images["image"], images.get("shadow"), images.get("visibility"), images.get("valid"), images.get("flip"))
-    scene_images = {s: SceneImages(e["reference"], e["techniques"]) for s, e in scenes.items()}
+        entry["techniques"][record_key(record)] = _technique_images(images, band_px)
+    scene_images = {s: SceneImages(e["reference"], e["techniques"], band_px) for s, e in scenes.items()}
     stress = None
     if (out / "stress.json").is_file():  # `penumbra stress --out DIR` ran before: its section
         try:

@@ -377,14 +377,14 @@ DEFAULT_STUDIES = (
            Panel("pcf", (TIME_MS,), "time", "pcf (kernel width, texels)", "total time (ms)")),
           _HARD_NOTE + " A filtered shadow darkens partially (s between 0 and 1): the rates, which count a "
           "pixel only when s crosses 0.5, miss it; the mean errors see it."),
-    Study("mirror_depth", "Planar mirrors: error vs recursion depth", ("mirror",),
+    Study("mirror_depth", "Planar mirrors: error vs recursion depth", ("mirror", "mirror+shadow_volume"),
           (Panel("depth", ("mirror_relmse", "mirror_lit_relmse"), "on the mirrors", "depth (recursion levels)",
                  "relMSE"),
            Panel("depth", ("relmse",), "whole image", "depth (recursion levels)", "relMSE")),
           "mirror_relmse: relMSE over the pixels whose primary hit is a planar mirror; mirror_lit_relmse: over "
           "those whose reflection chain ends on a lit surface (the reflection itself: shadows, which `mirror` "
-          "alone does not draw, make no difference there). Both against one reference that covers the deepest "
-          "recursion the technique draws."),
+          "alone does not draw, make no difference there). mirror+shadow_volume draws the shadows in the reflected "
+          "worlds too. All against one reference that covers the deepest recursion the technique draws."),
     Study("soft_samples", "Soft shadows: penumbra error and time vs samples", ("multi_light",),
           (Panel("samples", ("penumbra_rmse", "penumbra_mae"), "penumbra error", "samples (point lights per area light)",
                  "error in visibility (0–1)"),
