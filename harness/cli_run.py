@@ -152,10 +152,16 @@ def _sweep_suite(args):
     import itertools
 
     from rasterizer import TechniqueError, registry
+    from rasterizer.techniques import get
 
     from .suite import Case, Suite, SuiteError, parse_scalar, parse_values
 
-    if args.technique not in registry():
+    if "+" in args.technique:
+        try:
+            get(args.technique)
+        except TechniqueError as exc:
+            raise UserError(f"--technique {args.technique}: {exc}") from None
+    elif args.technique not in registry():
         raise UserError(f"--technique {args.technique}: unknown (known: {', '.join(sorted(registry()))})")
     if not args.param:
         raise UserError("sweep needs at least one --param name=values")
@@ -175,7 +181,7 @@ def _sweep_suite(args):
             raise UserError(str(exc)) from None
     fixed = {k: parse_scalar(v) for k, v in parse_params(args.fixed).items()}
     sets = [dict(fixed, **dict(combo)) for combo in itertools.product(*axes)]
-    tech = registry()[args.technique]
+    tech = get(args.technique)
     for p in sets:
         try:
             tech.resolve(p)

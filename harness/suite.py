@@ -87,14 +87,13 @@ def case_key(case: Case) -> tuple:
 def unique(cases) -> tuple:
     """Cases in first-seen order with duplicates dropped: two cases are the same when
     their parameters resolve to the same set (pcf = 1 given or left at its default)."""
-    from rasterizer.techniques import TechniqueError, registry
+    from rasterizer.techniques import TechniqueError, get
 
-    techniques = registry()
     seen: dict = {}
     for c in cases:
         try:
-            resolved = techniques[c.technique].resolve(c.params)
-        except (KeyError, TechniqueError):
+            resolved = get(c.technique).resolve(c.params)
+        except TechniqueError:
             resolved = c.params  # reported where the case is checked
         seen.setdefault(case_key(Case(c.scene, c.technique, resolved, c.shading)), c)
     return tuple(seen.values())
@@ -202,7 +201,7 @@ def load_suite(path) -> Suite:
     entries = data.get("case")
     if not isinstance(entries, list) or not entries:
         fail("case", "needs at least one [[case]] table")
-    techniques = registry()
+    techniques = dict(registry())
     cases = []
     loaded: dict = {}  # scene ref -> (key of its first mention, Scene)
     for i, entry in enumerate(entries):
@@ -226,6 +225,8 @@ def _names(value, key, known, fail, what) -> list:
 
 
 def _expand_case(entry, key, path: Path, techniques, shading_modes, technique_error, fail, loaded: dict) -> list:
+    from rasterizer.techniques import get as get_technique
+
     from scenes import SceneError, library, load
 
     if not isinstance(entry, dict):
@@ -249,6 +250,11 @@ def _expand_case(entry, key, path: Path, techniques, shading_modes, technique_er
         scenes.append(ref)
     tech_list = _names(entry["techniques"], f"{key}.techniques", techniques, fail, "technique")
     for j, t in enumerate(tech_list):
+        if t not in techniques and "+" in t:
+            try:
+                techniques[t] = get_technique(t)  # reflection+shadow
+            except technique_error as exc:
+                fail(f"{key}.techniques[{j}]", str(exc))
         if t not in techniques:
             fail(f"{key}.techniques[{j}]", f"unknown technique '{t}' (known: {', '.join(sorted(techniques))})")
     shading = entry.get("shading", "phong")

@@ -119,3 +119,27 @@ def test_a_suite_with_two_different_scenes_of_one_name_names_both_files(tmp_path
     message = str(info.value)
     assert message.startswith(f"{path}: case[1].scenes[1]: {b}: name: "), message
     assert str(a) in message and '"room"' in message and "\n" not in message
+
+
+def test_a_suite_may_name_compositions_and_they_are_checked(tmp_path):
+    text = ('[[case]]\nscenes = ["two_mirrors"]\ntechniques = ["mirror+shadow_volume", "mirror"]\n'
+            '[case.grid]\ndepth = [1, 2]\n')
+    suite = load_suite(write(tmp_path, text))
+    assert [(c.technique, c.params) for c in suite.cases] == [
+        ("mirror+shadow_volume", {"depth": 1}), ("mirror+shadow_volume", {"depth": 2}),
+        ("mirror", {"depth": 1}), ("mirror", {"depth": 2})]
+    with pytest.raises(SuiteError, match=r"case\[0\]\.techniques\[0\]: unknown technique 'shadow_volume\+mirror': "
+                                         r"write the reflection provider first"):
+        load_suite(write(tmp_path, '[[case]]\nscenes = ["two_mirrors"]\ntechniques = ["shadow_volume+mirror"]\n'))
+    with pytest.raises(SuiteError, match=r"case\[0\]\.grid: technique 'mirror\+shadow_volume': unknown parameter 'pcf'"):
+        load_suite(write(tmp_path, '[[case]]\nscenes = ["two_mirrors"]\ntechniques = ["mirror+shadow_volume"]\n'
+                                   '[case.grid]\npcf = [1, 3]\n'))
+
+
+def test_unique_resolves_a_composition_s_defaults():
+    """depth = 2 is mirror+shadow_volume's default: given or not, one case."""
+    from harness.suite import unique
+
+    cases = unique([Case("two_mirrors", "mirror+shadow_volume", {}), Case("two_mirrors", "mirror+shadow_volume",
+                                                                          {"depth": 2})])
+    assert len(cases) == 1
