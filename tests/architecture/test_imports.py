@@ -1,5 +1,9 @@
 """The import graph of our four packages: no cycles, no private reach-ins, the layers.
 
+(In a folder of its own: a test module directly in tests/ puts tests/ on sys.path, and
+spawned workers then import tests/rasterizer — a folder without __init__ — as the
+rasterizer package.)
+
 Every `.py` file under rasterizer/, scenes/, reports/ and harness/ is parsed with `ast`
 (nothing is imported); every import statement counts, at module level or inside a
 function, and relative imports are resolved against the file's package. The rules:
@@ -29,7 +33,7 @@ from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("rasterizer", "scenes", "reports", "harness")
 #: package → the other packages of ours it may import.
 ALLOWED = {"scenes": set(), "rasterizer": {"scenes"}, "reports": set(),
