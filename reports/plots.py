@@ -6,6 +6,7 @@ pasted into HTML5 as is (the HTML parser knows <svg> and xlink:href).
 from __future__ import annotations
 
 import io
+import math
 import re
 from dataclasses import dataclass
 
@@ -75,10 +76,14 @@ def error_vs_time(records, metric: str = "relmse", title: str | None = None,
     if not usable:
         return None
     front = pareto_front(pts)
-    fig, (ax,) = _figure(7.2, 3.6)
     groups: dict[str, list[int]] = {}
     for i in usable:
         groups.setdefault(label(records[i]), []).append(i)
+    # the legend beside the axes: one column up to 14 entries, more columns (and a taller
+    # figure) beyond, so that a scene with many techniques keeps its plot and every entry
+    entries = len(groups) + bool(front)
+    columns = 1 if entries <= 14 else 2
+    fig, (ax,) = _figure(7.2 + 1.6 * (columns - 1), max(3.6, 0.19 * math.ceil(entries / columns) + 0.9))
     for k, (name, idx) in enumerate(groups.items()):
         ax.scatter([pts[i][0] for i in idx], [pts[i][1] for i in idx], s=28, label=name, zorder=3,
                    marker="os^Dv<>p"[(k // 10) % 8], color=f"C{k % 10}")
@@ -99,7 +104,7 @@ def error_vs_time(records, metric: str = "relmse", title: str | None = None,
     ax.set_ylabel(metric)
     ax.set_title(title or f"{metric} vs time")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False, ncols=columns)
     return svg_text(fig)
 
 
