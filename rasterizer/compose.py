@@ -20,8 +20,7 @@ technique `mirror+shadow_volume`, `cubemap+shadow_map`, …:
   count z-fail there (`ShadowSpec.reflected_params`): between the eye and the mirror
   the reflected ray does not exist, so z-pass's count from the eye would be wrong, while
   z-fail counts only behind the surface (Everitt & Kilgard, "Practical and Robust
-  Stenciled Shadow Volumes", 2002, §3). A provider that cannot work there says why
-  (`ShadowSpec.reflected_reason`) and the reflected world is drawn unshadowed, logged.
+  Stenciled Shadow Volumes", 2002, §3).
 """
 from __future__ import annotations
 
@@ -46,14 +45,13 @@ class ShadowSpec:
     depth: (CameraPass, params) → (H, W) float32 window depth the frame reports (None:
     the camera pass's); check: params → None, raising TechniqueError for values the
     schema cannot express; reflected_params: params → the parameters it runs with in a
-    mirror's reflected world; reflected_reason: why it cannot run there ("" = it can)."""
+    mirror's reflected world."""
 
     factors: Callable[[CameraPass, dict], np.ndarray]
     adapt: Optional[Callable[[View, dict], View]] = None
     depth: Optional[Callable[[CameraPass, dict], np.ndarray]] = None
     check: Optional[Callable[[dict], None]] = None
     reflected_params: Optional[Callable[[dict], dict]] = None
-    reflected_reason: str = ""
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,7 +65,7 @@ class ReflectedWorld:
     level: int
     mirror: str
     model: np.ndarray
-    depth: np.ndarray
+    depth: np.ndarray  # the live framebuffer plane: read (and copied) before the next draw
     surface: Surface
 
 
@@ -91,13 +89,9 @@ class Shadows:
         """(H, W) float32 window depth of the frame, a copy."""
         return (c.fb.depth if self.spec.depth is None else self.spec.depth(c, self.params)).copy()
 
-    def reflected(self, c: CameraPass, world: ReflectedWorld) -> Optional[np.ndarray]:
+    def reflected(self, c: CameraPass, world: ReflectedWorld) -> np.ndarray:
         """(K', L) float32 factors of a reflected draw's fragments (pass
-        "reflect_shadow"; its own passes listed in the reason), or None — logged as
-        skipped — when the provider cannot shadow reflected worlds."""
-        if self.spec.reflected_reason:
-            c.log.skip("reflect_shadow", f"{world.mirror} at level {world.level}: {self.spec.reflected_reason}")
-            return None
+        "reflect_shadow"; its own passes listed in the reason)."""
         params = self.params if self.spec.reflected_params is None else self.spec.reflected_params(self.params)
         view = dataclasses.replace(c.view, view=c.view.view @ world.model, memo=None)
         fb = Framebuffer(np.zeros_like(c.fb.color), world.depth.copy(), np.zeros_like(c.fb.stencil))
@@ -123,17 +117,17 @@ def camera_shadows(c: CameraPass, shadows: Optional[Shadows], reason: str) -> tu
 
 
 def shadow_technique(name: str, summary: str, shadows: Callable, params: Mapping[str, Param],
-                     check: Optional[Callable[[dict], None]] = None, reflected_reason: str = "") -> Technique:
+                     check: Optional[Callable[[dict], None]] = None) -> Technique:
     """A shadow technique whose frame is passes.shadowed_frame with the provider
     `shadows` (CameraPass, params) → (K, L) float32 factors, composable as such;
     check(params), if given, first rejects values the schema cannot express
-    (TechniqueError); reflected_reason: why it cannot shadow a mirror's reflected world."""
+    (TechniqueError)."""
     def render(scene, params: dict, shading: str, memo=None):
         if check is not None:
             check(params)
         return shadowed_frame(name, shadows, scene, params, shading, memo)
 
-    spec = ShadowSpec(shadows, check=check, reflected_reason=reflected_reason)
+    spec = ShadowSpec(shadows, check=check)
     return Technique(name, summary, render, params, shadow=spec)
 
 

@@ -169,7 +169,7 @@ class _Recursion:
         frags.tri = tri_ids[frags.tri].astype(np.int32)
         pos, nrm, obj = fragment_attributes(v, frags, self.shading)
         terms = shade_terms(v, frags, pos, nrm, obj, self.shading, child_eye)
-        return ReflectedWorld(k, name, child, self.fb.depth.copy(), Surface(frags, pos, nrm, obj, *terms))
+        return ReflectedWorld(k, name, child, self.fb.depth, Surface(frags, pos, nrm, obj, *terms))
 
     def _accumulate(self, vis, s: Surface, shadow, w: np.ndarray, region: np.ndarray, child: np.ndarray):
         """fb.color += w × the reflected surface's radiance (ambient + emission + Σ shadow ·
