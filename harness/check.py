@@ -215,8 +215,7 @@ def _check_set(t: Threshold, covered: list[dict], form: str) -> dict:
             return _result(*args, value, "cannot_resolve",
                            f"exceeds the limit over {n} record(s), but {sum(noisy)} within the reference's noise "
                            f"could account for it (with those at 0 the {form} is {_num(low)})", n)
-    what = {"pass": "holds", "warn": "exceeds the warn level", "fail": "exceeds the limit"}[status]
-    return _result(*args, value, status, f"{what} over {n} record(s)", n)
+    return _result(*args, value, status, f"{_DETAIL[status]} over {n} record(s)", n)
 
 
 def failures(results: list[dict], strict: bool = False) -> int:
