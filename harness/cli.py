@@ -258,6 +258,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--res", type=int, default=1024)
     p.add_argument("--repeats", type=int, default=10)
     p.add_argument("--case", action="append", help="only this case (repeatable)")
+    p.add_argument("--peer", action="store_true",
+                   help="also draw the same meshes with Mesa's llvmpipe (OpenGL through moderngl, "
+                        "pip install 'penumbra[peer]') and print penumbra / llvmpipe ratios")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)
 
