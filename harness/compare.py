@@ -234,6 +234,7 @@ def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, sha
             "shadow": f"valid pixels where the light's direct radiance > {regions.SHOW_REL:g} × its 99th percentile",
         },
         "time_s": dict(frame.time_s),
+        "work": dict(frame.work),
         "passes": passes,
         "reference": {
             "key": ref.path.name, "variant": ref.meta["variant"], "spp": ref.meta["spp"],

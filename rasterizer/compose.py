@@ -95,7 +95,7 @@ class Shadows:
         params = self.params if self.spec.reflected_params is None else self.spec.reflected_params(self.params)
         view = dataclasses.replace(c.view, view=c.view.view @ world.model, memo=None)
         fb = Framebuffer(np.zeros_like(c.fb.color), world.depth.copy(), np.zeros_like(c.fb.stencil))
-        inner = CameraPass(PassLog(), view, fb, world.surface)
+        inner = CameraPass(PassLog(work=c.log.work), view, fb, world.surface)  # its work is this frame's
         with c.log.run("reflect_shadow"):
             factors = self.spec.factors(inner, params)
         ran = ", ".join(dict.fromkeys(p["name"] for p in inner.log.passes if p["status"] == "ran")) or "nothing"

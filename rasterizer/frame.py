@@ -23,6 +23,7 @@ class Frame:
     reflected: (H, W, 3) float32 radiance reflected by mirror surfaces, or None.
     time_s:    seconds per pass plus "total".
     passes:    [{name, status: ran | reused | skipped, reason}] in execution order.
+    work:      the render's machine-independent work counts (Work.as_dict; docs/work.md).
     """
 
     color: np.ndarray
@@ -37,6 +38,45 @@ class Frame:
     time_s: dict
     passes: list
     reflected: Optional[np.ndarray] = None
+    work: dict = field(default_factory=dict)
+
+
+#: The work counters, in the order records and reports list them (docs/work.md).
+WORK_COUNTERS = ("triangles", "draws", "fragments_rasterized", "depth_tests", "stencil_ops",
+                 "fragments_passed", "fragments_shaded", "texture_taps")
+
+
+@dataclass
+class Work:
+    """What one render did, counted independently of the machine (docs/work.md).
+
+    triangles: triangles submitted to draws; draws: draw calls; fragments_rasterized:
+    (pixel, triangle) pairs inside a drawn triangle, before any test; depth_tests: depth
+    comparisons made; stencil_ops: stencil tests made (each a read, a compare and an
+    update of one 8-bit value); fragments_passed: fragments that passed every test;
+    fragments_shaded: fragments the illumination model was evaluated for; texture_taps:
+    filtered texture lookups (shadow-map and shadow-texture compares, environment map
+    lookups, one per PCF sample)."""
+
+    triangles: int = 0
+    draws: int = 0
+    fragments_rasterized: int = 0
+    depth_tests: int = 0
+    stencil_ops: int = 0
+    fragments_passed: int = 0
+    fragments_shaded: int = 0
+    texture_taps: int = 0
+
+    def add(self, **counts: int) -> None:
+        for name, n in counts.items():
+            setattr(self, name, getattr(self, name) + int(n))
+
+    def snapshot(self) -> tuple:
+        return tuple(getattr(self, n) for n in WORK_COUNTERS)
+
+    def add_delta(self, before: tuple, after: tuple) -> None:
+        """Add what was counted between two snapshots (a reused pass's work)."""
+        self.add(**{n: a - b for n, a, b in zip(WORK_COUNTERS, after, before)})
 
 
 @dataclass
@@ -46,6 +86,7 @@ class PassLog:
     time_s: dict = field(default_factory=dict)
     passes: list = field(default_factory=list)
     reused_s: float = 0.0  # seconds the reused passes took when they ran (see totals)
+    work: Work = field(default_factory=Work)  # this render's work, reused passes included
 
     @contextmanager
     def run(self, name: str):
@@ -88,6 +129,13 @@ class PassLog:
             out["reused"] = float(self.reused_s)
         return out
 
+    def work_counts(self) -> dict:
+        """The Work counters plus "passes": the passes that ran or were reused (the
+        render's own cost, as `totals` counts time)."""
+        out = {n: getattr(self.work, n) for n in WORK_COUNTERS}
+        out["passes"] = sum(1 for p in self.passes if p["status"] != "skipped")
+        return out
+
 
 class PassMemo:
     """Pass results shared by several renders of one scene (the settings of a sweep).
@@ -110,15 +158,16 @@ class PassMemo:
         value (log.reuse). `reason` is appended to the pass entry either way."""
         full = (name,) + tuple(key)
         if full in self._store:
-            value, seconds = self._store[full]
+            value, seconds, before, after = self._store[full]
             log.reuse(name, (reason + "; " if reason else "") + "same inputs as an earlier render of this scene",
                       seconds)
+            log.work.add_delta(before, after)  # its work counts as this render's, as its time does
             return value
-        start = time.perf_counter()
+        start, before = time.perf_counter(), log.work.snapshot()
         with log.run(name):
             value = compute()
         if reason:
             log.note(reason)
-        self._store[full] = (value, time.perf_counter() - start)
+        self._store[full] = (value, time.perf_counter() - start, before, log.work.snapshot())
         return value
 

@@ -232,12 +232,12 @@ def specular_exponents(specular: np.ndarray, exponent: np.ndarray) -> np.ndarray
     return np.unique(exponent[specular.max(axis=1) > 0])
 
 
-def radiance(probe: Probe, pos, nrm, eye, mat, albedo, specular, exponent) -> np.ndarray:
+def radiance(probe: Probe, pos, nrm, eye, mat, albedo, specular, exponent, work=None) -> np.ndarray:
     """(K, 3) float32 image-based radiance towards the eye: diffuse + Blinn-Phong.
 
     pos, nrm: (K, 3) float64 world position and unit shading normal; eye: (3,) world;
     mat: (K,) int row of each point in the material tables albedo, specular (O, 3)
-    and exponent (O,)."""
+    and exponent (O,); work: a frame.Work counting the prefiltered-map lookups."""
     view = np.asarray(eye, np.float64) - pos
     view /= np.maximum(np.linalg.norm(view, axis=1, keepdims=True), 1e-300)
     mu = np.einsum("kc,kc->k", nrm, view)
@@ -249,4 +249,6 @@ def radiance(probe: Probe, pos, nrm, eye, mat, albedo, specular, exponent) -> np
             r = 2.0 * mu[sel, None] * nrm[sel] - view[sel]
             a = np.interp(mu[sel], np.linspace(0.0, 1.0, len(table)), table)
             out[sel] += specular[mat[sel]] * a[:, None] * lookup(env, r)
+            if work is not None:
+                work.add(texture_taps=len(r))
     return np.where((mu > 0)[:, None], out, 0.0).astype(np.float32)

@@ -69,6 +69,46 @@ def _compact(tri_img, bary_img):
 
 
 @nb.njit(cache=True, parallel=True)
+def _attributes(tri, bary, triangles, positions, normals, face_normals, tri_object, flat, pos, nrm, obj):
+    """The G-buffer of K fragments in one pass: pos (K, 3) float64 world position,
+    nrm (K, 3) float64 unit shading normal (the face's when `flat`, else the
+    renormalised interpolated vertex normal), obj (K,) int32 material row. Same
+    arithmetic as `_interpolate` (b0 = 1 − b1 − b2 in float64)."""
+    for p in nb.prange(tri.shape[0]):
+        p = np.uint64(p)  # unsigned indices: no wraparound code
+        t = np.uint64(tri[p])
+        b1 = np.float64(bary[p, 0])
+        b2 = np.float64(bary[p, 1])
+        b0 = 1.0 - b1 - b2
+        i0, i1, i2 = np.uint64(triangles[t, 0]), np.uint64(triangles[t, 1]), np.uint64(triangles[t, 2])
+        for ch in range(3):
+            pos[p, ch] = b0 * positions[i0, ch] + b1 * positions[i1, ch] + b2 * positions[i2, ch]
+        obj[p] = tri_object[t]
+        if flat:
+            for ch in range(3):
+                nrm[p, ch] = face_normals[t, ch]
+            continue
+        norm2 = 0.0
+        for ch in range(3):
+            v = b0 * normals[i0, ch] + b1 * normals[i1, ch] + b2 * normals[i2, ch]
+            nrm[p, ch] = v
+            norm2 += v * v
+        if norm2 > 0.0:
+            inv = 1.0 / np.sqrt(norm2)
+            for ch in range(3):
+                nrm[p, ch] *= inv
+
+
+@nb.njit(cache=True, parallel=True)
+def _scatter(pixels, values, out):
+    """out[pixels[p]] = values[p] for (K, C) values into the (H·W, C) image out."""
+    for p in nb.prange(pixels.shape[0]):
+        q = np.uint64(pixels[np.uint64(p)])
+        for c in range(values.shape[1]):
+            out[q, c] = values[np.uint64(p), c]
+
+
+@nb.njit(cache=True, parallel=True)
 def _gather(tri, per_triangle, out):
     for p in nb.prange(tri.shape[0]):
         t = np.uint64(tri[p])
@@ -103,9 +143,29 @@ class Fragments:
         _gather(self.tri, v2, out)
         return out.reshape((len(self),) + values.shape[1:])
 
-    def scatter(self, values: np.ndarray, fill=0.0) -> np.ndarray:
-        """(K, C...) fragment values → (H, W, C...) image, `fill` elsewhere."""
+    def attributes(self, triangles, positions, normals, face_normals, tri_object, flat: bool):
+        """World position (K, 3) float64, unit shading normal (K, 3) float64 and
+        material row (K,) int32 of the fragments, in one pass (`_attributes`).
+
+        triangles (M, 3) int; positions, normals (N, 3) float64 world per vertex;
+        face_normals (M, 3) float64; tri_object (M,) int material row per triangle."""
+        k = len(self)
+        pos, nrm, obj = np.empty((k, 3)), np.empty((k, 3)), np.empty(k, np.int32)
+        _attributes(self.tri, self.bary, np.ascontiguousarray(triangles, np.int32),
+                    np.ascontiguousarray(positions, np.float64), np.ascontiguousarray(normals, np.float64),
+                    np.ascontiguousarray(face_normals, np.float64), np.ascontiguousarray(tri_object, np.int32),
+                    bool(flat), pos, nrm, obj)
+        return pos, nrm, obj
+
+    def scatter(self, values: np.ndarray, fill=0.0, into: np.ndarray | None = None) -> np.ndarray:
+        """(K, C...) fragment values → (H, W, C...) image, `fill` elsewhere (or written
+        into the covered pixels of `into`, an (H, W, C...) image of values' dtype)."""
         h, w = self.shape
-        img = np.full((h * w,) + values.shape[1:], fill, values.dtype)
-        img[self.pixels] = values
-        return img.reshape((h, w) + values.shape[1:])
+        tail = values.shape[1:]
+        if into is None:
+            into = np.full((h, w) + tail, fill, values.dtype)
+        elif into.shape != (h, w) + tail or into.dtype != values.dtype or not into.flags.c_contiguous:
+            raise ValueError(f"scatter: `into` must be a contiguous {(h, w) + tail} {values.dtype} image")
+        c = int(np.prod(tail))
+        _scatter(self.pixels, np.ascontiguousarray(values).reshape(len(self), c), into.reshape(h * w, c))
+        return into

@@ -28,7 +28,7 @@ from .framebuffer import Framebuffer
 from .geometry import SceneGeometry, camera_matrices, camera_rays, scene_geometry
 from .interpolate import Fragments
 from .pipeline import VisBuffer, draw
-from .shading import Emitters, build_emitters, combine, direct_radiance
+from .shading import Emitters, build_emitters, combine, direct_radiance, surface_terms
 from .state import Cull, PipelineState
 from .textures import sample_equirect
 
@@ -124,7 +124,7 @@ def camera_pass(v: View, log: PassLog) -> tuple[Framebuffer, VisBuffer]:
     def draw_all():
         cam = v.scene.camera
         fb = Framebuffer.create(cam.width, cam.height)
-        vis = draw(fb, v.geo.positions, v.geo.triangles, v.view_proj, PipelineState(cull=Cull.NONE))
+        vis = draw(fb, v.geo.positions, v.geo.triangles, v.view_proj, PipelineState(cull=Cull.NONE), work=log.work)
         return fb, vis
 
     if v.memo is None:
@@ -153,26 +153,33 @@ def direct_lighting(v: View, frags: Fragments, pos, nrm, obj, shading: str, eye=
         p, n, eye, m, g.albedo, g.specular, g.exponent, v.emitters))
 
 
-def _ibl(v: View, frags: Fragments, pos, nrm, obj, shading: str, eye) -> np.ndarray:
+def _ibl(v: View, frags: Fragments, pos, nrm, obj, shading: str, eye, work=None) -> np.ndarray:
     """(K, 3) float32 image-based radiance towards `eye` in the shading mode (zeros
     without an environment)."""
     if v.probe is None:
         return np.zeros((len(pos), 3), np.float32)
     g = v.geo
     return _per_mode(v, frags, pos, nrm, obj, shading, lambda p, n, m: ibl.radiance(
-        v.probe, p, n, eye, m, g.albedo, g.specular, g.exponent))
+        v.probe, p, n, eye, m, g.albedo, g.specular, g.exponent, work))
 
 
-def shade_terms(v: View, frags: Fragments, pos, nrm, obj, shading: str, eye: np.ndarray):
+def shade_terms(v: View, frags: Fragments, pos, nrm, obj, shading: str, eye: np.ndarray, work=None):
     """The unshadowed terms towards `eye` (3,) (the camera, or a mirror's virtual eye) of
     fragments at pos, nrm (K, 3) with material rows obj (K,): ambient (K, 3) (scene
-    ambient × albedo + image-based lighting), emission (K, 3) and direct (K, L, 3) float32."""
+    ambient × albedo + image-based lighting), emission (K, 3) and direct (K, L, 3) float32.
+    One fused pass (shading.surface_terms) evaluates them, with the direct light per
+    fragment for Phong shading; Gouraud and flat shading fill it per vertex or face.
+    work: a frame.Work counting the K fragments shaded and the environment lookups."""
     g = v.geo
-    direct = direct_lighting(v, frags, pos, nrm, obj, shading, eye)
-    ambient = (np.asarray(v.scene.ambient) * g.albedo[obj] + _ibl(v, frags, pos, nrm, obj, shading, eye))
-    facing = np.einsum("kc,kc->k", g.face_normals[frags.tri], eye - pos) > 0
-    emission = (g.emission[obj] * facing[:, None]).astype(np.float32)
-    return ambient.astype(np.float32), emission, direct
+    if work is not None:
+        work.add(fragments_shaded=len(frags))
+    ibl_rad = None if v.probe is None else _ibl(v, frags, pos, nrm, obj, shading, eye, work)
+    ambient, emission, direct = surface_terms(
+        frags.tri, pos, nrm, eye, obj, g.face_normals, v.scene.ambient, g.albedo, g.specular, g.exponent,
+        g.emission, v.emitters, ibl_rad, with_direct=shading == "phong")
+    if shading != "phong":
+        direct = direct_lighting(v, frags, pos, nrm, obj, shading, eye)
+    return ambient, emission, direct
 
 
 def surface(v: View, vis: VisBuffer, shading: str, log: PassLog) -> Surface:
@@ -183,7 +190,7 @@ def surface(v: View, vis: VisBuffer, shading: str, log: PassLog) -> Surface:
         return _surface(v, vis, shading, log)
     key = (id(vis), shading) + _view_key(v)
     g = v.memo.pass_result(log, "interpolate", key, lambda: _gbuffer(v, vis, shading))
-    return v.memo.pass_result(log, "shade", key, lambda: _shade(v, *g, shading))
+    return v.memo.pass_result(log, "shade", key, lambda: _shade(v, *g, shading, log))
 
 
 def _gbuffer(v: View, vis: VisBuffer, shading: str):
@@ -194,15 +201,9 @@ def _gbuffer(v: View, vis: VisBuffer, shading: str):
 def fragment_attributes(v: View, frags: Fragments, shading: str):
     """World position (K, 3) float64, unit shading normal (K, 3) float64 (the face's for
     flat shading, else the interpolated vertex normals) and material row (K,) int32 of
-    fragments of v.geo's triangles."""
+    fragments of v.geo's triangles, in one pass (Fragments.attributes)."""
     g = v.geo
-    pos = frags.interpolate(g.triangles, g.positions, np.float64)
-    obj = g.tri_object[frags.tri]
-    if shading == "flat":
-        nrm = g.face_normals[frags.tri]
-    else:
-        nrm = frags.interpolate(g.triangles, g.normals, np.float64, unit=True)
-    return pos, nrm, obj
+    return frags.attributes(g.triangles, g.positions, g.normals, g.face_normals, g.tri_object, shading == "flat")
 
 
 def geometric_normals(v: View, s: Surface) -> np.ndarray:
@@ -210,15 +211,15 @@ def geometric_normals(v: View, s: Surface) -> np.ndarray:
     return np.ascontiguousarray(v.geo.face_normals[s.frags.tri], np.float64)
 
 
-def _shade(v: View, frags: Fragments, pos, nrm, obj, shading: str) -> Surface:
-    return Surface(frags, pos, nrm, obj, *shade_terms(v, frags, pos, nrm, obj, shading, v.eye))
+def _shade(v: View, frags: Fragments, pos, nrm, obj, shading: str, log: PassLog) -> Surface:
+    return Surface(frags, pos, nrm, obj, *shade_terms(v, frags, pos, nrm, obj, shading, v.eye, log.work))
 
 
 def _surface(v: View, vis: VisBuffer, shading: str, log: PassLog) -> Surface:
     with log.run("interpolate"):
         g = _gbuffer(v, vis, shading)
     with log.run("shade"):
-        return _shade(v, *g, shading)
+        return _shade(v, *g, shading, log)
 
 
 def background(v: View, log: PassLog) -> np.ndarray:
@@ -228,7 +229,10 @@ def background(v: View, log: PassLog) -> np.ndarray:
     if v.scene.environment is None:
         log.skip("background", "scene has no environment")
         return np.zeros((cam.height, cam.width, 3), np.float32)
-    look = lambda: sample_equirect(v.scene.environment.image, camera_rays(cam))  # noqa: E731
+    def look():
+        log.work.add(texture_taps=cam.width * cam.height)  # one environment lookup per camera ray
+        return sample_equirect(v.scene.environment.image, camera_rays(cam))
+
     if v.memo is None:
         with log.run("background"):
             return look()
@@ -240,8 +244,7 @@ def assemble(v: View, s: Surface, radiance: np.ndarray, bg: np.ndarray, depth: n
              reflected: np.ndarray | None = None) -> Frame:
     """Frame from per-fragment radiance (K, 3), background (H, W, 3) and shadow (K, L)."""
     f = s.frags
-    color = bg.copy()
-    color.reshape(-1, 3)[f.pixels] = radiance
+    color = f.scatter(np.ascontiguousarray(radiance, np.float32), into=bg.copy())
     h, w = f.shape
     shadow_img = np.ones((v.emitters.n_lights, h * w), np.float32)
     shadow_img[:, f.pixels] = shadow.T
@@ -258,6 +261,7 @@ def assemble(v: View, s: Surface, radiance: np.ndarray, bg: np.ndarray, depth: n
         time_s=log.totals(),
         passes=list(log.passes),
         reflected=reflected,
+        work=log.work_counts(),
     )
 
 

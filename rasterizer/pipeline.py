@@ -108,6 +108,7 @@ def draw(
     state: PipelineState,
     model: np.ndarray | None = None,
     reuse: VisBuffer | None = None,
+    work=None,
 ) -> VisBuffer:
     """Rasterize triangles into fb's depth and stencil; return what was written.
 
@@ -118,6 +119,7 @@ def draw(
     state:     the pipeline state; clip planes are in world space.
     reuse:     a VisBuffer of fb's size whose planes are cleared and written again
                instead of allocating new ones (a renderer that draws frame after frame).
+    work:      a frame.Work the draw's counts are added to (docs/work.md), or None.
     """
     h, w = fb.height, fb.width
     vp = state.viewport
@@ -152,7 +154,7 @@ def draw(
         vis.tri.fill(-1)
     else:
         vis = VisBuffer.empty(h, w)
-    fragments = _raster.traverse(
+    counts = _raster.traverse(
         clip, tris, cpos, rsrc, rcl, cbary, vp_arr, cull, front_ccw,
         float(state.offset.factor), float(state.offset.units),
         starts, items, _raster.tile_order(tiles_x * tiles_y), tiles_x,
@@ -162,7 +164,11 @@ def draw(
         bool(state.stencil.enabled), np.stack([_face_array(state.stencil.front), _face_array(state.stencil.back)]),
         write_vis,
     )
-    return VisBuffer(vis.tri, vis.bary, vis.depth, int(fragments))
+    passed, rasterized, depth_tests, stencil_tests = (int(n) for n in counts)
+    if work is not None:
+        work.add(triangles=len(tris), draws=1, fragments_rasterized=rasterized, depth_tests=depth_tests,
+                 stencil_ops=stencil_tests, fragments_passed=passed)
+    return VisBuffer(vis.tri, vis.bary, vis.depth, passed)
 
 
 @nb.njit(cache=True, parallel=True)

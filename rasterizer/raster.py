@@ -322,10 +322,11 @@ def traverse(
     st_faces: (2, 7) int64 for front and back faces: func, ref, read_mask, write_mask,
     sfail, dpfail, dppass.
     order: (T,) tile processing order (scrambled to balance threads; any order gives the
-    same image). Returns the number of fragments that passed all tests.
+    same image). Returns (4,) int64 counts (docs/work.md): fragments that passed all
+    tests, fragments rasterized (covered pixel centres), depth tests, stencil tests.
     """
     n_tiles = order.shape[0]
-    passed = np.zeros(n_tiles, np.int64)
+    counts = np.zeros((n_tiles, 4), np.int64)  # per tile: no shared counters between threads
     depth_only_less = (depth_test and depth_write and (depth_func == Func.LESS or depth_func == Func.LEQUAL)
                        and not stencil_on and not write_vis)
     for k in nb.prange(n_tiles):
@@ -334,6 +335,9 @@ def traverse(
         ty0 = (tile // tiles_x) * TILE
         rec = np.empty(R_SIZE)
         count = 0
+        covered = 0
+        depth_tests = 0
+        stencil_tests = 0
         for it in range(starts[tile], starts[tile + 1]):
             t = items[it]
             _setup(clip, tris, cpos, rsrc, rcl, t, vp, cull, front_ccw, offset_factor, offset_units, True, rec)
@@ -350,7 +354,9 @@ def traverse(
                 py = i * SUBPIXEL + HALF
                 j_lo, j_hi = _row_span(rec, py, x_lo, x_hi)
                 z_row = z0 + zy * (py - oy)  # unsnapped origin: u = P − P0
+                covered += max(j_hi - j_lo + 1, 0)
                 if depth_only_less:
+                    depth_tests += max(j_hi - j_lo + 1, 0)
                     # Depth-only LESS/LEQUAL with writes and no stencil: a branch-free
                     # min() loop the compiler vectorizes; same result as the general path.
                     count += _depth_span(depth, i, j_lo, j_hi, z_row, zx, ox, depth_func == Func.LEQUAL)
@@ -363,10 +369,12 @@ def traverse(
                     # Stencil test, then depth test (GL 4.6 §17.3.5, §17.3.6).
                     s = 0
                     if stencil_on:
+                        stencil_tests += 1
                         s = np.int64(stencil[iu, ju])
                         if not _compare(s_func, s_ref & s_rmask, s & s_rmask):
                             _write_stencil(stencil, iu, ju, s_sfail, s, s_ref, s_wmask)
                             continue
+                    depth_tests += depth_test
                     if depth_test and not _compare(depth_func, zf, depth[iu, ju]):
                         if stencil_on:
                             _write_stencil(stencil, iu, ju, s_dpfail, s, s_ref, s_wmask)
@@ -378,8 +386,11 @@ def traverse(
                     count += 1
                     if write_vis:
                         _write_vis(rec, rsrc[t], rcl[t], cbary, px, py, zf, vis_tri, vis_bary, vis_depth, iu, ju)
-        passed[k] = count
-    return passed.sum()
+        counts[k, 0] = count
+        counts[k, 1] = covered
+        counts[k, 2] = depth_tests
+        counts[k, 3] = stencil_tests
+    return counts.sum(axis=0)
 
 
 @nb.njit(cache=True, inline="always")

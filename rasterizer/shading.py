@@ -97,66 +97,130 @@ def build_emitters(lights, area_samples: int = 16) -> Emitters:
     )
 
 
-@nb.njit(cache=True, parallel=True)
-def _direct(pos, nrm, eye, mat, albedo, spec, expo, e_light, e_kind, e_pos, e_power, e_axis, e_cone, out):
-    """Per-light direct radiance towards the eye.
+@nb.njit(cache=True, inline="always")
+def _direct_at(p, pos, nrm, eye, mat, albedo, spec, expo, e_light, e_kind, e_pos, e_power, e_axis, e_cone, out):
+    """Add fragment p's direct radiance per light towards the eye to out[p] (L, 3).
 
     pos, nrm: (K, 3) world position and unit shading normal; eye: (3,) camera origin;
-    mat: (K,) material row of each point in albedo, spec (O, 3) and expo (O,).
-    out: (K, L, 3) float32, zeroed by the caller."""
-    k = pos.shape[0]
+    mat: (K,) material row of each point in albedo, spec (O, 3) and expo (O,)."""
     inv_pi = 1.0 / math.pi
-    for p in nb.prange(k):
-        p = np.uint64(p)  # unsigned indices: no wraparound code
-        nx, ny, nz = nrm[p, 0], nrm[p, 1], nrm[p, 2]
-        vx, vy, vz = eye[0] - pos[p, 0], eye[1] - pos[p, 1], eye[2] - pos[p, 2]
-        if nx * vx + ny * vy + nz * vz <= 0.0:
-            continue  # seen from below the shading surface: one-sided BSDF
-        m = np.uint64(mat[p])
-        norm_spec = (expo[m] + 8.0) / (8.0 * math.pi)
-        has_spec = spec[m, 0] > 0.0 or spec[m, 1] > 0.0 or spec[m, 2] > 0.0
-        if has_spec:  # the unit view vector is only needed for the half vector
-            inv_vl = 1.0 / math.sqrt(vx * vx + vy * vy + vz * vz)
-            vx, vy, vz = vx * inv_vl, vy * inv_vl, vz * inv_vl
-        for e in range(e_kind.shape[0]):
-            kind = e_kind[e]
-            # Direction to the light and irradiance scale along it.
-            if kind == KIND_DIRECTIONAL:
-                lx, ly, lz = e_pos[e, 0], e_pos[e, 1], e_pos[e, 2]  # unit, towards the light
-                scale = 1.0
-            else:
-                lx, ly, lz = e_pos[e, 0] - pos[p, 0], e_pos[e, 1] - pos[p, 1], e_pos[e, 2] - pos[p, 2]
-                r2 = lx * lx + ly * ly + lz * lz
-                if r2 == 0.0:
-                    continue
-                inv_l = 1.0 / math.sqrt(r2)
-                lx, ly, lz = lx * inv_l, ly * inv_l, lz * inv_l
-                scale = inv_l * inv_l
-                if kind == KIND_SPOT:
-                    cos_t = -(lx * e_axis[e, 0] + ly * e_axis[e, 1] + lz * e_axis[e, 2])
-                    if cos_t <= e_cone[e, 0]:
-                        continue
-                    fall = (e_cone[e, 1] - math.acos(min(cos_t, 1.0))) * e_cone[e, 2]
-                    scale *= min(fall, 1.0) if e_cone[e, 2] > 0.0 else 1.0
-                elif kind == KIND_PATCH:
-                    cos_e = -(lx * e_axis[e, 0] + ly * e_axis[e, 1] + lz * e_axis[e, 2])
-                    if cos_e <= 0.0:
-                        continue
-                    scale *= cos_e
-            cos_i = nx * lx + ny * ly + nz * lz
-            if cos_i <= 0.0:
+    nx, ny, nz = nrm[p, 0], nrm[p, 1], nrm[p, 2]
+    vx, vy, vz = eye[0] - pos[p, 0], eye[1] - pos[p, 1], eye[2] - pos[p, 2]
+    if nx * vx + ny * vy + nz * vz <= 0.0:
+        return  # seen from below the shading surface: one-sided BSDF
+    m = np.uint64(mat[p])
+    norm_spec = (expo[m] + 8.0) / (8.0 * math.pi)
+    has_spec = spec[m, 0] > 0.0 or spec[m, 1] > 0.0 or spec[m, 2] > 0.0
+    if has_spec:  # the unit view vector is only needed for the half vector
+        inv_vl = 1.0 / math.sqrt(vx * vx + vy * vy + vz * vz)
+        vx, vy, vz = vx * inv_vl, vy * inv_vl, vz * inv_vl
+    for e in range(e_kind.shape[0]):
+        kind = e_kind[e]
+        # Direction to the light and irradiance scale along it.
+        if kind == KIND_DIRECTIONAL:
+            lx, ly, lz = e_pos[e, 0], e_pos[e, 1], e_pos[e, 2]  # unit, towards the light
+            scale = 1.0
+        else:
+            lx, ly, lz = e_pos[e, 0] - pos[p, 0], e_pos[e, 1] - pos[p, 1], e_pos[e, 2] - pos[p, 2]
+            r2 = lx * lx + ly * ly + lz * lz
+            if r2 == 0.0:
                 continue
-            # Normalized Blinn-Phong half vector (skipped for purely diffuse surfaces).
-            lobe = 0.0
-            if has_spec:
-                hx, hy, hz = lx + vx, ly + vy, lz + vz
-                hl = math.sqrt(hx * hx + hy * hy + hz * hz)
-                cos_h = max(0.0, (nx * hx + ny * hy + nz * hz) / hl) if hl > 0.0 else 0.0
-                lobe = norm_spec * cos_h ** expo[m]
-            li = np.uint64(e_light[e])
-            for c in range(3):
-                f = albedo[m, c] * inv_pi + spec[m, c] * lobe
-                out[p, li, c] += np.float32(f * e_power[e, c] * scale * cos_i)
+            inv_l = 1.0 / math.sqrt(r2)
+            lx, ly, lz = lx * inv_l, ly * inv_l, lz * inv_l
+            scale = inv_l * inv_l
+            if kind == KIND_SPOT:
+                cos_t = -(lx * e_axis[e, 0] + ly * e_axis[e, 1] + lz * e_axis[e, 2])
+                if cos_t <= e_cone[e, 0]:
+                    continue
+                fall = (e_cone[e, 1] - math.acos(min(cos_t, 1.0))) * e_cone[e, 2]
+                scale *= min(fall, 1.0) if e_cone[e, 2] > 0.0 else 1.0
+            elif kind == KIND_PATCH:
+                cos_e = -(lx * e_axis[e, 0] + ly * e_axis[e, 1] + lz * e_axis[e, 2])
+                if cos_e <= 0.0:
+                    continue
+                scale *= cos_e
+        cos_i = nx * lx + ny * ly + nz * lz
+        if cos_i <= 0.0:
+            continue
+        # Normalized Blinn-Phong half vector (skipped for purely diffuse surfaces).
+        lobe = 0.0
+        if has_spec:
+            hx, hy, hz = lx + vx, ly + vy, lz + vz
+            hl = math.sqrt(hx * hx + hy * hy + hz * hz)
+            cos_h = max(0.0, (nx * hx + ny * hy + nz * hz) / hl) if hl > 0.0 else 0.0
+            lobe = norm_spec * cos_h ** expo[m]
+        li = np.uint64(e_light[e])
+        for c in range(3):
+            f = albedo[m, c] * inv_pi + spec[m, c] * lobe
+            out[p, li, c] += np.float32(f * e_power[e, c] * scale * cos_i)
+
+
+@nb.njit(cache=True, parallel=True)
+def _direct(pos, nrm, eye, mat, albedo, spec, expo, e_light, e_kind, e_pos, e_power, e_axis, e_cone, out):
+    """Per-light direct radiance towards the eye (`_direct_at` for every fragment);
+    out: (K, L, 3) float32, zeroed by the caller."""
+    for p in nb.prange(pos.shape[0]):
+        _direct_at(np.uint64(p), pos, nrm, eye, mat, albedo, spec, expo,
+                   e_light, e_kind, e_pos, e_power, e_axis, e_cone, out)
+
+
+@nb.njit(cache=True, parallel=True)
+def _terms(tri, pos, nrm, eye, mat, face_normals, ambient_light, albedo, spec, expo, emission, ibl, with_direct,
+           e_light, e_kind, e_pos, e_power, e_axis, e_cone, ambient, emitted, direct):
+    """The unshadowed terms of K fragments in one pass: ambient (K, 3) float32 =
+    ambient_light (3,) × albedo + ibl (K, 3) (or nothing when ibl has no rows), emitted
+    (K, 3) float32 = emission where the fragment's face (face_normals[tri], (M, 3)) faces
+    the eye, else 0; and with `with_direct` `_direct_at` into direct (K, L, 3) float32,
+    zeroed by the caller. Other arguments as `_direct_at`."""
+    has_ibl = ibl.shape[0] > 0
+    for p in nb.prange(pos.shape[0]):
+        p = np.uint64(p)
+        m = np.uint64(mat[p])
+        t = np.uint64(tri[p])
+        for c in range(3):
+            a = ambient_light[c] * albedo[m, c]
+            ambient[p, c] = np.float32(a + ibl[p, c]) if has_ibl else np.float32(a)
+        dx, dy, dz = eye[0] - pos[p, 0], eye[1] - pos[p, 1], eye[2] - pos[p, 2]
+        facing = face_normals[t, 0] * dx + face_normals[t, 1] * dy + face_normals[t, 2] * dz > 0.0
+        for c in range(3):
+            emitted[p, c] = np.float32(emission[m, c]) if facing else np.float32(0.0)
+        if with_direct:
+            _direct_at(p, pos, nrm, eye, mat, albedo, spec, expo, e_light, e_kind, e_pos, e_power, e_axis, e_cone,
+                       direct)
+
+
+def _tables(albedo, spec, expo):
+    return (np.ascontiguousarray(albedo, np.float64).reshape(-1, 3),
+            np.ascontiguousarray(spec, np.float64).reshape(-1, 3),
+            np.ascontiguousarray(expo, np.float64).reshape(-1))
+
+
+def surface_terms(tri, pos, nrm, eye, mat, face_normals, ambient_light, albedo, spec, expo, emission,
+                  emitters: "Emitters", ibl=None, with_direct: bool = True):
+    """The unshadowed terms of K fragments towards `eye` (3,), in one pass (`_terms`):
+    ambient (K, 3) float32 (ambient_light (3,) × albedo, + ibl (K, 3) image-based
+    radiance if given), emission (K, 3) float32 (zero where the fragment's face turns
+    away from the eye) and, with `with_direct`, direct (K, L, 3) float32 per scene light
+    (Phong shading: per fragment; else zeros, for the caller to fill per vertex or face).
+
+    tri (K,) triangle of each fragment; pos, nrm (K, 3) world position and unit shading
+    normal; mat (K,) material row; face_normals (M, 3); albedo, spec, emission (O, 3)
+    and expo (O,) the material tables."""
+    k = pos.shape[0]
+    ambient, emitted = np.empty((k, 3), np.float32), np.empty((k, 3), np.float32)
+    direct = np.zeros((k, emitters.n_lights, 3), np.float32)
+    albedo, spec, expo = _tables(albedo, spec, expo)
+    ibl = np.zeros((0, 3), np.float32) if ibl is None else np.ascontiguousarray(ibl, np.float32)
+    if k:
+        _terms(np.ascontiguousarray(tri, np.int32), np.ascontiguousarray(pos, np.float64),
+               np.ascontiguousarray(nrm, np.float64), np.asarray(eye, np.float64),
+               np.ascontiguousarray(mat, np.int32), np.ascontiguousarray(face_normals, np.float64),
+               np.asarray(ambient_light, np.float64).reshape(3), albedo, spec, expo,
+               np.ascontiguousarray(emission, np.float64).reshape(-1, 3), ibl,
+               bool(with_direct) and emitters.kind.shape[0] > 0,
+               emitters.light, emitters.kind, emitters.pos, emitters.power, emitters.axis, emitters.cone,
+               ambient, emitted, direct)
+    return ambient, emitted, direct
 
 
 def direct_radiance(pos, nrm, eye, mat, albedo, spec, expo, emitters: Emitters) -> np.ndarray:

@@ -183,7 +183,7 @@ def pcf_offsets(pcf: int, poisson: bool = False) -> np.ndarray:
 
 def lookup(sm: ShadowMap, position: np.ndarray, normal: np.ndarray | None = None, bias=0.0,
            normal_offset: float = 0.0, pcf: int = 1, pcf_poisson: bool = False,
-           quantize_receiver: bool = False) -> np.ndarray:
+           quantize_receiver: bool = False, work=None) -> np.ndarray:
     """Shadow factors (1 = lit) of world points `position` (K, 3): (K,) float32 for a
     scalar `bias`, (B, K) float32 for a 1-D array of B biases (one pass: the projection
     and texel fetches are shared, only the compares repeat).
@@ -191,7 +191,8 @@ def lookup(sm: ShadowMap, position: np.ndarray, normal: np.ndarray | None = None
     normal: (K, 3) unit geometric normals, used (flipped towards the light) for the
     normal offset; bias in window-depth units; normal_offset in texels; pcf odd ≥ 1;
     quantize_receiver: round the receiver's depth to the map's format too (else it stays
-    float32, as GL's D_ref does)."""
+    float32, as GL's D_ref does); work: a frame.Work that counts the texture taps (one
+    per PCF sample and point, docs/work.md; the B compares of one tap count once)."""
     pos = np.ascontiguousarray(position, np.float64).reshape(-1, 3)
     biases = np.atleast_1d(np.asarray(bias, np.float64))
     if biases.ndim != 1 or not np.all(np.isfinite(biases)):
@@ -212,9 +213,12 @@ def lookup(sm: ShadowMap, position: np.ndarray, normal: np.ndarray | None = None
     bits = DEPTH_FORMATS[sm.depth_format]
     scale = float(2**bits - 1) if bits and quantize_receiver else 0.0
     out = np.empty((len(pos), len(biases)), np.float32)
+    offsets = pcf_offsets(pcf, pcf_poisson)
+    if work is not None:
+        work.add(texture_taps=len(pos) * len(offsets))
     if len(pos):
         _lookup(pos, nrm, sm.kind, sm.view_proj, sm.depth, sm.origin, sm.texel_scale, biases,
-                float(normal_offset), pcf_offsets(pcf, pcf_poisson), scale, out)
+                float(normal_offset), offsets, scale, out)
     if np.ndim(bias) == 0:
         return out[:, 0].copy()
     return np.ascontiguousarray(out.T)

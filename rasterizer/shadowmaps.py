@@ -234,8 +234,9 @@ def quantize(z: np.ndarray, depth_format: str) -> np.ndarray:
 def render_depth(geo: SceneGeometry, scene: Scene, light_index: int, resolution: int = 1024,
                  slope_bias: float = 0.0, depth_format: str = "float32", cull: str = "none",
                  receivers: np.ndarray | None = None, light_near: float = 0.0,
-                 light_far: float = 0.0) -> ShadowMap:
-    """The light-depth pass of scene light `light_index`: a depth-only draw per face.
+                 light_far: float = 0.0, work=None) -> ShadowMap:
+    """The light-depth pass of scene light `light_index`: a depth-only draw per face
+    (counted into `work`, a frame.Work, when given).
 
     geo: the scene's geometry (`passes.prepare(...).geo`); receivers: (K, 3) world
     positions the map must cover (directional lights; the camera's fragments);
@@ -282,7 +283,7 @@ def render_depth(geo: SceneGeometry, scene: Scene, light_index: int, resolution:
         if is_area(light):
             fit += ", its own emitter not drawn"
     fit += f"; {r}² {depth_format}, slope_bias {slope_bias:g} (polygon offset), cull {cull}"
-    return draw_map(geo, light_index, kind, tris, vps, origin, texel, r, slope_bias, fit, depth_format, cull)
+    return draw_map(geo, light_index, kind, tris, vps, origin, texel, r, slope_bias, fit, depth_format, cull, work)
 
 
 def depth_state(slope_bias: float, cull: str = "none") -> PipelineState:
@@ -297,17 +298,17 @@ def depth_state(slope_bias: float, cull: str = "none") -> PipelineState:
 
 def draw_map(geo: SceneGeometry, light_index: int, kind: int, tris: np.ndarray, vps: np.ndarray, origin,
              texel: float, resolution: int, slope_bias: float, fit: str, depth_format: str = "float32",
-             cull: str = "none") -> ShadowMap:
+             cull: str = "none", work=None) -> ShadowMap:
     """The ShadowMap of the depth-only draws (depth_state) of triangles tris (M, 3) int32
     of geo, one R × R draw per clip-from-world matrix vps (F, 4, 4) float64 (its faces),
     the depth quantized to `depth_format`; origin (3,) the light's position, texel the
-    ShadowMap's texel_scale, fit its description."""
+    ShadowMap's texel_scale, fit its description; work: a frame.Work the draws count into."""
     r = int(resolution)
     state = depth_state(slope_bias, cull)
     depth = np.empty((len(vps), r, r), np.float32)
     for f, vp in enumerate(vps):
         fb = Framebuffer.create(r, r)
-        draw(fb, geo.positions, tris, vp, state)
+        draw(fb, geo.positions, tris, vp, state, work=work)
         depth[f] = fb.depth if depth_format == "float32" else quantize(fb.depth, depth_format)
     return ShadowMap(light_index, kind, _frozen(depth), _frozen(np.ascontiguousarray(vps)),
                      _frozen(np.array(origin, np.float64)), float(texel), r, depth_format, float(slope_bias), cull, fit)

@@ -41,6 +41,7 @@ from scenes.model import Camera
 
 from ..compose import Shadows, camera_shadows
 from ..cubefaces import FACE_MA, FACE_SC, FACE_TC, direction_st, st_direction, texel_directions
+from ..frame import WORK_COUNTERS
 from ..cubefaces import face_st  # noqa: F401 (tests/stress use cubemap.face_st)
 from ..geometry import camera_rays
 from ..lights import is_area
@@ -154,9 +155,11 @@ def face_camera(face: int, origin, resolution: int, near: float, far: float) -> 
     return cam, flip
 
 
-def rendered_faces(scene, skip_object: int, center, resolution: int, area_samples: int, shading: str) -> np.ndarray:
+def rendered_faces(scene, skip_object: int, center, resolution: int, area_samples: int, shading: str,
+                   work=None) -> np.ndarray:
     """(6, N, N, 3) float32: six `forward` renders from `center` of `scene` without
-    object `skip_object`, environment as the background."""
+    object `skip_object`, environment as the background; their work counts into `work`
+    (a frame.Work) when given."""
     from . import forward  # the technique registry module imports this one
 
     others = tuple(o for k, o in enumerate(scene.objects) if k != skip_object)
@@ -169,9 +172,14 @@ def rendered_faces(scene, skip_object: int, center, resolution: int, area_sample
     for face in range(6):
         cam, flip = face_camera(face, center, resolution, near, scene.camera.far)
         if not empty:
-            color = forward.render(dataclasses.replace(scene, objects=others, camera=cam), params, shading).color
+            frame = forward.render(dataclasses.replace(scene, objects=others, camera=cam), params, shading)
+            color = frame.color
+            if work is not None:
+                work.add(**{name: frame.work[name] for name in WORK_COUNTERS})
         elif scene.environment is not None:
             color = sample_equirect(scene.environment.image, camera_rays(cam))
+            if work is not None:
+                work.add(texture_taps=resolution * resolution)
         else:
             continue
         out[face] = color[:, ::-1] if flip else color
@@ -207,17 +215,21 @@ def reflections(c: CameraPass, params: dict, shading: str) -> tuple[np.ndarray, 
     if params["source"] == "static":
         with log.run("cube_map"):
             faces = static_faces(scene.environment.image, n)
+            log.work.add(texture_taps=faces.shape[0] * n * n)
         with log.run("env_lookup"):
             env[mask] = lookup(faces, r[mask])
+            log.work.add(texture_taps=int(mask.sum()))
         return env, mask
     for o in visible:
         if o >= len(scene.objects):
             continue  # emitters are never mirrors
         with log.run("cube_map"):
-            faces = rendered_faces(scene, int(o), object_center(scene.objects[o]), n, params["area_samples"], shading)
+            faces = rendered_faces(scene, int(o), object_center(scene.objects[o]), n, params["area_samples"], shading,
+                                   log.work)
         with log.run("env_lookup"):
             sel = mask & (s.object == o)
             env[sel] = lookup(faces, r[sel])
+            log.work.add(texture_taps=int(sel.sum()))
     return env, mask
 
 

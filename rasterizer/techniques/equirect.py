@@ -61,6 +61,7 @@ def render_reflections(scene, params: dict, shading: str, technique: str, env_al
 
 def _env_along(v: View, r: np.ndarray, log: PassLog) -> np.ndarray:
     with log.run("envmap"):
+        log.work.add(texture_taps=len(r))
         return sample_equirect(v.scene.environment.image, r)
 
 

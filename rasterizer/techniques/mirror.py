@@ -115,7 +115,7 @@ class _Recursion:
                     depth=DepthState(True, Func.LEQUAL, False),
                     stencil=StencilState.both(StencilFace(Func.EQUAL, k - 1, dppass=StencilOp.INCR)),
                     cull=Cull.BACK, front_ccw=front_ccw, color_mask=_NO_COLOR, clip_planes=clip)
-                marked = draw(fb, g.positions, tris, v.view_proj, mark, model=model)
+                marked = draw(fb, g.positions, tris, v.view_proj, mark, model=model, work=self.log.work)
             if marked.fragments == 0:
                 self.log.skip("mirror", f"{name} at level {k}: no visible pixel")
                 continue
@@ -132,7 +132,7 @@ class _Recursion:
                 state = PipelineState(
                     stencil=StencilState.both(StencilFace(Func.EQUAL, k)),
                     cull=Cull.NONE, front_ccw=not front_ccw, clip_planes=(tuple(keep_behind),))
-                vis = draw(fb, g.positions, others, v.view_proj, state, model=child)
+                vis = draw(fb, g.positions, others, v.view_proj, state, model=child, work=self.log.work)
             self.draws.append((k, o_id, vis.fragments))
             self.levels.reshape(-1)[region] = k
             # d. shade from the virtual eye (shadowed by the provider, if any); accumulate
@@ -155,7 +155,7 @@ class _Recursion:
                     depth=DepthState(True, Func.ALWAYS, True),
                     stencil=StencilState.both(StencilFace(Func.EQUAL, k, dppass=StencilOp.DECR)),
                     cull=Cull.BACK, front_ccw=front_ccw, color_mask=_NO_COLOR, clip_planes=clip)
-                draw(fb, g.positions, tris, v.view_proj, restore, model=model)
+                draw(fb, g.positions, tris, v.view_proj, restore, model=model, work=self.log.work)
 
 
     def _reflected_surface(self, k: int, name: str, child: np.ndarray, child_eye: np.ndarray, vis,
@@ -168,7 +168,7 @@ class _Recursion:
         tri_ids = np.flatnonzero(g.tri_object != o_id)
         frags.tri = tri_ids[frags.tri].astype(np.int32)
         pos, nrm, obj = fragment_attributes(v, frags, self.shading)
-        terms = shade_terms(v, frags, pos, nrm, obj, self.shading, child_eye)
+        terms = shade_terms(v, frags, pos, nrm, obj, self.shading, child_eye, self.log.work)
         return ReflectedWorld(k, name, child, self.fb.depth, Surface(frags, pos, nrm, obj, *terms))
 
     def _accumulate(self, vis, s: Surface, shadow, w: np.ndarray, region: np.ndarray, child: np.ndarray):
@@ -183,6 +183,7 @@ class _Recursion:
             dirs = self.rays[missed] @ np.linalg.inv(child)[:3, :3].T  # drawn → real directions
             dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
             env = sample_equirect(v.scene.environment.image, dirs)
+            self.log.work.add(texture_taps=len(dirs))
             fb.color.reshape(-1, 4)[missed, :3] += (w[missed] * env).astype(np.float32)
 
 

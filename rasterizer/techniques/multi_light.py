@@ -186,7 +186,8 @@ class _VolumeInner:
         v, fb = self.c.view, self.c.fb
         v = dataclasses.replace(v, scene=_with_light(v.scene, index, light))
         p = self.params
-        reason = sv_mod.stencil_pass(v, fb, self.cs, index, p["mode"], p["volumes"], self.extrusion)
+        reason = sv_mod.stencil_pass(v, fb, self.cs, index, p["mode"], p["volumes"], self.extrusion,
+                                     work=self.c.log.work)
         return (fb.stencil.reshape(-1)[self.pixels] == 0).astype(np.float32), reason
 
     def depth(self) -> np.ndarray:
@@ -205,10 +206,11 @@ class _MapInner:
 
     def visibility(self, index: int, light) -> tuple[np.ndarray, str]:
         v, pos, p = self.c.view, self.c.surface.position, self.params
+        work = self.c.log.work
         sm = render_depth(v.geo, _with_light(v.scene, index, light), index, p["resolution"], p["slope_bias"],
-                          p["depth_format"], p["cull"], receivers=pos)
+                          p["depth_format"], p["cull"], receivers=pos, work=work)
         f = lookup(sm, pos, self.nrm, p["bias"], p["normal_offset"], p["pcf"], p["pcf_poisson"],
-                   p["quantize_receiver"])
+                   p["quantize_receiver"], work=work)
         return f, lookup_reason(sm, p, f"{p['bias']:g}") + f"; {sm.fit}"
 
     def depth(self) -> np.ndarray:
@@ -257,6 +259,7 @@ def _samples(c: CameraPass, inner, index: int, light, params: dict, shading: str
         em = _emitters(pos[start:stop], nrm[start:stop], power[start:stop])
         direct = direct_lighting(dataclasses.replace(c.view, emitters=em), s.frags, s.position, s.normal, s.object,
                                  shading)
+        c.log.work.add(fragments_shaded=k * (stop - start))  # one additive pass per point light, as in GL
         _accumulate(vis, direct, p, pos[start:stop], nrm[start:stop], isinstance(light, SphereLight),
                     radiance, weighted, total)
         t_shade += time.perf_counter() - t1

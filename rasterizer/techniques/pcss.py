@@ -156,7 +156,7 @@ def frustum_terms(sm: ShadowMap) -> np.ndarray:
 
 
 def area_depth(geo, scene, light_index: int, resolution: int, slope_bias: float,
-               receivers: np.ndarray) -> tuple[ShadowMap, int]:
+               receivers: np.ndarray, work=None) -> tuple[ShadowMap, int]:
     """The depth pass of a rect or sphere light from its centre (see the module doc):
     a perspective ShadowMap (usable by `shadowlookup.lookup` too) and the number of
     receivers (K, 3) outside its frustum (left lit)."""
@@ -192,7 +192,7 @@ def area_depth(geo, scene, light_index: int, resolution: int, slope_bias: float,
            + (f" ({outside} beyond {MAX_HALF_ANGLE:g}°: lit)" if outside else "")
            + f", near {near:.3g}, far {far:.3g}; {r}² float32, slope_bias {slope_bias:g}; its own emitter not drawn")
     return draw_map(geo, light_index, KIND_PERSPECTIVE, tris, vp[None], origin, 2.0 * tan_half / r, r, slope_bias,
-                    fit), outside
+                    fit, work=work), outside
 
 
 # ----------------------------------------------------------------------------- kernel
@@ -218,7 +218,8 @@ def _tap(depth, r, xw, yw, dx, dy, inv_d, gx, gy, a, b, zr, bias):
 
 
 @nb.njit(cache=True, parallel=True)
-def _pcss(pos, nrm, vp, depth, origin, terms, half_u, half_v, disc, z_search, bias, blocker_off, filter_off, out):
+def _pcss(pos, nrm, vp, depth, origin, terms, half_u, half_v, disc, z_search, bias, blocker_off, filter_off, out,
+          taps):
     """PCSS shadow factor of each fragment.
 
     pos (K, 3) float64 world positions; nrm (K, 3) float64 unit geometric normals (zero:
@@ -227,7 +228,8 @@ def _pcss(pos, nrm, vp, depth, origin, terms, half_u, half_v, disc, z_search, bi
     the light's extent along the map's x and y in world units (at depth 0); disc: the
     light's shape is the ellipse in that box (else the box); z_search:
     eye depth of the blocker-search plane; bias: window-depth bias; blocker_off (Sb, 2),
-    filter_off (Sf, 2) float64 unit pattern offsets; out (K,) float32 ← factor (1 lit)."""
+    filter_off (Sf, 2) float64 unit pattern offsets; out (K,) float32 ← factor (1 lit);
+    taps (K,) int64 ← the texture taps each fragment made (docs/work.md)."""
     r = depth.shape[1]
     tan_half = terms[9]
     a = terms[10]
@@ -291,9 +293,11 @@ def _pcss(pos, nrm, vp, depth, origin, terms, half_u, half_v, disc, z_search, bi
                 if (qu * qu + qv * qv <= 1.0) if disc else (qu <= 1.0 and qv <= 1.0):
                     count += 1
                     total += d_s
+        taps[ku] = n_b
         if count == 0:
             out[ku] = 1.0
             continue
+        taps[ku] = n_b + n_f
         d_b = total / count
         # (2) penumbra (Fernando 2005): w = (d_r − d_b)·w_light/d_b at depth d_r → texels.
         ratio = max(d_r - d_b, 0.0) / (d_b * d_r) * tex
@@ -311,11 +315,13 @@ def _pcss(pos, nrm, vp, depth, origin, terms, half_u, half_v, disc, z_search, bi
 
 def pcss_lookup(sm: ShadowMap, position: np.ndarray, normal: np.ndarray | None, light_size,
                 disc: bool, bias: float = 0.0, blocker_samples: int = 16, filter_samples: int = 32,
-                kind: str = "poisson") -> np.ndarray:
+                kind: str = "poisson", work=None) -> np.ndarray:
     """(K,) float32 PCSS factors of world points `position` (K, 3) in perspective map
     `sm`. light_size: the light's extent in world units — a scalar (square or disc side)
     or (along the map's x, along its y); disc: a disc kernel (sphere lights) instead of a
-    rectangle; normal: (K, 3) unit geometric normals (None: no receiver-plane depth)."""
+    rectangle; normal: (K, 3) unit geometric normals (None: no receiver-plane depth);
+    work: a frame.Work that counts the taps (blocker samples, + filter samples where a
+    blocker was found)."""
     pos = np.ascontiguousarray(position, np.float64).reshape(-1, 3)
     nrm = np.zeros_like(pos) if normal is None else np.ascontiguousarray(normal, np.float64).reshape(-1, 3)
     size = np.broadcast_to(np.asarray(light_size, np.float64), (2,))
@@ -326,11 +332,14 @@ def pcss_lookup(sm: ShadowMap, position: np.ndarray, normal: np.ndarray | None, 
     zmin = float(sm.depth.min())
     z_search = max(near, float(b / (2.0 * zmin - 1.0 - a))) if zmin < 1.0 else near
     out = np.ones(len(pos), np.float32)
+    taps = np.zeros(len(pos), np.int64)
     if len(pos):
         _pcss(pos, nrm, sm.view_proj, sm.depth, sm.origin, terms, 0.5 * float(size[0]), 0.5 * float(size[1]),
               bool(disc), float(z_search), float(bias), blocker_pattern(blocker_samples, kind, disc),
               pattern(filter_samples, kind, disc),
-              out)
+              out, taps)
+    if work is not None:
+        work.add(texture_taps=int(taps.sum()))
     return out
 
 
@@ -360,8 +369,10 @@ def _depth_map(c: CameraPass, index: int, params: dict) -> ShadowMap:
     shadowmaps.render_depth's."""
     v = c.view
     if is_area(v.scene.lights[index]):
-        return area_depth(v.geo, v.scene, index, params["resolution"], params["slope_bias"], c.surface.position)[0]
-    return render_depth(v.geo, v.scene, index, params["resolution"], params["slope_bias"], receivers=c.surface.position)
+        return area_depth(v.geo, v.scene, index, params["resolution"], params["slope_bias"], c.surface.position,
+                          work=c.log.work)[0]
+    return render_depth(v.geo, v.scene, index, params["resolution"], params["slope_bias"], receivers=c.surface.position,
+                        work=c.log.work)
 
 
 def _lookup_reason(sm: ShadowMap, hard: bool, size_text: str, params: dict) -> str:
@@ -390,11 +401,11 @@ def shadow_factors(c: CameraPass, params: dict) -> np.ndarray:
         hard = size[0] <= 0.0 and size[1] <= 0.0
         with log.run("shadow_lookup"):
             if hard or sm.kind != KIND_PERSPECTIVE:
-                shadow[:, index] = lookup(sm, s.position, None, params["bias"], 0.0, 1)
+                shadow[:, index] = lookup(sm, s.position, None, params["bias"], 0.0, 1, work=log.work)
             else:
                 shadow[:, index] = pcss_lookup(sm, s.position, nrm, size, disc, params["bias"],
                                                params["blocker_samples"], params["filter_samples"],
-                                               params["pattern"])
+                                               params["pattern"], work=log.work)
         log.note(_lookup_reason(sm, hard, size_text, params))
     if not c.view.scene.lights:
         log.skip("shadow_depth", "scene has no lights")

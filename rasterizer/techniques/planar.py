@@ -161,21 +161,23 @@ def false_shadow_vertices(positions, triangles, plane, light_h) -> tuple[int, in
 
 
 def stencil_shadow(fb: Framebuffer, view_proj, receiver_positions, receiver_triangles, occluder_positions,
-                   occluder_triangles, model, clip_planes, ref: int, offset: PolygonOffset) -> np.ndarray:
+                   occluder_triangles, model, clip_planes, ref: int, offset: PolygonOffset,
+                   work=None) -> np.ndarray:
     """Steps (a)–(c) of the module doc for one receiver and light, into fb's stencil
     (fb.depth holds the camera pass, fb.stencil has no `ref` on it yet).
 
-    Returns (H·W,) bool: the receiver's visible pixels the projected occluders cover."""
+    Returns (H·W,) bool: the receiver's visible pixels the projected occluders cover.
+    The draws count into `work` (a frame.Work) when given."""
     # (a) mark the receiver's visible pixels with its own value.
     draw(fb, receiver_positions, receiver_triangles, view_proj, PipelineState(
         depth=DepthState(True, Func.LEQUAL, False), cull=Cull.NONE, color_mask=NO_COLOR,
-        stencil=StencilState.both(StencilFace(Func.ALWAYS, ref, dppass=StencilOp.REPLACE))))
+        stencil=StencilState.both(StencilFace(Func.ALWAYS, ref, dppass=StencilOp.REPLACE))), work=work)
     marked = fb.stencil.reshape(-1) == ref
     # (b) the projected occluders, once per pixel, lifted by polygon offset.
     draw(fb, occluder_positions, occluder_triangles, view_proj, PipelineState(
         depth=DepthState(True, Func.LEQUAL, False), cull=Cull.NONE, color_mask=NO_COLOR, offset=offset,
         stencil=StencilState.both(StencilFace(Func.EQUAL, ref, dppass=StencilOp.ZERO)),
-        clip_planes=tuple(clip_planes)), model=model)
+        clip_planes=tuple(clip_planes)), model=model, work=work)
     # (c) shadowed = marked, then cleared.
     return marked & (fb.stencil.reshape(-1) != ref)
 
@@ -216,7 +218,7 @@ def shadowed_receivers(scene, geo, receivers: list[int], light_h, lname: str, lo
 
 
 def projected_shadow(fb: Framebuffer, view_proj, geo, receiver: int, occ_tris, plane, light_h,
-                     clip_false: bool, offset: PolygonOffset, ref: int) -> tuple[np.ndarray, int]:
+                     clip_false: bool, offset: PolygonOffset, ref: int, work=None) -> tuple[np.ndarray, int]:
     """The hard planar shadow on one receiver (steps a–c above) with the next free
     stencil value after `ref` (the stencil is cleared when the 8 bits run out).
     Returns (shadowed (H·W,) bool, the value used)."""
@@ -226,7 +228,7 @@ def projected_shadow(fb: Framebuffer, view_proj, geo, receiver: int, occ_tris, p
     ref += 1
     pos, tris, m, planes = shadow_geometry(geo.positions, occ_tris, plane, light_h, clip_false)
     return stencil_shadow(fb, view_proj, geo.positions, geo.object_triangles([receiver]),
-                          pos, tris, m, planes, ref, offset), ref
+                          pos, tris, m, planes, ref, offset, work), ref
 
 
 def lift(units: float) -> PolygonOffset:
@@ -248,7 +250,7 @@ class StencilShadow:
     def add(self, receiver: int, occ_tris: np.ndarray, plane, light_h, clip_false: bool) -> None:
         v = self.c.view
         shadowed, self.ref = projected_shadow(self.c.fb, v.view_proj, v.geo, receiver, occ_tris, plane, light_h,
-                                              clip_false, self.offset, self.ref)
+                                              clip_false, self.offset, self.ref, self.c.log.work)
         self.in_shadow |= shadowed
 
     def apply(self, shadow: np.ndarray, light: int) -> None:

@@ -183,12 +183,13 @@ def bilinear(tex, fi, fj) -> np.ndarray:
 
 
 def receiver_texture(receiver_positions, s, q, tris, frame, width_scale: float, resolution: int,
-                     whole: bool = False):
+                     whole: bool = False, work=None):
     """Steps 1–3 for one receiver and light. receiver_positions (n, 3) world; s, q, tris
     from `project_occluders`; whole: cover the receiver's whole bounding rectangle instead
     of the part the grown shadow reaches. Returns None (no shadow reaches the receiver) or
     (factor (res, res) float32, u0, v1, du, dv): texel (i, j) is centred at
-    u = u0 + (j + ½)·du, v = v1 − (i + ½)·dv (row 0 at the top, as the framebuffer)."""
+    u = u0 + (j + ½)·du, v = v1 − (i + ½)·dv (row 0 at the top, as the framebuffer).
+    The draw counts into `work` (a frame.Work) when given."""
     rec = to_plane(receiver_positions, frame)
     lo, hi = rec.min(axis=0), rec.max(axis=0)
     used = np.unique(tris)
@@ -211,7 +212,7 @@ def receiver_texture(receiver_positions, s, q, tris, frame, width_scale: float, 
     vp[2, 2], vp[2, 3] = -1.0 / q_max, 0.5
     fb = Framebuffer.create(resolution, resolution)
     draw(fb, np.c_[uv, q], tris, vp, PipelineState(depth=DepthState(True, Func.LESS, True), cull=Cull.NONE,
-                                                    color_mask=(False, False, False, False)))
+                                                    color_mask=(False, False, False, False)), work=work)
     depth = fb.depth.astype(np.float64)
     shadow = depth < 1.0
     q_tex = np.where(shadow, (0.75 - depth) * 2.0 * q_max, 0.0)
@@ -233,7 +234,7 @@ def _soft_receiver(c: CameraPass, shadow: np.ndarray, li: int, r: int, plane, oc
     for group in groups:
         sp, q, tris = project_occluders(g.positions, g.object_triangles(group), plane, light_h[:3])
         tex = receiver_texture(rec_pos, sp, q, tris, frame, params["radius_scale"] * size, res,
-                               whole=params["fit"] == "receiver")
+                               whole=params["fit"] == "receiver", work=c.log.work)
         if tex is None or not len(mine):
             continue
         reached += 1
@@ -243,6 +244,7 @@ def _soft_receiver(c: CameraPass, shadow: np.ndarray, li: int, r: int, plane, oc
         inside = (fj > -0.5) & (fj < res - 0.5) & (fi > -0.5) & (fi < res - 0.5)
         val = np.ones(len(mine), np.float32)
         val[inside] = bilinear(factor, fi[inside], fj[inside])
+        c.log.work.add(texture_taps=int(inside.sum()))
         # Textures of several occluders combine by their minimum: the lower
         # envelope of all the cones, as one texture holds them.
         shadow[mine, li] = np.minimum(shadow[mine, li], val)

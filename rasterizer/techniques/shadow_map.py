@@ -25,7 +25,7 @@ import numpy as np
 
 from scenes.model import Scene
 
-from ..frame import Frame, PassLog
+from ..frame import Frame, PassLog, Work
 from ..passes import CameraPass, Surface, View, assemble, background, geometric_normals, lit, open_frame
 from ..shadowlookup import LOOKUP_KEYS, lookup, lookup_reason
 from ..shadowmaps import DEPTH_FORMATS, ShadowMap, depth_reason, render_depth
@@ -41,7 +41,7 @@ def _depth_maps(v: View, s: Surface, params: dict, log: PassLog) -> list[ShadowM
         with log.run("shadow_depth"):
             sm = render_depth(v.geo, v.scene, index, params["resolution"], params["slope_bias"],
                               params["depth_format"], params["cull"], receivers=s.position,
-                              light_near=params["light_near"], light_far=params["light_far"])
+                              light_near=params["light_near"], light_far=params["light_far"], work=log.work)
         log.note(depth_reason(light, sm))
         maps.append(sm)
     return maps
@@ -55,7 +55,7 @@ def _depth_maps_memo(v: View, s: Surface, params: dict, log: PassLog) -> list[Sh
         return _depth_maps(v, s, params, log)
     key = (id(s),) + tuple(params[k] for k in DEPTH_KEYS)
     runs: list = []
-    maps = v.memo.pass_result(log, "shadow_depth", key, lambda: _depth_maps(v, s, params, _Collect(runs)))
+    maps = v.memo.pass_result(log, "shadow_depth", key, lambda: _depth_maps(v, s, params, _Collect(runs, log.work)))
     if runs:  # ran now: replace the memo's single entry by the per-light entries
         log.passes.pop()
         log.passes.extend(runs)
@@ -65,11 +65,13 @@ def _depth_maps_memo(v: View, s: Surface, params: dict, log: PassLog) -> list[Sh
 
 
 class _Collect(PassLog):
-    """A PassLog whose entries are collected into `runs` (timings are the caller's)."""
+    """A PassLog whose entries are collected into `runs` (timings are the caller's) and
+    whose work counts into the caller's `work`."""
 
-    def __init__(self, runs: list):
+    def __init__(self, runs: list, work):
         super().__init__()
         self.passes = runs
+        self.work = work
 
 
 def _lookups(maps: list[ShadowMap], s: Surface, nrm: np.ndarray, params: dict, log: PassLog) -> np.ndarray:
@@ -78,7 +80,8 @@ def _lookups(maps: list[ShadowMap], s: Surface, nrm: np.ndarray, params: dict, l
     for sm in maps:
         with log.run("shadow_lookup"):
             shadow[:, sm.light] = lookup(sm, s.position, nrm, params["bias"], params["normal_offset"],
-                                         params["pcf"], params["pcf_poisson"], params["quantize_receiver"])
+                                         params["pcf"], params["pcf_poisson"], params["quantize_receiver"],
+                                         work=log.work)
         log.note(lookup_reason(sm, params, f"{params['bias']:g}"))
     return shadow
 
@@ -152,16 +155,19 @@ def sweep(scene: Scene, variations, shading: str = "phong", base: dict | None = 
                 log.passes.append(dict(entry))
         if i == 0:
             log.time_s.update(shared.time_s)
+        log.work.add_delta(Work().snapshot(), shared.work.snapshot())  # each set's own-render work
         logs.append(log)
     # Depth maps: one per distinct depth key, rendered by the first set that needs it.
     maps: dict = {}
     for i, p in enumerate(sets):
         key = tuple(p[k] for k in DEPTH_KEYS)
         if key in maps:
-            for sm in maps[key]:
+            for sm in maps[key][0]:
                 logs[i].reuse("shadow_depth", f"light {sm.light}: depth map of an earlier set ({sm.fit})")
+            logs[i].work.add_delta(*maps[key][1])
         else:
-            maps[key] = _depth_maps_memo(v, s, p, logs[i])
+            before = logs[i].work.snapshot()
+            maps[key] = (_depth_maps_memo(v, s, p, logs[i]), (before, logs[i].work.snapshot()))
     # Lookups: one batched call per group of sets that differ only in the bias.
     groups: dict = {}
     for i, p in enumerate(sets):
@@ -170,11 +176,14 @@ def sweep(scene: Scene, variations, shading: str = "phong", base: dict | None = 
     for members in groups.values():
         first = sets[members[0]]
         biases = np.array([sets[i]["bias"] for i in members], np.float64)
-        for sm in maps[tuple(first[k] for k in DEPTH_KEYS)]:
+        for sm in maps[tuple(first[k] for k in DEPTH_KEYS)][0]:
             log = logs[members[0]]
+            before = log.work.snapshot()
             with log.run("shadow_lookup"):
                 factors = lookup(sm, s.position, nrm, biases, first["normal_offset"], first["pcf"],
-                                 first["pcf_poisson"], first["quantize_receiver"])
+                                 first["pcf_poisson"], first["quantize_receiver"], work=log.work)
+            for i in members[1:]:  # each set's record counts the taps a render of its own makes
+                logs[i].work.add_delta(before, log.work.snapshot())
             text = f"{first['bias']:g}" if len(members) == 1 else f"{len(members)} values in one batched lookup"
             log.note(lookup_reason(sm, first, text))
             for j, i in enumerate(members):
@@ -182,7 +191,8 @@ def sweep(scene: Scene, variations, shading: str = "phong", base: dict | None = 
                 if j:
                     logs[i].reuse("shadow_lookup", lookup_reason(sm, sets[i], f"{sets[i]['bias']:g}")
                                   + f" (in the batched lookup of set {members[0]})")
-    return Sweep(v, s, c.fb.depth, bg, shading, tuple(sets), tuple(shadows), tuple(logs), maps)
+    return Sweep(v, s, c.fb.depth, bg, shading, tuple(sets), tuple(shadows), tuple(logs),
+                 {key: m for key, (m, _) in maps.items()})
 
 
 TECHNIQUE = shadow_technique("shadow_map", "Shadow mapping: light-space depth map, projective lookup, bias, PCF (cube "

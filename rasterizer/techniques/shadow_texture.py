@@ -203,7 +203,7 @@ def _shadow_image(c: CameraPass, occ: list[int], light, light_h, note: str, res:
     used = g.positions[np.unique(tris)]
     light_vp, frustum_note = light_frustum(used, light_h, res)
     image = Framebuffer.create(res, res)
-    coverage = draw(image, g.positions, tris, light_vp, COVER).mask
+    coverage = draw(image, g.positions, tris, light_vp, COVER, work=c.log.work).mask
     return (coverage, light_vp), "; ".join(x for x in (f"{res}x{res} {_kind(light)} coverage image", note,
                                                         frustum_note) if x)
 
@@ -244,6 +244,7 @@ def shadow_factors(c: CameraPass, params: dict) -> np.ndarray:
                 coverage, light_vp = images[key]
                 mine = np.flatnonzero(s.object == r)
                 shadow[mine, li] = 1.0 - lookup(coverage, light_vp, s.position[mine], bilinear)
+                log.work.add(texture_taps=len(mine))
     return shadow
 
 

@@ -361,11 +361,12 @@ def view_for(v: View, extrusion: float) -> View:
 
 
 def stencil_pass(v: View, fb, cs: list[Caster], index: int, mode: str = "auto", volumes: str = "silhouette",
-                 extrusion: float = 0.0) -> str:
+                 extrusion: float = 0.0, work=None) -> str:
     """Clear fb's stencil and count light `index`'s shadow volumes into it against fb's
     depth (the camera pass of `v`, drawn with view_for(v, extrusion)). Afterwards
     fb.stencil (H, W) uint8 holds, modulo 256, the number of volumes around each visible
-    point: 0 = lit. Returns a description for the pass log."""
+    point: 0 = lit. Returns a description for the pass log; the draws count into `work`
+    (a frame.Work) when given."""
     g = v.geo
     light = v.scene.lights[index]
     lp = light_point(light)
@@ -386,7 +387,7 @@ def stencil_pass(v: View, fb, cs: list[Caster], index: int, mode: str = "auto", 
         kinds[which].append(f"{c.name} ({kind})")
     for which, state in (("zpass", ZPASS_STATE), ("zfail", ZFAIL_STATE)):
         if groups[which]:
-            draw(fb, verts, np.concatenate(groups[which]), v.view_proj, state)
+            draw(fb, verts, np.concatenate(groups[which]), v.view_proj, state, work=work)
     reason = "; ".join(f"{m.replace('z', 'z-')}: {', '.join(kinds[m])}" for m in ("zpass", "zfail") if kinds[m])
     return "; ".join(x for x in (lp.note, reason or "no casters") if x)
 
@@ -414,7 +415,8 @@ def shadow_factors(c: CameraPass, params: dict) -> np.ndarray:
     extrusion = float(params["extrusion"])
     for index, light in enumerate(c.view.scene.lights):
         with c.log.run(f"stencil:{label(light, index)}"):
-            reason = stencil_pass(c.view, c.fb, cs, index, params["mode"], params["volumes"], extrusion)
+            reason = stencil_pass(c.view, c.fb, cs, index, params["mode"], params["volumes"], extrusion,
+                                  work=c.log.work)
             shadow[:, index] = c.fb.stencil.reshape(-1)[pixels] == 0
         c.log.note(reason)
     return shadow

@@ -123,7 +123,9 @@ def _env_along(resolution: int):
     def along(v: View, r: np.ndarray, log: PassLog) -> np.ndarray:
         with log.run("spheremap"):
             smap = generate(v.scene.environment.image, v.view, resolution)
+            log.work.add(texture_taps=smap.image.shape[0] * smap.image.shape[1] + 1)  # its texels and the rim
         with log.run("envmap"):
+            log.work.add(texture_taps=len(r))
             return lookup(smap, world_to_eye(v.view, r))
     return along
 
