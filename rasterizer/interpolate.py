@@ -101,7 +101,8 @@ def _attributes(tri, bary, triangles, positions, normals, face_normals, tri_obje
 
 @nb.njit(cache=True, parallel=True)
 def _scatter(pixels, values, out):
-    """out[pixels[p]] = values[p] for (K, C) values into the (H·W, C) image out."""
+    """out[pixels[p]] = values[p] for (K, C) values into the (H·W, C) image out (cast to
+    out's dtype)."""
     for p in nb.prange(pixels.shape[0]):
         q = np.uint64(pixels[np.uint64(p)])
         for c in range(values.shape[1]):
@@ -157,15 +158,16 @@ class Fragments:
                     bool(flat), pos, nrm, obj)
         return pos, nrm, obj
 
-    def scatter(self, values: np.ndarray, fill=0.0, into: np.ndarray | None = None) -> np.ndarray:
-        """(K, C...) fragment values → (H, W, C...) image, `fill` elsewhere (or written
-        into the covered pixels of `into`, an (H, W, C...) image of values' dtype)."""
+    def scatter(self, values: np.ndarray, fill=0.0, into: np.ndarray | None = None, dtype=None) -> np.ndarray:
+        """(K, C...) fragment values → (H, W, C...) image of `dtype` (default values'),
+        `fill` elsewhere; or written into the covered pixels of `into`, a contiguous
+        (H, W, C...) image (its dtype is the output's)."""
         h, w = self.shape
         tail = values.shape[1:]
         if into is None:
-            into = np.full((h, w) + tail, fill, values.dtype)
-        elif into.shape != (h, w) + tail or into.dtype != values.dtype or not into.flags.c_contiguous:
-            raise ValueError(f"scatter: `into` must be a contiguous {(h, w) + tail} {values.dtype} image")
+            into = np.full((h, w) + tail, fill, values.dtype if dtype is None else dtype)
+        elif into.shape != (h, w) + tail or not into.flags.c_contiguous:
+            raise ValueError(f"scatter: `into` must be a contiguous {(h, w) + tail} image")
         c = int(np.prod(tail))
         _scatter(self.pixels, np.ascontiguousarray(values).reshape(len(self), c), into.reshape(h * w, c))
         return into

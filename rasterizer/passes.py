@@ -246,15 +246,15 @@ def assemble(v: View, s: Surface, radiance: np.ndarray, bg: np.ndarray, depth: n
     f = s.frags
     color = f.scatter(np.ascontiguousarray(radiance, np.float32), into=bg.copy())
     h, w = f.shape
-    shadow_img = np.ones((v.emitters.n_lights, h * w), np.float32)
-    shadow_img[:, f.pixels] = shadow.T
+    shadow_img = np.ones((h, w, v.emitters.n_lights), np.float32)
+    f.scatter(np.ascontiguousarray(shadow, np.float32), into=shadow_img)
     return Frame(
         color=color,
         depth=depth.copy(),
-        object_id=f.scatter(s.object.astype(np.int32), fill=-1),
-        position=f.scatter(s.position.astype(np.float32)),
-        normal=f.scatter(s.normal.astype(np.float32)),
-        shadow=shadow_img.reshape(-1, h, w),
+        object_id=f.scatter(s.object, fill=-1, dtype=np.int32),
+        position=f.scatter(s.position, dtype=np.float32),
+        normal=f.scatter(s.normal, dtype=np.float32),
+        shadow=np.ascontiguousarray(np.moveaxis(shadow_img, -1, 0)),
         technique=technique,
         params=dict(params),
         shading=shading,
@@ -268,7 +268,7 @@ def assemble(v: View, s: Surface, radiance: np.ndarray, bg: np.ndarray, depth: n
 def lit(s: Surface, shadow: np.ndarray | None = None) -> np.ndarray:
     """(K, 3) float32 radiance: ambient (with the unshadowed image-based lighting) +
     emission + shadowed direct light."""
-    return combine(s.ambient + s.emission, s.direct, shadow)
+    return combine(s.ambient, s.direct, shadow, s.emission)
 
 
 # ----------------------------------------------------------------------------- skeleton

@@ -103,12 +103,20 @@ def _direct_at(p, pos, nrm, eye, mat, albedo, spec, expo, e_light, e_kind, e_pos
 
     pos, nrm: (K, 3) world position and unit shading normal; eye: (3,) camera origin;
     mat: (K,) material row of each point in albedo, spec (O, 3) and expo (O,)."""
+    direct_point(pos[p, 0], pos[p, 1], pos[p, 2], nrm[p, 0], nrm[p, 1], nrm[p, 2], eye, np.uint64(mat[p]),
+                 albedo, spec, expo, e_light, e_kind, e_pos, e_power, e_axis, e_cone, out, p)
+
+
+@nb.njit(cache=True, inline="always")
+def direct_point(px, py, pz, nx, ny, nz, eye, m, albedo, spec, expo, e_light, e_kind, e_pos, e_power, e_axis,
+                 e_cone, out, row):
+    """Add the direct radiance per light towards the eye of the point (px, py, pz) with
+    unit shading normal (nx, ny, nz) and material row m to out[row] (L, 3) float32.
+    Emitter arrays as Emitters; albedo, spec (O, 3) and expo (O,) the material tables."""
     inv_pi = 1.0 / math.pi
-    nx, ny, nz = nrm[p, 0], nrm[p, 1], nrm[p, 2]
-    vx, vy, vz = eye[0] - pos[p, 0], eye[1] - pos[p, 1], eye[2] - pos[p, 2]
+    vx, vy, vz = eye[0] - px, eye[1] - py, eye[2] - pz
     if nx * vx + ny * vy + nz * vz <= 0.0:
         return  # seen from below the shading surface: one-sided BSDF
-    m = np.uint64(mat[p])
     norm_spec = (expo[m] + 8.0) / (8.0 * math.pi)
     has_spec = spec[m, 0] > 0.0 or spec[m, 1] > 0.0 or spec[m, 2] > 0.0
     if has_spec:  # the unit view vector is only needed for the half vector
@@ -121,7 +129,7 @@ def _direct_at(p, pos, nrm, eye, mat, albedo, spec, expo, e_light, e_kind, e_pos
             lx, ly, lz = e_pos[e, 0], e_pos[e, 1], e_pos[e, 2]  # unit, towards the light
             scale = 1.0
         else:
-            lx, ly, lz = e_pos[e, 0] - pos[p, 0], e_pos[e, 1] - pos[p, 1], e_pos[e, 2] - pos[p, 2]
+            lx, ly, lz = e_pos[e, 0] - px, e_pos[e, 1] - py, e_pos[e, 2] - pz
             r2 = lx * lx + ly * ly + lz * lz
             if r2 == 0.0:
                 continue
@@ -152,7 +160,7 @@ def _direct_at(p, pos, nrm, eye, mat, albedo, spec, expo, e_light, e_kind, e_pos
         li = np.uint64(e_light[e])
         for c in range(3):
             f = albedo[m, c] * inv_pi + spec[m, c] * lobe
-            out[p, li, c] += np.float32(f * e_power[e, c] * scale * cos_i)
+            out[row, li, c] += np.float32(f * e_power[e, c] * scale * cos_i)
 
 
 @nb.njit(cache=True, parallel=True)
@@ -241,10 +249,32 @@ def direct_radiance(pos, nrm, eye, mat, albedo, spec, expo, emitters: Emitters) 
     return out
 
 
-def combine(ambient: np.ndarray, direct: np.ndarray, shadow: np.ndarray | None = None) -> np.ndarray:
-    """ambient (K, 3) + Σ_l shadow_l · direct_l → (K, 3) float32.
+@nb.njit(cache=True, parallel=True)
+def _combine(ambient, emission, direct, shadow, out):
+    """out (K, 3) float32 = ambient + emission + Σ_l shadow[:, l]·direct[:, l] (shadow
+    (K, L), or (0, L) for all lit), summed in float32 in light order."""
+    lit = shadow.shape[0] == 0
+    for p in nb.prange(out.shape[0]):
+        p = np.uint64(p)
+        for c in range(3):
+            acc = np.float32(0.0)
+            for li in range(direct.shape[1]):
+                d = direct[p, li, c]
+                acc += d if lit else shadow[p, li] * d
+            out[p, c] = (ambient[p, c] + emission[p, c]) + acc
+
+
+def combine(ambient: np.ndarray, direct: np.ndarray, shadow: np.ndarray | None = None,
+            emission: np.ndarray | None = None) -> np.ndarray:
+    """ambient (K, 3) (+ emission (K, 3)) + Σ_l shadow_l · direct_l → (K, 3) float32, in
+    one pass (`_combine`).
 
     direct: (K, L, 3); shadow: (K, L) factors in [0, 1] (1 = lit), None = all lit."""
-    if shadow is None:
-        return (ambient + direct.sum(axis=1)).astype(np.float32)
-    return (ambient + np.einsum("kl,klc->kc", shadow, direct)).astype(np.float32)
+    k, n_lights = direct.shape[0], direct.shape[1]
+    amb = np.ascontiguousarray(ambient, np.float32)
+    emi = np.zeros_like(amb) if emission is None else np.ascontiguousarray(emission, np.float32)
+    sh = np.zeros((0, n_lights), np.float32) if shadow is None else np.ascontiguousarray(shadow, np.float32)
+    out = np.empty((k, 3), np.float32)
+    if k:
+        _combine(amb, emi, np.ascontiguousarray(direct, np.float32), sh, out)
+    return out

@@ -11,7 +11,7 @@ import re
 from dataclasses import dataclass
 
 from .pareto import pareto_front
-from .records import TIME_MS, finite_number, metric_value, params_text, time_ms
+from .records import TIME_MS, cost_label, cost_value, finite_number, metric_value, params_text
 
 _SVG_RC = {"svg.fonttype": "none", "svg.hashsalt": "penumbra", "font.size": 9,
            "axes.titlesize": 10, "axes.labelsize": 9, "legend.fontsize": 8}
@@ -62,20 +62,33 @@ def _log_ok(values) -> bool:
     return bool(v) and min(v) > 0 and max(v) / min(v) > 20
 
 
-def error_vs_time(records, metric: str = "relmse", title: str | None = None,
+def cost_front(records, metric: str = "relmse", cost: str = TIME_MS) -> list[int]:
+    """Indices of the records on the Pareto front of (`cost`, `metric`) — lower is
+    better on both — ordered by increasing cost; records without either are never on it.
+    `cost` as in error_vs_cost."""
+    return pareto_front([(cost_value(r, cost), metric_value(r, metric)) for r in records])
+
+
+def error_vs_cost(records, metric: str = "relmse", cost: str = TIME_MS, title: str | None = None,
                   label=None, annotate=None) -> str | None:
-    """Error (`metric`) against time_s.total (ms), one marker per record, coloured by
-    technique; the Pareto front (lower time and lower error dominate) is drawn as a
-    step line and its points ringed. Returns SVG text, or None when no record has
-    both numbers. `label(record) -> str` names each point (default: technique);
-    `annotate(record) -> str` (optional) writes a note next to each front point (e.g.
-    the params of a sweep record)."""
+    """Error (`metric`) against a cost, one marker per record, coloured by technique; the
+    Pareto front (lower cost and lower error dominate) is drawn as a step line and its
+    points ringed. `cost`: TIME_MS (time_s.total in ms) or a work counter of the
+    records' `work` ("fragments_shaded", "texture_taps", …; records without it are
+    left out). The x axis is logarithmic where the costs span more than 20×. Returns
+    SVG text, or None when no record has both numbers. `label(record) -> str` names
+    each point (default: technique); `annotate(record) -> str` (optional) writes a
+    note next to each front point (e.g. the params of a sweep record)."""
     label = label or (lambda r: str(r.get("technique", "?")))
-    pts = [(time_ms(r), metric_value(r, metric)) for r in records]
-    usable = [i for i, (t, e) in enumerate(pts) if t is not None and e is not None]
+    pts = [(cost_value(r, cost), metric_value(r, metric)) for r in records]
+    usable = [i for i, (c, e) in enumerate(pts) if c is not None and e is not None]
     if not usable:
         return None
-    front = pareto_front(pts)
+    front = cost_front(records, metric, cost)
+    # colours and markers follow the labels of every record with an error, so that the
+    # plots of one metric against different costs colour a technique alike even where
+    # some records lack a cost
+    order = list(dict.fromkeys(label(r) for r, (_, e) in zip(records, pts) if e is not None))
     groups: dict[str, list[int]] = {}
     for i in usable:
         groups.setdefault(label(records[i]), []).append(i)
@@ -84,7 +97,10 @@ def error_vs_time(records, metric: str = "relmse", title: str | None = None,
     entries = len(groups) + bool(front)
     columns = 1 if entries <= 14 else 2
     fig, (ax,) = _figure(7.2 + 1.6 * (columns - 1), max(3.6, 0.19 * math.ceil(entries / columns) + 0.9))
-    for k, (name, idx) in enumerate(groups.items()):
+    for name in order:
+        if name not in groups:
+            continue
+        idx, k = groups[name], order.index(name)
         ax.scatter([pts[i][0] for i in idx], [pts[i][1] for i in idx], s=28, label=name, zorder=3,
                    marker="os^Dv<>p"[(k // 10) % 8], color=f"C{k % 10}")
     if front:
@@ -100,12 +116,22 @@ def error_vs_time(records, metric: str = "relmse", title: str | None = None,
         ax.set_yscale("log")
     if _log_ok([pts[i][0] for i in usable]):
         ax.set_xscale("log")
-    ax.set_xlabel("time (ms)")
+    elif cost != TIME_MS and min(pts[i][0] for i in usable) >= 0:
+        # counts on a linear axis start at 0: records that did the same work (every
+        # deferred technique shades each visible pixel once) line up visibly at one count
+        ax.set_xlim(left=0, right=max(pts[i][0] for i in usable) * 1.08 or 1.0)
+    ax.set_xlabel(cost_label(cost))
     ax.set_ylabel(metric)
-    ax.set_title(title or f"{metric} vs time")
+    ax.set_title(title or f"{metric} vs {cost_label(cost).removesuffix(' (ms)')}")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False, ncols=columns)
     return svg_text(fig)
+
+
+def error_vs_time(records, metric: str = "relmse", title: str | None = None,
+                  label=None, annotate=None) -> str | None:
+    """error_vs_cost against time_s.total in ms."""
+    return error_vs_cost(records, metric, TIME_MS, title=title, label=label, annotate=annotate)
 
 
 def sweep_groups(records, x_param: str) -> dict[str, list[dict]]:
@@ -404,5 +430,6 @@ DEFAULT_STUDIES = (
           "Error of the reflected environment over reflective pixels against the oracle's exact reflection."),
 )
 
-__all__ = ["DEFAULT_STUDIES", "Panel", "Series", "Study", "error_vs_time", "plot_study", "plot_sweep", "series_labels",
-           "set_x_scale", "study_panels", "study_series", "sweep_groups", "svg_text", "varying_params"]
+__all__ = ["DEFAULT_STUDIES", "Panel", "Series", "Study", "cost_front", "error_vs_cost", "error_vs_time",
+           "plot_study", "plot_sweep", "series_labels", "set_x_scale", "study_panels", "study_series", "sweep_groups",
+           "svg_text", "varying_params"]

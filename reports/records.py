@@ -2,8 +2,8 @@
 
 A record is `{scene, technique, params, shading, metrics: {name: value|None,
 within_noise: {name: bool}}, time_s: {pass: s, total}, passes: [{name, status,
-reason}], reference: {...}}`; every field is optional here, so partial records
-still render.
+reason}], reference: {...}, work: {counter: count}}`; every field is optional
+here, so partial records (and older results.json without `work`) still render.
 """
 from __future__ import annotations
 
@@ -20,6 +20,18 @@ METRIC_ORDER = ("relmse", "flip", "psnr", "mirror_relmse", "mirror_lit_relmse", 
 TIME_MS = "time_ms"
 
 DASH = "—"
+
+#: The work counters of a record's `work` (machine-independent counts of what the
+#: technique did; docs/work.md), in the order the report lists them.
+WORK_COUNTERS = ("triangles", "draws", "fragments_rasterized", "depth_tests", "stencil_ops",
+                 "fragments_passed", "fragments_shaded", "texture_taps", "passes")
+
+#: Short names of the counters in a record's compact work text: (one, several).
+WORK_SHORT = {"triangles": ("tri", "tris"), "draws": ("draw", "draws"),
+              "fragments_rasterized": ("frag rasterized", "frags rasterized"),
+              "depth_tests": ("depth test", "depth tests"), "stencil_ops": ("stencil op", "stencil ops"),
+              "fragments_passed": ("frag passed", "frags passed"), "fragments_shaded": ("frag shaded", "frags shaded"),
+              "texture_taps": ("tap", "taps"), "passes": ("pass", "passes")}
 
 
 def _param_text(value) -> str:
@@ -73,6 +85,42 @@ def metric_value(record: dict, name: str) -> float | None:
     if name == TIME_MS:
         return time_ms(record)
     return finite_number((record.get("metrics") or {}).get(name))
+
+
+def work_value(record: dict, name: str) -> float | None:
+    """The work counter `name` of the record as a finite float, or None (no `work`, as
+    in older records, or no such counter)."""
+    work = record.get("work")
+    return finite_number(work.get(name)) if isinstance(work, dict) else None
+
+
+def cost_value(record: dict, cost: str) -> float | None:
+    """A cost axis value: TIME_MS gives time_ms, any other name the work counter."""
+    return time_ms(record) if cost == TIME_MS else work_value(record, cost)
+
+
+def cost_label(cost: str) -> str:
+    """The axis label of a cost: "time (ms)", or the counter's name in words."""
+    return "time (ms)" if cost == TIME_MS else cost.replace("_", " ")
+
+
+def has_work(record: dict) -> bool:
+    """Whether the record carries any work counter."""
+    return any(work_value(record, n) is not None for n in WORK_COUNTERS)
+
+
+def count_text(v) -> str:
+    """A count in a compact readable form: 950, 64 k, 1.23 M, 4.5 G; None → "—"."""
+    f = finite_number(v)
+    if f is None:
+        return DASH
+    if abs(f) < 1000:
+        return f"{f:.0f}" if float(f).is_integer() else f"{f:.3g}"
+    for unit, scale in (("k", 1e3), ("M", 1e6), ("G", 1e9), ("T", 1e12)):
+        text = f"{f / scale:.3g}"
+        if abs(float(text)) < 1000 or unit == "T":
+            return f"{text} {unit}"
+    return f"{f:.3g}"  # not reached
 
 
 def within_noise(record: dict, name: str) -> bool:

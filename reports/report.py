@@ -17,7 +17,7 @@ from markupsafe import Markup
 from . import images as im
 from .files import write_atomic
 from .plots import DEFAULT_STUDIES, Study, plot_study, series_labels, study_panels
-from .records import DASH, format_number, metric_names, params_text, record_key, skipped_passes
+from .records import DASH, format_number, has_work, metric_names, params_text, record_key, skipped_passes
 from .rows import STATUS_RANK, env_value, json_safe, record_row, shown_params, slug, status_text, threshold_matches
 from .scene_images import SceneImages, TechniqueImages
 from .scene_section import COLOUR_BAR, Indexed, scene_section
@@ -236,6 +236,7 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
     write_atomic(out / "records.json", lambda tmp: tmp.write_text(text, encoding="utf-8"))
     html = _ENV.get_template("index.html.j2").render(
         title=title, metrics=metrics, rows=rows, scenes=scene_ctx, has_thresholds=bool(thresholds),
+        has_work=any(has_work(r) for r in records),
         statuses={k: sum(1 for t in thresholds if t.get("status") == k) for k in STATUS_RANK},
         threshold_rows=_threshold_rows(thresholds, records, rows), skipped=_skipped_rows(records, keys),
         studies=[{k: v for k, v in f.items() if k != "params"} for f in study_figs], stress=_stress_ctx(stress),

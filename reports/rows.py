@@ -8,8 +8,8 @@ import re
 
 import numpy as np
 
-from .records import (DASH, TIME_MS, format_number, metric_value, params_text, record_key, skipped_passes,
-                      within_noise)
+from .records import (DASH, TIME_MS, WORK_COUNTERS, WORK_SHORT, count_text, format_number, metric_value,
+                      params_text, record_key, skipped_passes, within_noise, work_value)
 
 STATUS_RANK = {"pass": 0, "warn": 1, "cannot_resolve": 2, "fail": 3}
 
@@ -64,13 +64,39 @@ def _time_title(record: dict) -> str:
     return "; ".join(parts)
 
 
+#: The counters of a row's compact work text (the others are in its title and the card).
+WORK_BRIEF = ("fragments_shaded", "draws", "texture_taps", "stencil_ops")
+
+
+def work_text(record: dict, names=WORK_BRIEF) -> str:
+    """The record's work counters `names` in a compact readable form, e.g. "1.2 M frags
+    shaded, 3 draws, 64 k taps"; counters it lacks are left out, stencil ops also when
+    0 (most techniques make none). "" when the record has no `work`."""
+    parts = []
+    for name in names:
+        v = work_value(record, name)
+        if v is None or (name == "stencil_ops" and v == 0):
+            continue
+        one, several = WORK_SHORT.get(name, (name.replace("_", " "),) * 2)
+        parts.append(f"{count_text(v)} {one if v == 1 else several}")
+    return ", ".join(parts)
+
+
+def work_title(record: dict) -> str:
+    """Every work counter of the record with its exact count ("" without `work`)."""
+    parts = [f"{name}: {int(v) if float(v).is_integer() else v}" for name in WORK_COUNTERS
+             if (v := work_value(record, name)) is not None]
+    return "; ".join(parts)
+
+
 def _worst(checks: list[dict]):
     return max((t.get("status") for t in checks), key=lambda s: STATUS_RANK.get(s, 1), default=None)
 
 
 def record_row(record: dict, key: str, metrics: list[str], thresholds: list[dict], anchor: str) -> dict:
     """One record's row of a records table: its `metrics` columns (with the verdicts of
-    the checks that belong to it), time, skipped passes and overall verdict."""
+    the checks that belong to it), time, work (compact text; every counter in its
+    title), skipped passes and overall verdict."""
     mine = [t for t in thresholds if threshold_matches(t, record)]
     cells = []
     for name in metrics:
@@ -87,6 +113,7 @@ def record_row(record: dict, key: str, metrics: list[str], thresholds: list[dict
         "params": params_text(shown_params(record)), "shading": str(record.get("shading") or ""),
         "key": key, "anchor": anchor, "cells": cells,
         "time": format_number(metric_value(record, TIME_MS)), "time_title": _time_title(record),
+        "work": work_text(record) or DASH, "work_title": work_title(record),
         "skipped": len(skipped),
         "skipped_title": "; ".join(f"{p.get('name')}: {p.get('reason', '')}" for p in skipped),
         "degenerate": str(record.get("degenerate") or ""),

@@ -10,9 +10,9 @@ import numpy as np
 from markupsafe import Markup
 
 from . import images as im
-from .plots import error_vs_time, plot_sweep, varying_params
-from .records import TIME_MS, format_number, metric_names, metric_value, params_text
-from .rows import env_value, record_row, shown_params, slug
+from .plots import error_vs_cost, plot_sweep, varying_params
+from .records import TIME_MS, WORK_COUNTERS, cost_label, format_number, metric_names, metric_value, params_text
+from .rows import env_value, record_row, shown_params, slug, work_text, work_title
 from .scene_images import SceneImages, TechniqueImages
 
 #: The colour bar every error map's caption shows (written once, under images/).
@@ -20,6 +20,10 @@ COLOUR_BAR = "colour_bar.png"
 
 #: Technique-specific error metrics that get their own error-vs-time plot where a scene has them.
 FOCUS_METRICS = ("penumbra_rmse", "env_rmse")
+
+#: The cost axes of a scene's Pareto plots, shown side by side: time, and the work counter
+#: that stands for it independently of the machine (records without `work` get no such plot).
+PARETO_COSTS = (TIME_MS, "fragments_shaded")
 
 
 @dataclass(frozen=True)
@@ -84,6 +88,7 @@ def _pictures(si: SceneImages, scene_slug: str, idx: list[int], ix: Indexed, img
             "key": key, "anchor": ix.anchors[match[0]] if match else f"{scene_slug}--img-{f}",
             "label": str(rec.get("technique")) if rec else key,
             "params": params_text(shown_params(rec)) if rec else "",
+            "work": work_text(rec, WORK_COUNTERS) if rec else "", "work_title": work_title(rec) if rec else "",
             "figures": _figures(t, sdir, rel, f, errs[key], vmax, si.band_px), "w": w, "h": h})
     return {"reference": {"src": f"{rel}/reference.png", "w": w, "h": h}, "techniques": cards,
             "has_legend": any(fig.get("legend") for card in cards for fig in card["figures"])}
@@ -141,16 +146,22 @@ def _plots(srecs: list[dict], scene: str, metrics: list[str], error_metric, swee
 
 
 def _pareto_plots(srecs: list[dict], scene: str, metric: str) -> list[dict]:
-    """Error-vs-time plots of one scene: `metric`, then each FOCUS_METRICS name with
-    values; front points are annotated with the params the run set."""
+    """Error-vs-cost plots of one scene: `metric`, then each FOCUS_METRICS name with
+    values; one panel per PARETO_COSTS axis that some record has (time, fragments
+    shaded); front points are annotated with the params the run set."""
     out = []
     for m in dict.fromkeys((metric,) + FOCUS_METRICS):
         if m != metric and sum(metric_value(r, m) is not None for r in srecs) < 2:
             continue
-        svg = error_vs_time(srecs, m, title=f"{scene}: {m} vs time",
-                            annotate=lambda r: params_text(r.get("params_set") or {}))
-        if svg:
-            out.append({"metric": m, "svg": Markup(svg)})
+        panels = []
+        for cost in PARETO_COSTS:
+            svg = error_vs_cost(srecs, m, cost, title=f"{scene}: {m} vs {cost_label(cost).removesuffix(' (ms)')}",
+                                annotate=lambda r: params_text(r.get("params_set") or {}))
+            if svg:
+                panels.append({"cost": cost, "label": cost_label(cost), "svg": Markup(svg)})
+        if panels:
+            out.append({"metric": m, "panels": panels, "costs": " and ".join(
+                "total time (ms)" if p["cost"] == TIME_MS else p["label"] for p in panels)})
     return out
 
 

@@ -175,7 +175,7 @@ class _Recursion:
         """fb.color += w × the reflected surface's radiance (ambient + emission + Σ shadow ·
         direct), and w × the environment where the reflected ray meets no surface."""
         v, fb = self.v, self.fb
-        radiance = combine(s.ambient + s.emission, s.direct, shadow)
+        radiance = combine(s.ambient, s.direct, shadow, s.emission)
         blend(fb, vis, (w[s.frags.pixels] * radiance).astype(np.float32), _ACCUMULATE, pixels=s.frags.pixels)
         if v.scene.environment is not None:
             missed = region.copy()
