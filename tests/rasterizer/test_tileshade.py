@@ -1,6 +1,8 @@
 """The fused per-tile shading path (rasterizer.tileshade) against the separate passes."""
 from __future__ import annotations
 
+import dataclasses
+
 import numba
 import numpy as np
 import pytest
@@ -28,10 +30,14 @@ def _fused(scene):
 
 
 @pytest.mark.parametrize("name", ["box_on_plane", "stairs", "area_light", "torus_self_shadow"])
-def test_fused_colour_is_forwards_colour_bit_for_bit(name):
-    """Point, spot and area-light samples, specular and emissive materials: the fused
-    kernel computes what forward's interpolate/shade/lighting passes compute."""
+@pytest.mark.parametrize("ambient", [None, (0.05, 0.1, 0.2)])
+def test_fused_colour_is_forwards_colour_bit_for_bit(name, ambient):
+    """Point, spot and area-light samples, specular and emissive materials, with and
+    without ambient light: the fused kernel computes what forward's
+    interpolate/shade/lighting passes compute."""
     scene = load(name, width=SIZE, height=SIZE)
+    if ambient is not None:
+        scene = dataclasses.replace(scene, ambient=ambient)
     fb, vis, work = _fused(scene)
     frame = render(scene, "forward")
     covered = vis.tri >= 0
