@@ -73,7 +73,9 @@ def _attributes(tri, bary, triangles, positions, normals, face_normals, tri_obje
     """The G-buffer of K fragments in one pass: pos (K, 3) float64 world position,
     nrm (K, 3) float64 unit shading normal (the face's when `flat`, else the
     renormalised interpolated vertex normal), obj (K,) int32 material row. Same
-    arithmetic as `_interpolate` (b0 = 1 − b1 − b2 in float64)."""
+    arithmetic as `_interpolate` (b0 = 1 − b1 − b2 in float64). Every value is computed
+    into locals before the stores, so the compiler need not reload the inputs after
+    each store (it cannot prove the arrays distinct)."""
     for p in nb.prange(tri.shape[0]):
         p = np.uint64(p)  # unsigned indices: no wraparound code
         t = np.uint64(tri[p])
@@ -81,22 +83,23 @@ def _attributes(tri, bary, triangles, positions, normals, face_normals, tri_obje
         b2 = np.float64(bary[p, 1])
         b0 = 1.0 - b1 - b2
         i0, i1, i2 = np.uint64(triangles[t, 0]), np.uint64(triangles[t, 1]), np.uint64(triangles[t, 2])
-        for ch in range(3):
-            pos[p, ch] = b0 * positions[i0, ch] + b1 * positions[i1, ch] + b2 * positions[i2, ch]
-        obj[p] = tri_object[t]
+        x = b0 * positions[i0, 0] + b1 * positions[i1, 0] + b2 * positions[i2, 0]
+        y = b0 * positions[i0, 1] + b1 * positions[i1, 1] + b2 * positions[i2, 1]
+        z = b0 * positions[i0, 2] + b1 * positions[i1, 2] + b2 * positions[i2, 2]
         if flat:
-            for ch in range(3):
-                nrm[p, ch] = face_normals[t, ch]
-            continue
-        norm2 = 0.0
-        for ch in range(3):
-            v = b0 * normals[i0, ch] + b1 * normals[i1, ch] + b2 * normals[i2, ch]
-            nrm[p, ch] = v
-            norm2 += v * v
-        if norm2 > 0.0:
-            inv = 1.0 / np.sqrt(norm2)
-            for ch in range(3):
-                nrm[p, ch] *= inv
+            nx, ny, nz = face_normals[t, 0], face_normals[t, 1], face_normals[t, 2]
+        else:
+            nx = b0 * normals[i0, 0] + b1 * normals[i1, 0] + b2 * normals[i2, 0]
+            ny = b0 * normals[i0, 1] + b1 * normals[i1, 1] + b2 * normals[i2, 1]
+            nz = b0 * normals[i0, 2] + b1 * normals[i1, 2] + b2 * normals[i2, 2]
+            norm2 = nx * nx + ny * ny + nz * nz
+            if norm2 > 0.0:
+                inv = 1.0 / np.sqrt(norm2)
+                nx, ny, nz = nx * inv, ny * inv, nz * inv
+        m = tri_object[t]
+        pos[p, 0], pos[p, 1], pos[p, 2] = x, y, z
+        nrm[p, 0], nrm[p, 1], nrm[p, 2] = nx, ny, nz
+        obj[p] = m
 
 
 @nb.njit(cache=True, parallel=True)
@@ -107,6 +110,15 @@ def _scatter(pixels, values, out):
         q = np.uint64(pixels[np.uint64(p)])
         for c in range(values.shape[1]):
             out[q, c] = values[np.uint64(p), c]
+
+
+@nb.njit(cache=True, parallel=True)
+def _gather_pixels(pixels, image, out):
+    """out[p] = image[pixels[p], :C] for the (H·W, ≥C) image and (K, C) out (cast)."""
+    for p in nb.prange(pixels.shape[0]):
+        q = np.uint64(pixels[np.uint64(p)])
+        for c in range(out.shape[1]):
+            out[np.uint64(p), c] = image[q, c]
 
 
 @nb.njit(cache=True, parallel=True)
@@ -157,6 +169,17 @@ class Fragments:
                     np.ascontiguousarray(face_normals, np.float64), np.ascontiguousarray(tri_object, np.int32),
                     bool(flat), pos, nrm, obj)
         return pos, nrm, obj
+
+    def gather(self, image: np.ndarray, channels: int, dtype=np.float64) -> np.ndarray:
+        """(K, channels) values of `dtype` at the fragments' pixels of a contiguous
+        (H, W, ≥channels) image (its first `channels` channels)."""
+        h, w = self.shape
+        flat = image.reshape(h * w, -1)
+        if not image.flags.c_contiguous or flat.shape[1] < channels:
+            raise ValueError(f"gather: needs a contiguous ({h}, {w}, ≥{channels}) image")
+        out = np.empty((len(self), channels), dtype)
+        _gather_pixels(self.pixels, flat, out)
+        return out
 
     def scatter(self, values: np.ndarray, fill=0.0, into: np.ndarray | None = None, dtype=None) -> np.ndarray:
         """(K, C...) fragment values → (H, W, C...) image of `dtype` (default values'),

@@ -7,6 +7,7 @@ the lecture's non-linearity problem on coarse meshes.
 """
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
 from .passes import CameraPass, Surface, View, lit
@@ -35,27 +36,59 @@ def reflection_vectors(v: View, s: Surface, per: str = "pixel") -> np.ndarray:
     return _unit(s.frags.interpolate(g.triangles, at_vertex, np.float64))
 
 
+@nb.njit(cache=True, parallel=True)
+def _mirror_mask(obj, mirror, nrm, pos, eye, out):
+    """out (K,) bool: mirror[obj] (O, 3) has a positive channel and the shading normal
+    nrm (K, 3) faces the eye from pos (K, 3)."""
+    for p in nb.prange(obj.shape[0]):
+        p = np.uint64(p)
+        m = np.uint64(obj[p])
+        reflective = mirror[m, 0] > 0.0 or mirror[m, 1] > 0.0 or mirror[m, 2] > 0.0
+        facing = (nrm[p, 0] * (eye[0] - pos[p, 0]) + nrm[p, 1] * (eye[1] - pos[p, 1])
+                  + nrm[p, 2] * (eye[2] - pos[p, 2])) > 0.0
+        out[p] = reflective and facing
+
+
+@nb.njit(cache=True, parallel=True)
+def _add_reflection(out, obj, mirror, env, mask):
+    """out (K, 3) float32 += float32(mirror[obj] × env) where mask (K,) bool."""
+    for p in nb.prange(out.shape[0]):
+        p = np.uint64(p)
+        if mask[p]:
+            m = np.uint64(obj[p])
+            for c in range(3):
+                out[p, c] += np.float32(mirror[m, c] * env[p, c])
+
+
 def mirror_fragments(v: View, s: Surface) -> np.ndarray:
     """(K,) bool: the fragment's material is a mirror (mirror reflectance > 0) and the
     surface faces the camera (mirrors are one-sided, as Mitsuba's conductor)."""
-    reflective = v.geo.mirror[s.object].max(axis=1) > 0
-    facing = np.einsum("kc,kc->k", s.normal, v.eye - s.position) > 0
-    return reflective & facing
+    out = np.empty(len(s.frags), np.bool_)
+    if len(out):
+        _mirror_mask(np.ascontiguousarray(s.object, np.int32), np.ascontiguousarray(v.geo.mirror, np.float64),
+                     np.ascontiguousarray(s.normal, np.float64), np.ascontiguousarray(s.position, np.float64),
+                     np.asarray(v.eye, np.float64), out)
+    return out
 
 
 def shade_with_reflection(v: View, s: Surface, shadow, env: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """(K, 3) float32 radiance: the Phong terms plus, on mirror fragments (`mask`), the
     mirror reflectance times `env` ((K, 3) radiance arriving along R)."""
     out = lit(s, shadow)
-    out[mask] += (v.geo.mirror[s.object[mask]] * env[mask]).astype(np.float32)
+    if mask.any():
+        _add_reflection(out, np.ascontiguousarray(s.object, np.int32), np.ascontiguousarray(v.geo.mirror, np.float64),
+                        np.ascontiguousarray(env), np.ascontiguousarray(mask))
     return out
 
 
 def reflected_image(s: Surface, env: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """(H, W, 3) float32 radiance along R on mirror pixels (0 elsewhere): the Frame's
     `reflected` buffer, compared with the oracle's exact-direction environment radiance."""
-    values = np.where(mask[:, None], env, 0.0).astype(np.float32)
-    return s.frags.scatter(values)
+    h, w = s.frags.shape
+    image = np.zeros((h * w, 3), np.float32)
+    picked = np.flatnonzero(mask)
+    image[s.frags.pixels[picked]] = env[picked]
+    return image.reshape(h, w, 3)
 
 
 def with_reflection(c: CameraPass, shadow: np.ndarray, env: np.ndarray, mask: np.ndarray):

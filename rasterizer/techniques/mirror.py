@@ -202,7 +202,7 @@ def reflections(c: CameraPass, params: dict, shading: str, shadow: np.ndarray, s
     with c.log.run("merge"):
         s = c.surface
         mask = mirror_fragments(c.view, s)
-        arriving = c.fb.rgb.reshape(-1, 3)[s.frags.pixels].astype(np.float64)
+        arriving = s.frags.gather(c.fb.color, 3)  # (K, 3) float64 of the float32 accumulated colour
         radiance = shade_with_reflection(c.view, s, shadow, arriving, mask)
         reflected = reflected_image(s, arriving, mask) if rec.mirrors else None
     return radiance, reflected, rec
