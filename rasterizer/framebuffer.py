@@ -29,11 +29,16 @@ class Framebuffer:
     stencil: np.ndarray
 
     @staticmethod
-    def create(width: int, height: int) -> "Framebuffer":
+    def create(width: int, height: int, color: bool = True) -> "Framebuffer":
+        """A cleared framebuffer (colour 0, depth 1, stencil 0). color=False: a depth and
+        stencil target (a shadow map's, a coverage pass's): its colour plane is a
+        read-only stand-in of zeros, neither allocated nor cleared (16 MB at 1024²),
+        which no blend can write into."""
         if width <= 0 or height <= 0:
             raise ValueError(f"framebuffer size must be positive, got {width}×{height}")
         return Framebuffer(
-            color=np.zeros((height, width, 4), np.float32),
+            color=(np.zeros((height, width, 4), np.float32) if color
+                   else np.broadcast_to(np.float32(0.0), (height, width, 4))),
             depth=np.ones((height, width), np.float32),
             stencil=np.zeros((height, width), np.uint8),
         )

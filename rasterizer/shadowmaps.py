@@ -305,11 +305,13 @@ def draw_map(geo: SceneGeometry, light_index: int, kind: int, tris: np.ndarray, 
     ShadowMap's texel_scale, fit its description; work: a frame.Work the draws count into."""
     r = int(resolution)
     state = depth_state(slope_bias, cull)
-    depth = np.empty((len(vps), r, r), np.float32)
+    depth = np.ones((len(vps), r, r), np.float32)  # each face's draw writes its own plane
+    stencil = np.zeros((r, r), np.uint8)
+    no_color = np.broadcast_to(np.float32(0.0), (r, r, 4))  # depth-only: no colour plane (Framebuffer.create)
     for f, vp in enumerate(vps):
-        fb = Framebuffer.create(r, r)
-        draw(fb, geo.positions, tris, vp, state, work=work)
-        depth[f] = fb.depth if depth_format == "float32" else quantize(fb.depth, depth_format)
+        draw(Framebuffer(no_color, depth[f], stencil), geo.positions, tris, vp, state, work=work)
+        if depth_format != "float32":
+            depth[f] = quantize(depth[f], depth_format)
     return ShadowMap(light_index, kind, _frozen(depth), _frozen(np.ascontiguousarray(vps)),
                      _frozen(np.array(origin, np.float64)), float(texel), r, depth_format, float(slope_bias), cull, fit)
 

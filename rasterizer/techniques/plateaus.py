@@ -210,7 +210,7 @@ def receiver_texture(receiver_positions, s, q, tris, frame, width_scale: float, 
     vp[0, 0], vp[0, 3] = 2.0 / (hi[0] - lo[0]), -(hi[0] + lo[0]) / (hi[0] - lo[0])
     vp[1, 1], vp[1, 3] = 2.0 / (hi[1] - lo[1]), -(hi[1] + lo[1]) / (hi[1] - lo[1])
     vp[2, 2], vp[2, 3] = -1.0 / q_max, 0.5
-    fb = Framebuffer.create(resolution, resolution)
+    fb = Framebuffer.create(resolution, resolution, color=False)
     draw(fb, np.c_[uv, q], tris, vp, PipelineState(depth=DepthState(True, Func.LESS, True), cull=Cull.NONE,
                                                     color_mask=(False, False, False, False)), work=work)
     depth = fb.depth.astype(np.float64)

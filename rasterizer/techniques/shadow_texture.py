@@ -202,7 +202,7 @@ def _shadow_image(c: CameraPass, occ: list[int], light, light_h, note: str, res:
     tris = g.object_triangles(occ)
     used = g.positions[np.unique(tris)]
     light_vp, frustum_note = light_frustum(used, light_h, res)
-    image = Framebuffer.create(res, res)
+    image = Framebuffer.create(res, res, color=False)
     coverage = draw(image, g.positions, tris, light_vp, COVER, work=c.log.work).mask
     return (coverage, light_vp), "; ".join(x for x in (f"{res}x{res} {_kind(light)} coverage image", note,
                                                         frustum_note) if x)
