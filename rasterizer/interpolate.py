@@ -40,7 +40,8 @@ def _compact(tri_img, bary_img):
     the rows (count, then fill at the prefix-summed offsets).
 
     tri_img (H, W) int32, bary_img (H, W, 2) float32 → pixels (K,) int64 flat indices,
-    tri (K,) int32, bary (K, 2) float32."""
+    tri (K,) int32, bary (K, 2) float32, offsets (H + 1,) int64: row i's fragments are
+    offsets[i]:offsets[i + 1]."""
     h, w = tri_img.shape
     counts = np.zeros(h + 1, np.int64)
     for i in nb.prange(h):
@@ -65,7 +66,7 @@ def _compact(tri_img, bary_img):
                 bary[o, 0] = bary_img[iu, ju, 0]
                 bary[o, 1] = bary_img[iu, ju, 1]
                 o += np.uint64(1)
-    return pixels, tri, bary
+    return pixels, tri, bary, offsets
 
 
 @nb.njit(cache=True, parallel=True)
@@ -113,6 +114,39 @@ def _scatter(pixels, values, out):
 
 
 @nb.njit(cache=True, parallel=True)
+def _frame_planes(pixels, offsets, width, radiance, bg, obj, pos, nrm, shadow, color, obj_img, pos_img, nrm_img,
+                  shadow_img):
+    """Every pixel of the frame's planes written once, row by row: a covered pixel from
+    its fragment (radiance (K, 3) float32, obj (K,), pos, nrm (K, 3), shadow (K, L)),
+    the others from bg (H·W, 3) float32, −1, 0, 0 and 1 (lit). Outputs are (H·W, C)
+    float32 (obj_img int32; shadow_img (L, H·W))."""
+    for i in nb.prange(offsets.shape[0] - 1):
+        o = offsets[i]
+        end = offsets[i + 1]
+        for j in range(width):
+            flat = i * width + j
+            q = np.uint64(flat)
+            if o < end and pixels[o] == flat:
+                ou = np.uint64(o)
+                for c in range(3):
+                    color[q, c] = radiance[ou, c]
+                    pos_img[q, c] = pos[ou, c]
+                    nrm_img[q, c] = nrm[ou, c]
+                obj_img[q] = obj[ou]
+                for li in range(shadow_img.shape[0]):
+                    shadow_img[li, q] = shadow[ou, li]
+                o += 1
+            else:
+                for c in range(3):
+                    color[q, c] = bg[q, c]
+                    pos_img[q, c] = 0.0
+                    nrm_img[q, c] = 0.0
+                obj_img[q] = -1
+                for li in range(shadow_img.shape[0]):
+                    shadow_img[li, q] = 1.0
+
+
+@nb.njit(cache=True, parallel=True)
 def _gather_pixels(pixels, image, out):
     """out[p] = image[pixels[p], :C] for the (H·W, ≥C) image and (K, C) out (cast)."""
     for p in nb.prange(pixels.shape[0]):
@@ -132,11 +166,13 @@ def _gather(tri, per_triangle, out):
 class Fragments:
     """The covered pixels of a visibility buffer, compacted in row-major order.
 
-    pixels: (K,) int64 flat pixel indices; tri: (K,) int32; bary: (K, 2) float32."""
+    pixels: (K,) int64 flat pixel indices; tri: (K,) int32; bary: (K, 2) float32;
+    row_offsets: (H + 1,) int64, row i's fragments are row_offsets[i]:row_offsets[i + 1]."""
 
     def __init__(self, vis: VisBuffer):
         self.shape = vis.tri.shape
-        self.pixels, self.tri, self.bary = _compact(np.ascontiguousarray(vis.tri), np.ascontiguousarray(vis.bary))
+        self.pixels, self.tri, self.bary, self.row_offsets = _compact(np.ascontiguousarray(vis.tri),
+                                                                      np.ascontiguousarray(vis.bary))
 
     def __len__(self) -> int:
         return int(self.pixels.shape[0])
@@ -169,6 +205,23 @@ class Fragments:
                     np.ascontiguousarray(face_normals, np.float64), np.ascontiguousarray(tri_object, np.int32),
                     bool(flat), pos, nrm, obj)
         return pos, nrm, obj
+
+    def frame_planes(self, radiance, bg, obj, pos, nrm, shadow):
+        """The per-pixel planes of a frame in one pass (`_frame_planes`): colour (H, W, 3)
+        float32 (radiance (K, 3) on the fragments, bg (H, W, 3) elsewhere), object id
+        (H, W) int32 (−1 elsewhere), position and normal (H, W, 3) float32 (0), shadow
+        (L, H, W) float32 (1) of the fragments' obj (K,), pos, nrm (K, 3), shadow (K, L)."""
+        h, w = self.shape
+        n_lights = shadow.shape[1]
+        color, pos_img, nrm_img = (np.empty((h, w, 3), np.float32) for _ in range(3))
+        obj_img = np.empty((h, w), np.int32)
+        shadow_img = np.empty((n_lights, h, w), np.float32)
+        _frame_planes(self.pixels, self.row_offsets, w, np.ascontiguousarray(radiance, np.float32),
+                      np.ascontiguousarray(bg, np.float32).reshape(h * w, 3), np.ascontiguousarray(obj, np.int32),
+                      np.ascontiguousarray(pos), np.ascontiguousarray(nrm), np.ascontiguousarray(shadow, np.float32),
+                      color.reshape(h * w, 3), obj_img.reshape(h * w), pos_img.reshape(h * w, 3),
+                      nrm_img.reshape(h * w, 3), shadow_img.reshape(n_lights, h * w))
+        return color, obj_img, pos_img, nrm_img, shadow_img
 
     def gather(self, image: np.ndarray, channels: int, dtype=np.float64) -> np.ndarray:
         """(K, channels) values of `dtype` at the fragments' pixels of a contiguous

@@ -243,18 +243,15 @@ def assemble(v: View, s: Surface, radiance: np.ndarray, bg: np.ndarray, depth: n
              shadow: np.ndarray, technique: str, params: dict, shading: str, log: PassLog,
              reflected: np.ndarray | None = None) -> Frame:
     """Frame from per-fragment radiance (K, 3), background (H, W, 3) and shadow (K, L)."""
-    f = s.frags
-    color = f.scatter(np.ascontiguousarray(radiance, np.float32), into=bg.copy())
-    h, w = f.shape
-    shadow_img = np.ones((h, w, v.emitters.n_lights), np.float32)
-    f.scatter(np.ascontiguousarray(shadow, np.float32), into=shadow_img)
+    color, object_id, position, normal, shadow_img = s.frags.frame_planes(
+        radiance, bg, s.object, s.position, s.normal, np.asarray(shadow).reshape(len(s.frags), v.emitters.n_lights))
     return Frame(
         color=color,
         depth=depth.copy(),
-        object_id=f.scatter(s.object, fill=-1, dtype=np.int32),
-        position=f.scatter(s.position, dtype=np.float32),
-        normal=f.scatter(s.normal, dtype=np.float32),
-        shadow=np.ascontiguousarray(np.moveaxis(shadow_img, -1, 0)),
+        object_id=object_id,
+        position=position,
+        normal=normal,
+        shadow=shadow_img,
         technique=technique,
         params=dict(params),
         shading=shading,
