@@ -32,7 +32,7 @@ def _ground_truth_pass(passes: list, name: str, cached: bool, seconds) -> None:
                    "reason": "from the reference cache" if cached else f"rendered in {seconds:.2f} s"})
 
 
-FLIP_CACHE_VERSION = 1
+FLIP_CACHE_VERSION = 2
 
 
 def _digest(a: np.ndarray) -> str:
@@ -46,7 +46,8 @@ def metric_cache(cache: ReferenceCache) -> ReferenceCache:
     return ReferenceCache(cache.root / "metrics")
 
 
-def cached_flip_map(cache: ReferenceCache, test: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, bool]:
+def cached_flip_map(cache: ReferenceCache, test: np.ndarray, reference: np.ndarray,
+                    valid: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
     """(HDR-FLIP map (H, W) float32 of test against reference, whether it came from the
     cache). The map is a pure function of the two images, so it is cached by their
     content (and flip-evaluator's version): an unchanged image against an unchanged
@@ -56,9 +57,10 @@ def cached_flip_map(cache: ReferenceCache, test: np.ndarray, reference: np.ndarr
     cache = metric_cache(cache)
     key = cache_key({"kind": "flip_map", "version": FLIP_CACHE_VERSION, "mode": "HDR",
                      "flip_evaluator": importlib.metadata.version("flip-evaluator"),
-                     "test": _digest(test), "reference": _digest(reference)})
+                     "test": _digest(test), "reference": _digest(reference),
+                     "valid": None if valid is None else _digest(valid)})
     entry, created = cache.get_or_create(
-        key, lambda: ({"flip": perceptual.flip_map(test, reference, "HDR")}, {"kind": "flip_map"}))
+        key, lambda: ({"flip": perceptual.flip_map(test, reference, "HDR", valid)}, {"kind": "flip_map"}))
     return entry.arrays("flip")["flip"], not created
 
 
@@ -179,10 +181,10 @@ def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, sha
     _ground_truth_pass(passes, "reference", ref.cached, ref.meta.get("time_s", 0.0))
     _ground_truth_pass(passes, "oracles", orc.cached, sum(orc.meta.get("time_s", {}).values()))
 
-    flip_map, flip_cached = cached_flip_map(cache, frame.color, ref.mean)
-    _flip_pass(passes, "metrics:flip", flip_cached)
     emitters = regions.emitter_pixels(scene, orc.object_id)
     counted = ~emitters
+    flip_map, flip_cached = cached_flip_map(cache, frame.color, ref.mean, counted & (orc.object_id >= 0))
+    _flip_pass(passes, "metrics:flip", flip_cached)
     if maps is not None:
         maps["flip"], maps["shows"] = flip_map, shows
     found = image_metrics(frame, ref, counted, flip_map)
@@ -206,7 +208,7 @@ def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, sha
     else:
         _skip(passes, "metrics:soft_shadow", "no area light")
     if frame.reflected is not None and orc.reflective.any() and scene.environment is not None:
-        env_map, env_cached = cached_flip_map(cache, frame.reflected, orc.env_reflection)
+        env_map, env_cached = cached_flip_map(cache, frame.reflected, orc.env_reflection, orc.reflective)
         _flip_pass(passes, "metrics:env_flip", env_cached)
         found.update(m.env_metrics(frame.reflected, orc.env_reflection, orc.reflective & (frame.object_id == orc.object_id),
                                    flip_precomputed=env_map))

@@ -7,6 +7,9 @@ Rec.709 RGB; argument order is always (test, reference, ...).
 """
 from __future__ import annotations
 
+import logging
+from dataclasses import dataclass
+
 import flip_evaluator
 import numpy as np
 
@@ -14,9 +17,105 @@ import colour
 
 _REC709_LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 # flip-evaluator exits the process when the reference's peak luminance is below
-# float32 epsilon (its start exposure exceeds its stop exposure); below this peak we
-# choose the exposure range ourselves (see `flip_map`).
+# float32 epsilon (its start exposure exceeds its stop exposure); below this peak
+# luminance an image gives no exposure range (see `hdr_exposure_range`).
 _FLIP_MIN_PEAK = 1e-6
+
+#: penumbra's HDR-FLIP tone mapper (FLIP's default; docs/metrics.md, "FLIP's exposure range").
+FLIP_TONEMAPPER = "aces"
+# HDR-FLIP's tone curves T(x) = (a x² + b x + c) / (d x² + e x + f), as (a, b, c, d, e, f)
+# (the HDR-FLIP paper; flip-evaluator's table). ACES carries FLIP's 0.6 pre-exposure.
+_TONE_CURVES = {
+    "reinhard": (0.0, 1.0, 0.0, 0.0, 1.0, 1.0),
+    "aces": (0.6 * 0.6 * 2.51, 0.6 * 0.03, 0.0, 0.6 * 0.6 * 2.43, 0.6 * 0.59, 0.14),
+    "hable": (0.231683, 0.013791, 0.0, 0.18, 0.3, 0.018),
+}
+# The tone-mapped value HDR-FLIP's automatic exposures aim for: the start exposure maps
+# the peak luminance to it, the stop exposure the median luminance.
+_FLIP_TARGET = 0.85
+# flip-evaluator (v1.7) raises a median luminance of 0 to float32 epsilon.
+_FLT_EPS = np.float32(np.finfo(np.float32).eps)
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ExposureRange:
+    """An HDR-FLIP exposure range: `count` exposures, log2 steps from `start` to `stop`
+    (FLIP's c_start, c_stop). `source` says which pixels it came from: "valid" (the
+    reference's valid pixels), "reference" (all of the reference's) or "test" (a black
+    reference: the test image's)."""
+
+    start: float
+    stop: float
+    count: int
+    source: str = "valid"
+
+    def parameters(self) -> dict:
+        """flip-evaluator's `parameters` entries for this range."""
+        return {"startExposure": self.start, "stopExposure": self.stop, "numExposures": self.count}
+
+
+def _tone_target(tonemapper: str) -> np.float32:
+    """x* > 0 with T(x*) = 0.85 for the tone curve T: the larger root of
+    (a − 0.85 d) x² + (b − 0.85 e) x + (c − 0.85 f) = 0 (float32, as flip-evaluator)."""
+    a, b, c, d, e, f = (np.float32(v) for v in _TONE_CURVES[tonemapper])
+    t = np.float32(_FLIP_TARGET)
+    qa, qb, qc = a - t * d, b - t * e, c - t * f
+    if qa == 0:
+        return -qc / qb
+    half = np.float32(-0.5) * (qb / qa)
+    return half + np.sqrt(half * half - qc / qa)
+
+
+def _luminance32(x: np.ndarray) -> np.ndarray:
+    """Rec.709 luminance (H, W) of a float32 (H, W, 3) image, in float32 as FLIP sums it."""
+    w = _REC709_LUMINANCE.astype(np.float32)
+    return x[..., 0] * w[0] + x[..., 1] * w[1] + x[..., 2] * w[2]
+
+
+def exposure_range_of(luminance, tonemapper: str = FLIP_TONEMAPPER, source: str = "valid") -> ExposureRange | None:
+    """HDR-FLIP's automatic exposure range for these luminances (any shape), or None
+    when there are none or their peak is below 1e-6:
+
+        x*    = the input luminance the tone curve maps to 0.85
+        start = log2(x* / Y_max),  stop = log2(x* / max(Y_median, float32 eps)),
+        count = max(2, ceil(stop − start)),
+
+    Y_median the ⌊n/2⌋-th smallest (0-based) of the n values — flip-evaluator's formula
+    (v1.7), which it applies to every pixel of the reference."""
+    y = np.asarray(luminance, np.float32).ravel()
+    if y.size == 0 or not float(y.max()) >= _FLIP_MIN_PEAK:
+        return None
+    x_star = _tone_target(tonemapper)
+    peak = y.max()
+    median = max(np.partition(y, y.size // 2)[y.size // 2], _FLT_EPS)
+    start, stop = np.log2(x_star / peak), np.log2(x_star / median)
+    count = max(2, int(np.ceil(stop - start)))
+    return ExposureRange(float(start), float(stop), count, source)
+
+
+def hdr_exposure_range(reference, valid=None, test=None, tonemapper: str = FLIP_TONEMAPPER) -> ExposureRange | None:
+    """penumbra's HDR-FLIP exposure range for a reference (H, W[, 3]): FLIP's own formula
+    (`exposure_range_of`) over the reference's `valid` pixels ((H, W) bool; None: every
+    pixel, which is FLIP's automatic choice). It depends on the reference and the mask
+    alone, so every test image against one reference gets the same range — except when
+    the reference is black on them: then all of the reference's pixels, and when it is
+    black everywhere, the test image's (when given). None: no range (all black)."""
+    r = _as_rgb(np.clip(np.asarray(reference, np.float32), 0.0, None))
+    lum = _luminance32(r)
+    if valid is not None:
+        valid = np.asarray(valid, bool)
+        if valid.shape != lum.shape:
+            raise ValueError(f"valid has shape {valid.shape}, the images are {lum.shape}")
+        found = exposure_range_of(lum[valid], tonemapper, "valid")
+        if found is not None:
+            return found
+    found = exposure_range_of(lum, tonemapper, "reference")
+    if found is not None or test is None:
+        return found
+    t = _as_rgb(np.clip(np.asarray(test, np.float32), 0.0, None))
+    return exposure_range_of(_luminance32(t), tonemapper, "test")
 
 
 def image_pair(test, reference) -> tuple[np.ndarray, np.ndarray]:
@@ -69,38 +168,33 @@ def _flip_input(x: np.ndarray, mode: str, name: str) -> np.ndarray:
     return np.ascontiguousarray(np.clip(x, 0.0, 1.0 if mode == "LDR" else None))
 
 
-def _peak_luminance(x: np.ndarray) -> float:
-    return float((x @ _REC709_LUMINANCE).max())
+def flip_evaluate(test, reference, mode: str = "HDR", valid=None) -> tuple[np.ndarray, ExposureRange | None]:
+    """(per-pixel FLIP error, float32 (H, W); the HDR exposure range it used, None in
+    LDR mode or when both images are black) of (H, W[, 3]) images via flip-evaluator.
 
-
-def _hdr_exposures(test: np.ndarray, reference: np.ndarray) -> dict | None:
-    """FLIP parameters for HDR: {} (FLIP's own exposures from the reference) unless the
-    reference is black (peak luminance < 1e-6), then the exposures FLIP picks for the
-    test image; None when both are black (their FLIP error is taken as 0)."""
-    if _peak_luminance(reference) >= _FLIP_MIN_PEAK:
-        return {}
-    if _peak_luminance(test) < _FLIP_MIN_PEAK:
-        return None
-    _, _, params = flip_evaluator.evaluate(test, test, "HDR", applyMagma=False,
-                                           computeMeanError=False, parameters={})
-    return {k: params[k] for k in ("startExposure", "stopExposure", "numExposures")}
-
-
-def flip_map(test, reference, mode: str = "HDR") -> np.ndarray:
-    """Per-pixel FLIP error, float32 (H, W), of (H, W[, 3]) images via flip-evaluator.
-
-    mode "HDR": linear RGB, clipped to >= 0; FLIP's default exposure range (from
-    the reference) unless the reference is black, see `_hdr_exposures`.
-    mode "LDR": sRGB-encoded values, clipped to [0, 1].
+    mode "HDR": linear RGB, clipped to >= 0; the exposure range is penumbra's
+    (`hdr_exposure_range`: FLIP's formula over the reference's `valid` pixels, (H, W)
+    bool; None: every pixel), passed to FLIP explicitly. Two black images: error 0.
+    mode "LDR": sRGB-encoded values, clipped to [0, 1]; `valid` is not used.
     Raises ValueError for mismatched shapes, an unknown mode or non-finite values.
     """
     if mode not in ("HDR", "LDR"):
         raise ValueError(f"FLIP mode must be 'HDR' or 'LDR', got {mode!r}")
     t, r = image_pair(test, reference)
     t, r = _flip_input(t, mode, "test"), _flip_input(r, mode, "reference")
-    params = _hdr_exposures(t, r) if mode == "HDR" else {}
-    if params is None:
-        return np.zeros(t.shape[:2], np.float32)
+    exposures, params = None, {}
+    if mode == "HDR":
+        exposures = hdr_exposure_range(r, valid, test=t)
+        if exposures is None:
+            return np.zeros(t.shape[:2], np.float32), None
+        params = exposures.parameters()
+        _log.debug("HDR-FLIP: %d exposures, %.3f to %.3f (from the %s pixels)",
+                   exposures.count, exposures.start, exposures.stop, exposures.source)
     emap, _, _ = flip_evaluator.evaluate(r, t, mode, applyMagma=False,
                                          computeMeanError=False, parameters=params)
-    return np.asarray(emap, dtype=np.float32).reshape(t.shape[:2])
+    return np.asarray(emap, dtype=np.float32).reshape(t.shape[:2]), exposures
+
+
+def flip_map(test, reference, mode: str = "HDR", valid=None) -> np.ndarray:
+    """Per-pixel FLIP error, float32 (H, W): `flip_evaluate` without the range."""
+    return flip_evaluate(test, reference, mode, valid)[0]
