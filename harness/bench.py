@@ -164,35 +164,40 @@ TECHNIQUE_SCENES = {
 
 def bench_techniques(res: int = 512, repeats: int = 5, progress=None) -> list[dict]:
     """Median ms of a res² render per registered technique (default parameters, or a
-    bias that removes acne for shadow_map), plus a 32-value shadow-map bias sweep that
-    reuses the light's depth against one render of the same settings."""
+    bias that removes acne for shadow_map), each alternating with `forward` on the same
+    scene (`forward_ms`: the baseline its ratio is taken against, measured in the same
+    run), plus a 32-value shadow-map bias sweep that reuses the light's depth against
+    one render of the same settings."""
     from rasterizer import registry, render
     from rasterizer.techniques import shadow_map
     from scenes import load
 
-    def median_ms(fn):
-        fn()  # warm-up (JIT)
-        times = []
+    def medians_ms(*fns):
+        """Median ms of each fn, their runs interleaved (after one warm-up each)."""
+        for fn in fns:
+            fn()  # warm-up (JIT)
+        times = [[] for _ in fns]
         for _ in range(repeats):
-            start = time.perf_counter()
-            fn()
-            times.append(time.perf_counter() - start)
-        return statistics.median(times) * 1e3
+            for fn, ts in zip(fns, times):
+                start = time.perf_counter()
+                fn()
+                ts.append(time.perf_counter() - start)
+        return [statistics.median(ts) * 1e3 for ts in times]
 
     rows = []
     for name in registry():
-        scene = load(TECHNIQUE_SCENES.get(name, "box_on_plane"), width=res, height=res)
+        scene_name = TECHNIQUE_SCENES.get(name, "box_on_plane")
+        scene = load(scene_name, width=res, height=res)
         params = {"slope_bias": 1.0} if name == "shadow_map" else {}
-        rows.append({"case": name, "scene": TECHNIQUE_SCENES.get(name, "box_on_plane"), "res": res,
-                     "params": params, "ms_median": median_ms(lambda: render(scene, name, params)),
-                     "repeats": repeats})
+        ms, forward_ms = medians_ms(lambda: render(scene, name, params), lambda: render(scene, "forward"))
+        rows.append({"case": name, "scene": scene_name, "res": res, "params": params, "ms_median": ms,
+                     "forward_ms": forward_ms, "repeats": repeats})
         if progress:
             progress(rows[-1])
     scene = load("grazing_light", width=res, height=res)
     base = {"slope_bias": 1.0, "pcf": 3}
     grid = [{**base, "bias": float(b)} for b in np.linspace(0.0, 2e-3, 32)]
-    one = median_ms(lambda: render(scene, "shadow_map", base))
-    many = median_ms(lambda: shadow_map.sweep(scene, grid))
+    one, many = medians_ms(lambda: render(scene, "shadow_map", base), lambda: shadow_map.sweep(scene, grid))
     rows.append({"case": "shadow_map bias sweep ×32", "scene": "grazing_light", "res": res, "params": base,
                  "ms_median": many, "single_render_ms": one, "ratio": many / one, "repeats": repeats})
     if progress:

@@ -45,13 +45,13 @@ def _check_out(path: str) -> Path:
 
 
 def cmd_render(args) -> int:
+    out = _check_out(args.out)
+    check_size(args)
+    scene = load_scene(args.scene, args.width, args.height)  # a bad file fails before the rasterizer loads
     from rasterizer import TechniqueError, render
 
     from .images import write_image
 
-    out = _check_out(args.out)
-    check_size(args)
-    scene = load_scene(args.scene, args.width, args.height)
     try:
         frame = render(scene, args.technique, parse_params(args.param), args.shading)
     except TechniqueError as exc:
@@ -101,15 +101,14 @@ def cmd_reference(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from rasterizer import TechniqueError
-
-    from .compare import compare
-
     check_size(args)
     scene = load_scene(args.scene, args.width, args.height)
     settings = ground_truth_settings(args)
     params = parse_params(args.param)
+    from rasterizer import TechniqueError
     from rasterizer.techniques import get
+
+    from .compare import compare
 
     try:
         get(args.technique).resolve(params)  # a bad technique or parameter fails before Mitsuba starts

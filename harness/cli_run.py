@@ -26,8 +26,6 @@ def _is_suite_file(path: Path) -> bool:
 def _suite_from_targets(targets: Sequence[str], quick: bool):
     """The suite to run: the default suite, one suite file, or scenes (library names or
     scene files) × every technique that applies."""
-    from rasterizer import registry
-
     from .run import default_suite, quick_settings
     from .suite import Case, Suite, SuiteError, load_suite, unique
 
@@ -42,8 +40,10 @@ def _suite_from_targets(targets: Sequence[str], quick: bool):
         except SuiteError as exc:
             raise UserError(str(exc)) from None
         return quick_settings(suite) if quick else suite
-    for t in targets:
+    for t in targets:  # a bad scene fails here, before the rasterizer loads
         load_scene(str(Path(t).resolve()) if t.endswith(".toml") else t, 8, 8)
+    from rasterizer import registry
+
     refs = [str(Path(t).resolve()) if t.endswith(".toml") else t for t in targets]
     suite = Suite(unique(Case(r, tech) for r in refs for tech in sorted(registry())), name="scenes")
     return quick_settings(suite) if quick else suite

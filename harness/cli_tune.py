@@ -9,11 +9,8 @@ import sys
 import time
 from pathlib import Path
 
-from scenes.files import atomic_write
-
 from .cli_common import UserError, activate_mitsuba, check_size, load_scene, out_dir, parse_params, reference_cache
-from .tune import (DEFAULT_ROUNDS, DEFAULT_WEIGHTS, KNOBS, WEIGHTS, TuneError, check_bias, check_search, tune_bias,
-                   tune_samples)
+from .tune_settings import DEFAULT_ROUNDS, DEFAULT_WEIGHTS, KNOBS, WEIGHTS, TuneError
 
 
 def parse_weights(text: str | None) -> dict:
@@ -100,10 +97,6 @@ def _mode(args) -> str:
 
 
 def cmd_tune(args) -> int:
-    from rasterizer import TechniqueError
-
-    from .reference import ReferenceSettings, oracles
-
     try:
         mode = _mode(args)
         weights = parse_weights(args.weights) if mode == "bias" else None
@@ -115,7 +108,12 @@ def cmd_tune(args) -> int:
         raise UserError(f"--area-samples {args.area_samples}: must be between 1 and {1 << 20}")
     out = out_dir(args.out) if args.out is not None else None
     params = parse_params(args.param)
-    scene = load_scene(args.scene, args.width, args.height)
+    scene = load_scene(args.scene, args.width, args.height)  # a bad file fails before the numeric stack loads
+    from rasterizer import TechniqueError
+
+    from .reference import ReferenceSettings, oracles
+    from .tune import check_bias, check_search, tune_bias, tune_samples
+
     try:
         if mode == "bias":  # a bad request fails before Mitsuba starts
             check_bias(params)
@@ -144,6 +142,8 @@ def cmd_tune(args) -> int:
 
 
 def _write(path: Path, result: dict) -> None:
+    from scenes.files import atomic_write
+
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write(path, json.dumps(result, indent=2, allow_nan=False) + "\n")

@@ -13,20 +13,21 @@ from pathlib import Path
 
 import numpy as np
 
-from reports.images import srgb_encode, write_png as write_srgb_png
-from scenes.files import write_exr
-
 IMAGE_SUFFIXES = (".png", ".exr")
 
 
 def exposed(linear: np.ndarray, exposure: float = 0.0) -> np.ndarray:
     """(H, W, 3) linear float → (H, W, 3) uint8 sRGB after scaling by 2^exposure (stops)."""
+    from reports.images import srgb_encode  # (the reports package loads matplotlib with it)
+
     return srgb_encode(np.asarray(linear) * (2.0**exposure))
 
 
 def write_png(path, linear: np.ndarray, exposure: float = 0.0) -> None:
     """8-bit sRGB PNG of `linear` at `exposure`, tagged as sRGB (an sRGB chunk, rendering
     intent 0: perceptual)."""
+    from reports.images import write_png as write_srgb_png
+
     write_srgb_png(path, exposed(linear, exposure), srgb_chunk=True)
 
 
@@ -38,6 +39,8 @@ def write_image(path, linear: np.ndarray, exposure: float = 0.0) -> None:
         raise ValueError(f"{path}: output must end in .png or .exr")
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     if suffix == ".exr":
+        from scenes.files import write_exr
+
         write_exr(path, linear)
     else:
         write_png(path, linear, exposure)

@@ -17,7 +17,8 @@ Conventions:
 - Argument order is always (test, reference, ...).
 
 The per-pixel perceptual maps the colour metrics average (CIEDE2000, FLIP) are
-harness/perceptual.py's.
+harness/perceptual.py's; it is imported by the functions that use it (colour-science and
+flip-evaluator take about a second to import, and most callers need neither).
 """
 from __future__ import annotations
 
@@ -26,16 +27,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .perceptual import de2000_map, flip_map, image_pair
+from .metric_names import ENV_NAMES, HARD_SHADOW_NAMES, SOFT_SHADOW_NAMES  # noqa: F401 (m.ENV_NAMES, …)
 
 # relMSE regularizer: (t - r)^2 / (r^2 + RELMSE_EPS), so near-black pixels do not dominate.
 RELMSE_EPS = 1e-2
 # Soft-shadow classes by area-light visibility fraction V.
 UMBRA_MAX_V = 0.02  # umbra: V <= 0.02
 LIT_MIN_V = 0.98  # fully lit: V >= 0.98; penumbra: 0.02 < V < 0.98
-HARD_SHADOW_NAMES = ("acne_rate", "leak_rate", "acne_mae", "leak_mae", "edge_error")
-SOFT_SHADOW_NAMES = ("penumbra_mae", "penumbra_rmse", "umbra_error", "lit_error")
-ENV_NAMES = ("env_rmse", "env_relmse", "env_de2000_mean", "env_de2000_p95", "env_flip")
 
 
 @dataclass(frozen=True, eq=False)
@@ -287,6 +285,8 @@ def soft_shadow_metrics(shadow, visibility, valid=None) -> dict[str, Metric]:
 
 
 def _env_inputs(test, reference, mask):
+    from .perceptual import image_pair
+
     t, r = image_pair(test, reference)
     return t, r, _mask(mask, t.shape[:2], "mask")
 
@@ -315,6 +315,8 @@ def env_relmse(test, reference, mask=None) -> Metric:
 def env_de2000_mean(test, reference, mask=None) -> Metric:
     """`env_de2000_mean`: mean CIEDE2000 over reflective pixels (CIELab from linear
     Rec.709, D65, Y = 1 → L* = 100; see `perceptual.lab_from_linear`). Error map: ΔE00."""
+    from .perceptual import de2000_map
+
     t, r, m = _env_inputs(test, reference, mask)
     return _mean_metric(de2000_map(t, r, m), m)
 
@@ -328,6 +330,8 @@ def _p95(de: np.ndarray, counted: np.ndarray) -> Metric:
 def env_de2000_p95(test, reference, mask=None) -> Metric:
     """`env_de2000_p95`: 95th percentile (numpy's linear interpolation) of CIEDE2000
     over reflective pixels. Error map: ΔE00."""
+    from .perceptual import de2000_map
+
     t, r, m = _env_inputs(test, reference, mask)
     return _p95(de2000_map(t, r, m), m)
 
@@ -336,6 +340,8 @@ def env_flip(test, reference, mask=None, precomputed: np.ndarray | None = None) 
     """`env_flip`: the HDR-FLIP map of the whole images, averaged over reflective pixels
     (FLIP is spatial, so unmasked neighbours still shape each pixel's error).
     precomputed: that map (H, W) float32 when the caller has it (a cache)."""
+    from .perceptual import flip_map
+
     t, r, m = _env_inputs(test, reference, mask)
     fmap = flip_map(t, r, "HDR") if precomputed is None else precomputed
     return _mean_metric(np.asarray(fmap, np.float64), m)
@@ -344,6 +350,8 @@ def env_flip(test, reference, mask=None, precomputed: np.ndarray | None = None) 
 def env_metrics(test, reference, mask=None, flip_precomputed: np.ndarray | None = None) -> dict[str, Metric]:
     """`env_rmse`, `env_relmse`, `env_de2000_mean`, `env_de2000_p95`, `env_flip`
     (flip_precomputed: the HDR-FLIP map of test against reference, if known)."""
+    from .perceptual import de2000_map
+
     t, r, m = _env_inputs(test, reference, mask)
     de = de2000_map(t, r, m)
     return {
@@ -393,6 +401,8 @@ def flip(test, reference, mask=None, mode: str = "HDR", precomputed: np.ndarray 
     sRGB-encoded [0, 1] images (see `flip_map`). Error map: the FLIP map.
     precomputed: flip_map(test, reference, mode) when the caller has it (a cache).
     """
+    from .perceptual import flip_map
+
     t, r, m = _env_inputs(test, reference, mask)
     fmap = flip_map(t, r, mode) if precomputed is None else precomputed
     return _mean_metric(np.asarray(fmap, np.float64), m)

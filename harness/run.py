@@ -9,9 +9,11 @@ multi_light samples, cube/sphere-map resolution, mirror depth). The planner
 apply as skipped; references are rendered once per scene (the cache) with the depth the
 scene needs.
 
-Units run in `jobs` spawned worker processes (harness/worker.py; each activates Mitsuba
-once), or as tasks on a Dask cluster (harness/distributed.py); records come back in case
-order, so the results do not depend on the number of workers. Each finished unit is
+Units run in `jobs` spawned worker processes (harness/worker.py; started before the
+variant probe, which their imports overlap; a task is units of one scene, which read its
+ground truth once; Mitsuba loads only where a ground truth is missing from the cache), or
+as tasks on a Dask cluster (harness/distributed.py); records come back in case order, so
+the results do not depend on the number of workers. Each finished unit is
 journalled under DIR/.partial/ (harness/journal.py); results.json is written once,
 atomically, at the end, so an interrupted run leaves it absent (or the previous complete
 one), and `resume=True` continues from the journalled units.
@@ -35,7 +37,7 @@ from scenes.files import atomic_write
 from .journal import journal_dir, json_default, load_unit, save_unit
 from .plan import plan
 from .suite import Case, Suite, unique
-from .worker import execute, worker_init
+from .worker import run_units, truth_task, unit_task, worker_init
 
 
 # --- the default suite ---------------------------------------------------------------------
@@ -116,53 +118,139 @@ def environment(jobs: int) -> dict:
             "numba_threads": numba.get_num_threads(), "jobs": jobs, **versions}
 
 
-def _execute_local(units, jobs: int, cache_root, on_done) -> None:
-    """Run units in this process (jobs = 1) or in `jobs` spawned workers; on_done(unit,
-    results) as each finishes. With workers, the ground truth comes first: each distinct
-    reference and oracle set is its own job (as on a Dask cluster), and a unit is
-    submitted once everything it reads is in the cache — no worker sits on another's
-    cache lock. Ctrl-C cancels what has not started."""
-    if jobs <= 1:
-        for unit in units:
-            on_done(unit, execute(unit, cache_root))
-        return
-    from .ground_truth import client_variant, ensure_ground_truth, ground_truth_needs
+def _by_scene(units) -> list:
+    """The units, those of one scene together (in order of each scene's first unit)."""
+    order: dict = {}
+    for unit in units:
+        order.setdefault(unit.scene_name, []).append(unit)
+    return [unit for group in order.values() for unit in group]
+
+
+def _tasks(units, jobs: int) -> list[list]:
+    """The units as pool tasks: one scene's units together (a task reads its scene's
+    ground truth once), a scene's cut into chunks of at most ~total/(8·jobs) cases so
+    that no task is much of a worker's share (a unit is never cut: its cases share one
+    PassMemo); biggest first (by cases)."""
+    limit = max(1, sum(len(u.cases) for u in units) // (8 * jobs))
+    groups: dict = {}
+    for unit in units:
+        groups.setdefault(unit.scene_name, []).append(unit)
+    tasks = []
+    for group in groups.values():
+        chunk, size = [], 0
+        for unit in sorted(group, key=lambda u: -len(u.cases)):
+            if chunk and size + len(unit.cases) > limit:
+                tasks.append(chunk)
+                chunk, size = [], 0
+            chunk.append(unit)
+            size += len(unit.cases)
+        tasks.append(chunk)
+    return sorted(tasks, key=lambda t: -sum(len(u.cases) for u in t))
+
+
+def start_pool(jobs: int) -> ProcessPoolExecutor:
+    """`jobs` spawned worker processes, started now (each imports the rasterizer and the
+    metrics while the caller goes on: planning, the variant probe)."""
     from .runtime import worker_threads
 
-    variant, version = client_variant()
-    needs = [ground_truth_needs(u, variant, version) for u in units]
-    truths = {}  # dask-style key → (scene, settings, part), first unit's scene
-    for unit, need in zip(units, needs):
-        for key, (part, settings) in need.items():
-            truths.setdefault(key, (unit.scene, settings, part))
     # spawn, not fork: a process that has loaded Dr.Jit/LLVM cannot be forked safely
     pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=worker_init,
-                               initargs=(worker_threads(jobs),))
+                               initargs=(worker_threads(jobs), True))
+    for _ in range(jobs):  # a pool spawns a worker per submitted task
+        pool.submit(os.getpid)
+    return pool
+
+
+def _execute_local(units, jobs: int, cache_root, on_done, choice=None, pool=None) -> None:
+    """Run units in this process (jobs = 1) or in `pool`'s workers (started by
+    `start_pool(jobs)` unless given); on_done(unit, results) as each finishes. With
+    workers, the ground truth comes first: each distinct reference and oracle set missing
+    from the cache is its own job (as on a Dask cluster), and a task (`_tasks`: units of
+    one scene) is submitted once everything it reads is in the cache — no worker sits on
+    another's cache lock. Ctrl-C cancels what has not started. choice: the VariantChoice
+    (None: `choose_variant()`)."""
+    from .variant import choose_variant
+
+    choice = choice if choice is not None else choose_variant()
+    if not units:
+        return
+    if jobs <= 1:
+        for unit, results in run_units(_by_scene(units), cache_root, choice):
+            on_done(unit, results)
+        return
+    import importlib.metadata
+
+    from .cache import ReferenceCache
+    from .ground_truth import ground_truth_keys
+
+    version = importlib.metadata.version("mitsuba")  # as ground_truth.client_variant names it
+    cache = ReferenceCache(cache_root) if cache_root else ReferenceCache()
+    tasks = _tasks(units, jobs)
+    needs, truths, keys = [], {}, {}
+    for task in tasks:
+        unit = task[0]  # the units of a task share the scene and the settings
+        if (unit.scene_name, unit.settings) not in keys:
+            keys[unit.scene_name, unit.settings] = {
+                f"{part}-{key}": (part, key) for part, key in
+                ground_truth_keys(unit.scene, unit.settings, choice.variant, version).items()}
+        found = keys[unit.scene_name, unit.settings]
+        needs.append(set(found))
+        for name, (part, key) in found.items():
+            truths.setdefault(name, (unit.scene, unit.settings, part, key))
+    ready = {name for name, (*_, key) in truths.items() if cache.get(key) is not None}  # no job for those
+    pool = pool if pool is not None else start_pool(jobs)
     try:
-        # the costliest ground truth first (area-light oracles), biggest units first
-        order = sorted(truths, key=lambda k: (not k.startswith("oracles"), k))
-        pending = {pool.submit(ensure_ground_truth, *truths[k][:2], cache_root, truths[k][2]): ("truth", k)
-                   for k in order}
-        waiting = sorted(zip(units, needs), key=lambda un: -len(un[0].cases))
-        ready: set = set()
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in done:
-                kind, item = pending.pop(future)
-                if kind == "truth":
-                    future.result()
-                    ready.add(item)
-                else:
-                    on_done(item, future.result())
-            still = []
-            for unit, need in waiting:
-                if set(need) <= ready:
-                    pending[pool.submit(execute, unit, cache_root)] = ("unit", unit)
-                else:
-                    still.append((unit, need))
-            waiting = still
+        _schedule(pool, jobs, tasks, needs, truths, ready, cache_root, choice, on_done)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _schedule(pool, jobs: int, tasks, needs, truths: dict, ready: set, cache_root, choice, on_done) -> None:
+    """Keep `jobs` + 1 jobs in the pool (so that the order is this one, not the pool's
+    queue's): the missing ground truth first — a scene's oracles, then its reference,
+    scenes by the work they hold up — then the tasks whose ground truth is in the cache,
+    biggest first; small tasks are the last to run, and the workers finish together."""
+    def size(task):
+        return sum(len(u.cases) for u in task)
+
+    held_up: dict = {}
+    for task, need in zip(tasks, needs):
+        for name in need:
+            held_up[name] = held_up.get(name, 0) + size(task)
+    queue = sorted((k for k in truths if k not in ready), key=lambda k: (-held_up[k], not k.startswith("oracles"), k))
+    waiting = sorted(zip(tasks, needs), key=lambda tn: -size(tn[0]))
+    pending: dict = {}
+
+    def fill():
+        while len(pending) < jobs + 1:
+            if queue:
+                name = queue.pop(0)
+                scene, settings, part, _ = truths[name]
+                pending[pool.submit(truth_task, choice, scene, settings, cache_root, part)] = ("truth", name)
+                continue
+            free = next((i for i, (_, need) in enumerate(waiting) if need <= ready), None)
+            if free is None:
+                return
+            task, _ = waiting.pop(free)
+            pending[pool.submit(unit_task, task, cache_root, choice)] = ("units", task)
+
+    fill()
+    while pending:
+        done, _ = wait(pending, return_when=FIRST_COMPLETED)
+        finished = []
+        for future in done:
+            kind, item = pending.pop(future)
+            result = future.result()
+            if kind == "truth":
+                ready.add(item)
+            else:
+                finished.append((item, result))
+        fill()  # the workers get their next job before this process journals the results
+        for task, result in finished:
+            for unit, results in zip(task, result):
+                on_done(unit, results)
+    if waiting:  # cannot happen: every need is in the cache or was queued
+        raise RuntimeError(f"{len(waiting)} tasks never got their ground truth")
 
 
 def run(suite: Suite, out_dir, jobs: int = 1, progress=None, resume: bool = False, thresholds=None,
@@ -180,10 +268,6 @@ def run(suite: Suite, out_dir, jobs: int = 1, progress=None, resume: bool = Fals
         from .distributed import connect
 
         client = connect(scheduler)
-    choice = choose_variant()  # once here: workers inherit the environment it sets
-    if choice.llvm_path:
-        os.environ["DRJIT_LIBLLVM_PATH"] = choice.llvm_path
-    os.environ["PENUMBRA_VARIANT"] = choice.variant
     units, skips = plan(suite)
     out.mkdir(parents=True, exist_ok=True)
     journal = journal_dir(out, suite, resume)
@@ -209,15 +293,25 @@ def run(suite: Suite, out_dir, jobs: int = 1, progress=None, resume: bool = Fals
             on_done(unit, done, reused=True)
     resumed = len(units) - len(todo)
     cache_root = os.environ.get("PENUMBRA_CACHE")
-    if client is not None:
-        from .distributed import execute_on_cluster
+    # local workers start before the variant probe: their imports overlap it
+    pool = start_pool(jobs) if client is None and jobs > 1 and todo else None
+    try:
+        choice = choose_variant()  # once here: its environment for this process and Dask; local tasks get it
+        if choice.llvm_path:
+            os.environ["DRJIT_LIBLLVM_PATH"] = choice.llvm_path
+        os.environ["PENUMBRA_VARIANT"] = choice.variant
+        if client is not None:
+            from .distributed import execute_on_cluster
 
-        try:
-            execute_on_cluster(client, todo, cache_root, on_done)
-        finally:
-            client.close()
-    else:
-        _execute_local(todo, jobs, cache_root, on_done)
+            try:
+                execute_on_cluster(client, todo, cache_root, on_done)
+            finally:
+                client.close()
+        else:
+            _execute_local(todo, jobs, cache_root, on_done, choice, pool)
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
 
     records = [finished[i][0] for i in sorted(finished)]
     skipped = [s for _, s in skips]
@@ -267,9 +361,11 @@ def _technique_images(images: dict, band_px: float):
 def _report(out: Path, suite: Suite, records, skipped, finished, env, elapsed, checks) -> None:
     from reports import SceneImages, record_key, write_report
 
-    from .compare import compare
+    from .metrics import boundary_band
 
-    band_px = inspect.signature(compare).parameters["band_px"].default  # the records' band
+    # the records' band: compare's default, which tests/harness/test_compare.py holds equal
+    # to the metrics' (importing compare here would load colour-science and FLIP for it)
+    band_px = inspect.signature(boundary_band).parameters["band_px"].default
     scenes: dict = {}
     for i in sorted(finished):
         record, images = finished[i]

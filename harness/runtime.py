@@ -18,14 +18,16 @@ M_MMAP_THRESHOLD = -3
 def keep_freed_memory() -> bool:
     """Ask glibc to serve large blocks from the heap and never trim it. Returns whether
     the allocator accepted (False on other C libraries, where nothing changes)."""
-    name = ctypes.util.find_library("c")
-    if not name:
-        return False
-    try:
-        libc = ctypes.CDLL(name)
-        mallopt = libc.mallopt
+    try:  # the symbols this process already links (glibc's malloc among them): no search
+        mallopt = ctypes.CDLL(None).mallopt
     except (OSError, AttributeError):
-        return False
+        name = ctypes.util.find_library("c")  # runs ldconfig/gcc: tens of ms, so only as a fallback
+        if not name:
+            return False
+        try:
+            mallopt = ctypes.CDLL(name).mallopt
+        except (OSError, AttributeError):
+            return False
     return bool(mallopt(M_MMAP_THRESHOLD, 1 << 30)) and bool(mallopt(M_TRIM_THRESHOLD, 2**31 - 1))
 
 

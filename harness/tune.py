@@ -47,7 +47,8 @@ Default targets (when `--target` is left out in a samples/resolution mode):
                difference, CIEDE2000, over the reflective pixels)
 
 The command line (`penumbra tune`: options, --weights / --target parsing, the text
-report) is harness/cli_tune.py.
+report) is harness/cli_tune.py; what it offers (the bias grids, the weights, the knobs and
+their default targets) is harness/tune_settings.py, which imports no numpy.
 """
 from __future__ import annotations
 
@@ -62,49 +63,8 @@ from . import metrics as m
 from .compare import lights_of, pool_metrics, valid_pixels, soft_metrics
 from .regions import light_shows
 from .oracle import AREA_LIGHTS, HARD_LIGHTS
-
-#: The three bias parameters of shadow_map and their coarse grids (0 included,
-#: log-spaced above it). bias is in window-depth units (half-decades 1e-6 … 1e-1),
-#: slope_bias a polygon-offset factor, normal_offset in shadow-map texels.
-BIAS_KINDS = ("slope_bias", "normal_offset", "bias")
-COARSE = {
-    "slope_bias": (0.0, 0.5, 1.0, 2.0, 4.0, 8.0),
-    "normal_offset": (0.0, 0.5, 1.0, 2.0, 4.0),
-    "bias": (0.0,) + tuple(float(f"{10.0 ** (e / 2):.3g}") for e in range(-12, -1)),
-}
-#: Weight names (--weights) → the metric each weighs.
-WEIGHTS = {"acne": "acne_rate", "leak": "leak_rate", "acne_mae": "acne_mae", "leak_mae": "leak_mae",
-           "edge": "edge_error"}
-DEFAULT_WEIGHTS = {"acne": 1.0, "leak": 1.0, "acne_mae": 0.0, "leak_mae": 0.0, "edge": 0.0}
-DEFAULT_ROUNDS = 3
-
-
-@dataclass(frozen=True)
-class Knob:
-    """A samples/resolution search: the parameter, its range, the metric family, the
-    default target."""
-
-    param: str
-    lo: int
-    hi: int
-    metrics: tuple
-    default: tuple
-
-
-#: technique → its samples/resolution search. The tops keep one candidate affordable
-#: (a 4096² cube shadow map is 6 × 64 MiB); --max raises them up to the parameter's own
-#: maximum.
-KNOBS = {
-    "multi_light": Knob("samples", 1, 1024, m.SOFT_SHADOW_NAMES, ("penumbra_rmse", 0.05)),
-    "shadow_map": Knob("resolution", 16, 4096, m.HARD_SHADOW_NAMES, ("edge_error", 0.1)),
-    "cubemap": Knob("resolution", 1, 2048, m.ENV_NAMES, ("env_de2000_mean", 1.0)),
-    "spheremap": Knob("resolution", 4, 4096, m.ENV_NAMES, ("env_de2000_mean", 1.0)),
-}
-
-
-class TuneError(ValueError):
-    """A request tune cannot serve (bad target, weights, scene without what is tuned)."""
-
+from .tune_settings import (BIAS_KINDS, COARSE, DEFAULT_ROUNDS, DEFAULT_WEIGHTS, KNOBS, WEIGHTS,  # noqa: F401
+                            Knob, TuneError)
 
 # ----------------------------------------------------------------------------- bias: evaluation
 

@@ -283,6 +283,40 @@ def activate(choice: VariantChoice) -> ModuleType:
     return mi
 
 
+class DeferredMitsuba:
+    """Stands in for the ``mitsuba`` module of a VariantChoice until something needs it:
+    :meth:`variant` and ``__version__`` — all a cache key needs — answer without importing
+    it; any other attribute activates the choice (:func:`activate`) and is the module's.
+    A worker whose ground truth is all in the cache so never loads Mitsuba, Dr.Jit and
+    libLLVM (about half a second and 100 MB a process). ``__version__`` is the installed
+    distribution's version until then, as the client names the ground truth
+    (harness.ground_truth.client_variant)."""
+
+    def __init__(self, choice: VariantChoice):
+        self._choice = choice
+        self._module: ModuleType | None = None
+
+    def module(self) -> ModuleType:
+        """The activated ``mitsuba`` module (activating it the first time)."""
+        if self._module is None:
+            self._module = activate(self._choice)
+        return self._module
+
+    def variant(self) -> str:
+        return self._choice.variant if self._module is None else self._module.variant()
+
+    @property
+    def __version__(self) -> str:
+        if self._module is None:
+            return importlib.metadata.version("mitsuba")
+        return mitsuba_version(self._module)
+
+    def __getattr__(self, name: str):
+        if name.startswith("_"):  # our own slots before __init__ (copy, pickle) and dunder probes
+            raise AttributeError(name)
+        return getattr(self.module(), name)
+
+
 def mitsuba_version(mi) -> str:
     """The version of an imported ``mitsuba`` module, as cache keys name it."""
     return str(getattr(mi, "__version__", "unknown"))

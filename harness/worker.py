@@ -1,9 +1,15 @@
-"""What a worker process does with a unit of `penumbra run` (harness/plan.py): activate
-Mitsuba once, render the unit's cases with one `PassMemo` and measure each against the
-scene's ground truth (harness.compare), after an untimed warm-up render.
+"""What a worker process does with units of `penumbra run` (harness/plan.py): render
+each unit's cases with one `PassMemo` and measure each against the scene's ground truth
+(harness.compare), after an untimed warm-up render.
 
-The same `execute` runs in this process (one job), in the local spawned worker
-processes (harness/run.py) and as a Dask task (harness/distributed.py).
+Mitsuba is imported only when a ground truth is missing from the cache
+(variant.DeferredMitsuba): a worker of a run whose references and oracles are all
+cached never loads it. Units of one scene run in one call (`run_units`) read that
+scene's ground truth from the cache once.
+
+The same code runs in this process (one job: `run_units` over all the units), in the
+local spawned worker processes (harness/run.py: `unit_task` over one scene's units, and
+`truth_task`) and as a Dask task (harness/distributed.py: `execute` of one unit).
 """
 from __future__ import annotations
 
@@ -14,29 +20,79 @@ import numpy as np
 from .plan import Unit
 
 
-def worker_init(threads: int) -> None:
+def worker_init(threads: int, preload: bool = False) -> None:
     """A local worker process: glibc keeps freed memory; numba and OpenMP (FLIP, in
     flip-evaluator's loops) get `threads` (runtime.worker_threads: its share of the
-    cores). numba is imported after this."""
+    cores). numba is imported after this; with `preload`, here (the rasterizer and the
+    metrics: a few seconds of imports a pool started early does while the parent plans)."""
     from .runtime import keep_freed_memory, thread_environment
 
     keep_freed_memory()
     os.environ.update(thread_environment(threads))
+    if preload:
+        from . import compare  # noqa: F401 (rasterizer, numba, the metrics, colour-science, FLIP)
+
+
+def use_variant(choice) -> None:
+    """Make `choice` this process's variant (what run() puts in the environment before a
+    worker starts, for a worker started before the choice was made)."""
+    from .variant import LLVM_ENV, OVERRIDE_ENV
+
+    os.environ[OVERRIDE_ENV] = choice.variant
+    if choice.llvm_path:
+        os.environ[LLVM_ENV] = choice.llvm_path
+
+
+def unit_task(units, cache_root: str | None, choice) -> list:
+    """A local pool task: `execute_units` with `choice` as the variant."""
+    use_variant(choice)
+    return execute_units(units, cache_root, choice)
+
+
+def truth_task(choice, scene, settings, cache_root: str | None, part: str) -> dict:
+    """A local pool task: ground_truth.ensure_ground_truth with `choice` as the variant."""
+    from .ground_truth import ensure_ground_truth
+
+    use_variant(choice)
+    return ensure_ground_truth(scene, settings, cache_root, part)
 
 
 def execute(unit: Unit, cache_root: str | None = None) -> list[tuple[int, dict, dict]]:
     """Run one unit: [(case index, record, images)] in the unit's case order. One
     PassMemo for all its cases (the reuse shows in each record's passes)."""
+    (results,) = execute_units([unit], cache_root)
+    return results
+
+
+def execute_units(units, cache_root: str | None = None, choice=None) -> list[list[tuple[int, dict, dict]]]:
+    """`execute` of each unit, in order, in one call (`run_units`)."""
+    return [results for _, results in run_units(units, cache_root, choice)]
+
+
+def run_units(units, cache_root: str | None = None, choice=None):
+    """Yield (unit, [(case index, record, images)]) for each unit in turn. choice: the
+    VariantChoice (None: `choose_variant()`, which run() made a lookup of
+    PENUMBRA_VARIANT, no probe). Mitsuba is activated only if a ground truth must be
+    rendered; the ground truth of consecutive units of one scene is read from the cache
+    once (the records still say it came from the cache, as each would have)."""
+    from .cache import ReferenceCache
+    from .variant import DeferredMitsuba, choose_variant
+
+    mi = DeferredMitsuba(choice if choice is not None else choose_variant())
+    cache = ReferenceCache(cache_root) if cache_root else ReferenceCache()
+    scene_name, truth = None, {}
+    for unit in units:
+        if unit.scene_name != scene_name:  # one scene's truth at a time (plan: one name, one scene)
+            scene_name, truth = unit.scene_name, {}
+        yield unit, _unit_results(mi, unit, cache, truth)
+
+
+def _unit_results(mi, unit: Unit, cache, truth: dict) -> list[tuple[int, dict, dict]]:
     from rasterizer import PassMemo
 
-    from .cache import ReferenceCache
     from .compare import compare, valid_pixels
-    from .variant import activate, choose_variant
 
-    mi = activate(choose_variant())  # once per process: later calls reuse the import
-    cache = ReferenceCache(cache_root) if cache_root else ReferenceCache()
     memo = PassMemo(unit.scene)
-    truth: dict = {}  # the unit's reference and oracles, read once
     scene = unit.scene
     _warm_up(unit)
     out = []
@@ -60,11 +116,18 @@ def execute(unit: Unit, cache_root: str | None = None) -> list[tuple[int, dict, 
 _SIZES = ("resolution", "samples", "blocker_samples", "filter_samples", "area_samples")
 
 
+#: The warm-up's environment map is at most about this many texels wide.
+_WARM_UP_ENV_WIDTH = 16
+
+
 def _warm_up(unit: Unit) -> None:
     """Render the unit's first case once at 16² with its size-like parameters at their
-    minimum (untimed): numba loads (or compiles) the kernels this technique needs, so the
-    first record's times — which a sweep's reused passes inherit — are not the process's
-    one-time start-up."""
+    minimum and the environment map subsampled to ~16 texels across (untimed): numba
+    loads (or compiles) the kernels this technique needs, so the first record's times —
+    which a sweep's reused passes inherit — are not the process's one-time start-up.
+    (Kernels are chosen by array types, not sizes: a float32 (H, W, 3) map of any size
+    loads the same ones; the full map's image-based-lighting probe, numpy work that
+    loads nothing, was most of a warm-up's time.)"""
     import dataclasses
 
     from rasterizer import render
@@ -72,6 +135,11 @@ def _warm_up(unit: Unit) -> None:
 
     scene = unit.scene
     small = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=16, height=16))
+    env = scene.environment
+    if env is not None and env.image.shape[1] > _WARM_UP_ENV_WIDTH:
+        step = env.image.shape[1] // _WARM_UP_ENV_WIDTH
+        image = np.ascontiguousarray(env.image[::step, ::step])
+        small = dataclasses.replace(small, environment=dataclasses.replace(env, image=image))
     _, case = unit.cases[0]
     spec = get(case.technique).params
     params = dict(case.params)

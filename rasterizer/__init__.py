@@ -6,7 +6,24 @@ every technique's kernels (the command line's start-up and error paths need neit
 """
 from __future__ import annotations
 
+import sys as _sys
+import types as _types
+
 __all__ = ["Frame", "render", "TechniqueError", "registry"]
+
+
+class _Package(_types.ModuleType):
+    """The package's module type: importing the submodule `rasterizer.render` (which sets
+    the package's attribute of that name to the submodule) leaves `rasterizer.render` the
+    function, as the eager `from .render import render` did."""
+
+    def __setattr__(self, name, value):
+        if name == "render" and isinstance(value, _types.ModuleType):
+            value = value.render
+        super().__setattr__(name, value)
+
+
+_sys.modules[__name__].__class__ = _Package
 
 
 def __getattr__(name: str):
@@ -22,9 +39,7 @@ def __getattr__(name: str):
         from .techniques import registry as value
     else:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    # Bind it as the eager import did; importing the submodule `rasterizer.render` set the
-    # package's `render` to that module, and the function must win.
-    globals()[name] = value
+    globals()[name] = value  # bound as the eager import bound it: found without this hook from now on
     return value
 
 

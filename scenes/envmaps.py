@@ -66,13 +66,28 @@ def lookup(image: np.ndarray, d: np.ndarray) -> np.ndarray:
     u, v = direction_to_uv(d)
     x = (u * w - 0.5) % w  # texel j's centre at x = j
     y = v * (h - 1)
-    x0 = np.floor(x).astype(np.int64) % w
+    fx = np.floor(x)
+    x0 = fx.astype(np.int64) % w
     y0 = np.minimum(np.floor(y).astype(np.int64), h - 2)
-    wx, wy = (x - np.floor(x))[..., None], (y - y0)[..., None]
+    wx, wy = (x - fx)[..., None], (y - y0)[..., None]
     x1 = (x0 + 1) % w
-    top = img[y0, x0] * (1 - wx) + img[y0, x1] * wx
-    bottom = img[y0 + 1, x0] * (1 - wx) + img[y0 + 1, x1] * wx
-    return (top * (1 - wy) + bottom * wy).astype(np.float32)
+    if y0.size and y0.min() < 0:  # only from non-finite directions: two-index lookups raise as before
+        top = img[y0, x0] * (1 - wx) + img[y0, x1] * wx
+        bottom = img[y0 + 1, x0] * (1 - wx) + img[y0 + 1, x1] * wx
+        return (top * (1 - wy) + bottom * wy).astype(np.float32)
+    # the same arithmetic, in place, on rows of the flattened image (one gather a corner)
+    texels = img.reshape(h * w, -1)
+    row = y0 * w
+    ax = 1 - wx
+    top = texels.take(row + x0, axis=0) * ax
+    top += texels.take(row + x1, axis=0) * wx
+    row += w
+    bottom = texels.take(row + x0, axis=0) * ax
+    bottom += texels.take(row + x1, axis=0) * wx
+    top *= 1 - wy
+    bottom *= wy
+    top += bottom
+    return top.astype(np.float32)
 
 
 # --- procedural maps -------------------------------------------------------------

@@ -136,6 +136,10 @@ class Material:
         return max(self.mirror) > 0.0
 
 
+#: Mesh.plane's default tolerance (relative to the mesh's size).
+PLANE_TOL = 1e-9
+
+
 @dataclass(frozen=True, eq=False)
 class Mesh:
     """An indexed triangle mesh.
@@ -162,9 +166,20 @@ class Mesh:
         length = np.linalg.norm(n, axis=1, keepdims=True)
         return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
 
-    def plane(self, tol: float = 1e-9) -> Optional[np.ndarray]:
+    def plane(self, tol: float = PLANE_TOL) -> Optional[np.ndarray]:
         """The plane (a, b, c, d), unit normal facing the front side, with a·x+b·y+c·z+d = 0
-        for every vertex (within `tol` relative to the mesh size), or None if not planar."""
+        for every vertex (within `tol` relative to the mesh size), or None if not planar.
+        At the default `tol` the fit is made once per mesh (a mesh's arrays are never
+        changed in place) and each call gets its own copy."""
+        if tol != PLANE_TOL:
+            return self._fit_plane(tol)
+        found = self.__dict__.get("_plane")
+        if found is None:
+            found = (self._fit_plane(tol),)
+            object.__setattr__(self, "_plane", found)  # frozen: the memo is not a field
+        return None if found[0] is None else found[0].copy()
+
+    def _fit_plane(self, tol: float) -> Optional[np.ndarray]:
         fn = self.face_normals()
         areas = np.linalg.norm(
             np.cross(

@@ -174,21 +174,59 @@ def smooth_normals(positions: np.ndarray, triangles: np.ndarray) -> np.ndarray:
 
 def load_mesh_file(path: Union[str, os.PathLike], smooth: bool = True) -> Mesh:
     """An OBJ/PLY file as a Mesh (trimesh, ``process=False``; triangulated). Zero-area
-    triangles and unreferenced vertices are dropped. Raises `Invalid` (key "file")."""
-    import trimesh  # lazy: only scenes with mesh files need it
+    triangles and unreferenced vertices are dropped. Raises `Invalid` (key "file").
 
+    An OBJ of nothing but comments, `v x y z` and triangles `f i j k` (plain 1-based
+    indices in range) is read here (`_plain_obj`): trimesh and the SciPy it imports take
+    most of a second to load, and give the same arrays for such a file."""
     if not os.path.isfile(path):
         raise v.Invalid("file", f"no such mesh file: {os.fspath(path)}")
     _check_text(path)
-    try:
-        loaded = trimesh.load(os.fspath(path), force="mesh", process=False)
-        positions = np.asarray(loaded.vertices, dtype=np.float64)
-        triangles = np.asarray(loaded.faces, dtype=np.int64).reshape(-1, 3)
-    except Exception as exc:  # trimesh raises anything from IndexError to ImportError
-        raise v.Invalid("file", f"cannot read mesh {os.fspath(path)}: {type(exc).__name__}: {exc}") from None
+    plain = _plain_obj(path)
+    if plain is not None:
+        positions, triangles = plain
+    else:
+        import trimesh  # lazy: only other mesh files need it
+
+        try:
+            loaded = trimesh.load(os.fspath(path), force="mesh", process=False)
+            positions = np.asarray(loaded.vertices, dtype=np.float64)
+            triangles = np.asarray(loaded.faces, dtype=np.int64).reshape(-1, 3)
+        except Exception as exc:  # trimesh raises anything from IndexError to ImportError
+            raise v.Invalid("file", f"cannot read mesh {os.fspath(path)}: {type(exc).__name__}: {exc}") from None
     positions, triangles = _clean(positions, triangles, os.fspath(path))
     mesh = _mesh(positions, triangles, smooth_normals(positions, triangles))
     return mesh if smooth else flatten(mesh)
+
+
+def _plain_obj(path: Union[str, os.PathLike]) -> Optional[tuple[np.ndarray, np.ndarray]]:
+    """(positions (N, 3) float64, triangles (M, 3) int64, 0-based) of an OBJ file made only
+    of blank lines, comments, `v x y z` and `f i j k` with 1-based indices of existing
+    vertices; None for any other file (trimesh reads it). Vertices no face uses are kept
+    (trimesh drops them; `_clean` drops them either way, in the same order)."""
+    if not os.fspath(path).lower().endswith(".obj"):
+        return None
+    positions, triangles = [], []
+    try:
+        with open(path, encoding="utf-8") as f:
+            for line in f:
+                fields = line.split()
+                if not fields or fields[0].startswith("#"):
+                    continue
+                if fields[0] == "v" and len(fields) == 4:
+                    positions.append([float(x) for x in fields[1:]])
+                elif fields[0] == "f" and len(fields) == 4 and all(x.isdigit() for x in fields[1:]):
+                    triangles.append([int(x) - 1 for x in fields[1:]])
+                else:
+                    return None
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None
+    if not positions or not triangles:
+        return None
+    tri = np.array(triangles, dtype=np.int64)
+    if tri.min() < 0 or tri.max() >= len(positions):
+        return None  # trimesh's own error says which index
+    return np.array(positions, dtype=np.float64), tri
 
 
 def _check_text(path: Union[str, os.PathLike]) -> None:

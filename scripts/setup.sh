@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Set up penumbra: a virtual environment in .venv with the project and its test tools,
-# and (where this runs as root with apt) Debian's libLLVM 19 for Mitsuba's llvm_ad_rgb.
+# Set up penumbra: a virtual environment in .venv with the project, its test tools and
+# the llvmpipe peer (moderngl), and (where this runs as root with apt) Debian's libLLVM 19
+# for Mitsuba's llvm_ad_rgb and Mesa's EGL + llvmpipe for `penumbra bench --peer`.
 # Idempotent: a second run only re-installs when pyproject.toml changed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -42,12 +43,12 @@ if [ ! -x "$VENV/bin/python" ]; then
   say "created $VENV with $("$VENV/bin/python" --version)"
 fi
 
-# 3. The project (editable) and its test tools.
+# 3. The project (editable), its test tools and the llvmpipe peer's moderngl.
 if [ ! -f "$STAMP" ] || [ pyproject.toml -nt "$STAMP" ]; then
   say "installing penumbra and its dependencies into $VENV"
   log=$VENV/pip.log
   if ! { "$VENV/bin/python" -m pip install -q --disable-pip-version-check --upgrade pip &&
-         "$VENV/bin/python" -m pip install -q --disable-pip-version-check -e '.[test]'; } >"$log" 2>&1; then
+         "$VENV/bin/python" -m pip install -q --disable-pip-version-check -e '.[test,peer]'; } >"$log" 2>&1; then
     tail -n 30 "$log" >&2
     echo "setup: error: pip install failed (full log: $log)" >&2
     exit 1
@@ -92,4 +93,27 @@ elif as_root_apt; then
   fi
 else
   say "no chromium and not root with apt; the report's browser test will skip"
+fi
+
+# 6. Mesa's EGL and llvmpipe for `penumbra bench raster|techniques --peer` (moderngl's
+#    standalone EGL context; tests/harness/test_peer.py skips, saying so, without them).
+have_egl_mesa() {
+  # glvnd's libEGL (libegl1), Mesa's EGL vendor (libegl-mesa0) and llvmpipe (libgl1-mesa-dri)
+  local egl="" mesa="" dri=""
+  for f in /usr/lib/*/libEGL.so.1 /usr/lib64/libEGL.so.1; do [ -e "$f" ] && egl=$f; done
+  for f in /usr/lib/*/libEGL_mesa.so.0 /usr/lib64/libEGL_mesa.so.0; do [ -e "$f" ] && mesa=$f; done
+  for f in /usr/lib/*/dri/swrast_dri.so /usr/lib64/dri/swrast_dri.so; do [ -e "$f" ] && dri=$f; done
+  [ -n "$egl" ] && [ -n "$mesa" ] && [ -n "$dri" ] && echo "$mesa, $dri"
+}
+if egl=$(have_egl_mesa); then
+  say "Mesa EGL + llvmpipe for bench --peer: $egl"
+elif as_root_apt; then
+  [ -n "${APT_UPDATED:-}" ] || { apt-get update -qq >/dev/null 2>&1 && APT_UPDATED=1 || true; }
+  if apt_install libegl1 libegl-mesa0 libgl1-mesa-dri; then
+    say "installed Debian's libegl1 libegl-mesa0 libgl1-mesa-dri for bench --peer: $(have_egl_mesa || echo 'libEGL_mesa not found after install')"
+  else
+    say "could not install libegl1 libegl-mesa0 libgl1-mesa-dri with apt; bench --peer will say how to get them"
+  fi
+else
+  say "no Mesa EGL/llvmpipe and not root with apt; bench --peer will say how to get them"
 fi

@@ -86,3 +86,45 @@ def test_case_repeatable_json(penumbra):
     rows = r.json()
     assert [(x["case"], x["mode"]) for x in rows] == [(c, m) for c in ("quad", "sphere20k") for m in MODES]
     assert rows[0]["fragments"] == 16 * 16
+
+
+def _canned_techniques(res, repeats=5, progress=None):
+    """bench_techniques' rows at made-up times, rendering nothing."""
+    times = {"cubemap": 14.0, "forward": 10.0, "multi_light": 150.0, "planar": 25.0, "pcss": 30.0}
+    rows = [{"case": c, "scene": "box_on_plane", "res": res, "params": {}, "ms_median": t, "repeats": repeats}
+            for c, t in times.items()]
+    rows.append({"case": "shadow_map bias sweep ×32", "scene": "grazing_light", "res": res, "params": {},
+                 "ms_median": 40.0, "single_render_ms": 20.0, "ratio": 2.0, "repeats": repeats})
+    return rows
+
+
+def test_techniques_relative_to_forward(penumbra, monkeypatch):
+    """Each technique's time over forward's, with the issue's target where it has one
+    (also without --peer); the bias sweep keeps its own ratio."""
+    from harness import bench
+
+    monkeypatch.setattr(bench, "bench_techniques", _canned_techniques)
+    r = penumbra("bench", "techniques", "--repeats", 1, "--json")
+    assert r.rc == 0 and r.err == ""
+    by = {x["case"]: x for x in r.json()}
+    assert [by[c]["rel_forward"] for c in ("cubemap", "forward", "multi_light", "planar", "pcss")] == \
+        pytest.approx([1.4, 1.0, 15.0, 2.5, 3.0])
+    assert by["cubemap"]["target_rel_forward"] == 1.5 and by["multi_light"]["target_rel_forward"] == 20.0
+    assert by["planar"]["target_rel_forward"] == 2.0
+    assert "target_rel_forward" not in by["pcss"] and "target_rel_forward" not in by["forward"]
+    assert "rel_forward" not in by["shadow_map bias sweep ×32"]
+    assert by["cubemap"]["res"] == 512  # bench techniques' own default size
+
+    r = penumbra("bench", "techniques", "--repeats", 1)
+    assert r.rc == 0 and r.err == ""
+    lines = {line.split()[0]: line for line in r.out.splitlines()}
+    assert "1.40× forward  (target ≤ 1.5×: met)" in lines["cubemap"]
+    assert "2.50× forward  (target ≤ 2×: missed)" in lines["planar"]
+    assert "15.00× forward  (target ≤ 20×: met)" in lines["multi_light"]
+    assert lines["pcss"].endswith("3.00× forward")
+    assert "(2.00× one render of 20.0 ms)" in lines["shadow_map"]
+
+
+def test_techniques_repeats_must_be_positive(penumbra):
+    r = penumbra("bench", "techniques", "--repeats", 0)
+    assert r.rc == 2 and "--repeats" in r.err

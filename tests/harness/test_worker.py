@@ -1,0 +1,190 @@
+"""How `penumbra run` spends a worker (issue 14): Mitsuba only where a ground truth must be
+rendered, one ground-truth read per scene's units, pool tasks grouped by scene, and a
+warm-up that loads every kernel the real render needs without the full-size work."""
+from __future__ import annotations
+
+import dataclasses
+import importlib.metadata
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import scenes
+from harness import run as run_mod
+from harness import variant
+from harness.plan import Unit, plan
+from harness.reference import ReferenceSettings
+from harness.suite import Case, Suite
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_deferred_mitsuba_names_cache_entries_without_importing_it():
+    """variant() and __version__ (what reference_key / oracles_key read) answer without
+    importing mitsuba, with the values the activated module gives."""
+    code = """
+import sys, importlib.metadata
+from harness.variant import DeferredMitsuba, VariantChoice, mitsuba_version
+mi = DeferredMitsuba(VariantChoice("scalar_rgb", "test", None))
+assert mi.variant() == "scalar_rgb"
+assert mitsuba_version(mi) == importlib.metadata.version("mitsuba")
+assert "mitsuba" not in sys.modules and "drjit" not in sys.modules
+real = mi.module()
+assert "mitsuba" in sys.modules and real.variant() == "scalar_rgb" == mi.variant()
+assert mitsuba_version(mi) == mitsuba_version(real)
+assert mi.ScalarTransform4f is real.ScalarTransform4f  # any other name is the module's
+print("ok")
+"""
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr
+
+
+def test_deferred_mitsuba_activates_once_on_first_use(monkeypatch):
+    calls = []
+
+    class Module:
+        def variant(self):
+            return "llvm_ad_rgb"
+
+        def load_dict(self, d):
+            return ("loaded", d)
+
+    monkeypatch.setattr(variant, "activate", lambda choice: calls.append(choice) or Module())
+    choice = variant.VariantChoice("llvm_ad_rgb", "test", "/nowhere/libLLVM.so")
+    mi = variant.DeferredMitsuba(choice)
+    assert mi.variant() == "llvm_ad_rgb" and calls == []
+    assert mi.load_dict({"a": 1}) == ("loaded", {"a": 1})
+    assert mi.load_dict({}) == ("loaded", {})
+    assert calls == [choice]
+    with pytest.raises(AttributeError):
+        mi._private  # noqa: B018 — never forwarded
+
+
+def _units(cases_per_scene: dict) -> list:
+    scene = scenes.load("box_on_plane", 8, 8)
+    units = []
+    index = 0
+    for name, counts in cases_per_scene.items():
+        for t, n in enumerate(counts):
+            cases = tuple((index + k, Case(name, f"t{t}")) for k in range(n))
+            index += n
+            units.append(Unit(name, scene, f"t{t}", "phong", cases, ReferenceSettings()))
+    return units
+
+
+def test_pool_tasks_hold_one_scenes_units_biggest_first():
+    units = _units({"a": [1, 1, 1], "b": [9], "c": [2] * 16})  # 44 cases: chunks of at most 44 // 16 = 2 at 2 jobs
+    tasks = run_mod._tasks(units, jobs=2)
+    assert sorted(u.cases for t in tasks for u in t) == sorted(u.cases for u in units)  # every unit once
+    for task in tasks:
+        assert len({u.scene_name for u in task}) == 1
+        assert sum(len(u.cases) for u in task) <= 2 or len(task) == 1  # a big unit is a task of its own
+    sizes = [sum(len(u.cases) for u in t) for t in tasks]
+    assert sizes == sorted(sizes, reverse=True) and sizes[0] == 9
+
+
+def test_one_job_runs_a_scenes_units_together():
+    units = _units({"a": [1], "b": [1], "c": [1]})
+    mixed = [units[0], units[1], dataclasses.replace(units[2], scene_name="a"), units[2]]
+    assert [u.scene_name for u in run_mod._by_scene(mixed)] == ["a", "a", "b", "c"]
+
+
+WARM_UP_CHECK = """
+import sys
+from numba.core.dispatcher import Dispatcher
+from harness import worker
+from harness.plan import plan
+from harness.suite import Case, Suite
+from rasterizer import PassMemo, render
+
+def signatures():
+    return sum(len(v.signatures) for m in list(sys.modules.values())
+               if getattr(m, "__name__", "").startswith("rasterizer")
+               for v in vars(m).values() if isinstance(v, Dispatcher))
+
+suite = Suite((Case("env_checker", "cubemap"), Case("env_checker", "spheremap"), Case("env_floor", "equirect"),
+               Case("env_floor", "cubemap+shadow_map")), size=32)
+units, _ = plan(suite)
+for unit in units:
+    worker._warm_up(unit)
+    before = signatures()
+    for _, case in unit.cases:
+        render(unit.scene, case.technique, dict(case.params), case.shading, PassMemo(unit.scene))
+    assert signatures() == before, (unit.technique, before, signatures())
+print("ok")
+"""
+
+
+def test_warm_up_loads_every_kernel_of_the_real_render():
+    """In a fresh process, the warm-up (16², sizes at their minimum, the environment map
+    subsampled) leaves nothing for numba to load in the timed render of an
+    environment-mapped scene."""
+    done = subprocess.run([sys.executable, "-c", WARM_UP_CHECK], cwd=ROOT, capture_output=True, text=True,
+                          timeout=600, env={**os.environ, "NUMBA_NUM_THREADS": "1"})
+    assert done.returncode == 0 and done.stdout.strip().endswith("ok"), done.stderr[-3000:]
+
+
+class FakePool:
+    """Runs submitted jobs on threads (stand-ins for the tasks) and records what was
+    submitted and how many jobs were in the pool at once."""
+
+    def __init__(self, workers: int):
+        import threading
+        from concurrent.futures import ThreadPoolExecutor
+
+        self.threads = ThreadPoolExecutor(workers)
+        self.lock = threading.Lock()
+        self.jobs, self.outstanding, self.most = [], 0, 0
+
+    def submit(self, fn, *args):
+        import time
+
+        name = fn.__name__
+        with self.lock:
+            self.jobs.append((name, args))
+            self.outstanding += 1
+            self.most = max(self.most, self.outstanding)
+
+        def job():
+            time.sleep(0.01)
+            with self.lock:
+                self.outstanding -= 1
+            return {} if name == "truth_task" else [[] for _ in args[0]]
+
+        return self.threads.submit(job)
+
+    def shutdown(self, wait=True, cancel_futures=False):
+        self.threads.shutdown(wait=wait, cancel_futures=cancel_futures)
+
+
+def test_the_pool_gets_the_missing_ground_truth_first_then_the_tasks(tmp_path):
+    import numpy as np
+
+    from harness.cache import ReferenceCache
+    from harness.ground_truth import ground_truth_keys
+
+    choice = variant.VariantChoice("llvm_ad_rgb", "test", None)
+    version = importlib.metadata.version("mitsuba")
+    a, b = scenes.load("box_on_plane", 8, 8), scenes.load("area_light", 8, 8)
+    settings = ReferenceSettings()
+    units = [Unit("box_on_plane", a, f"t{i}", "phong", ((i, Case("box_on_plane", f"t{i}")),), settings)
+             for i in range(6)]
+    units.append(Unit("area_light", b, "t", "phong", tuple((10 + k, Case("area_light", "t")) for k in range(3)),
+                      settings))
+    cache = ReferenceCache(tmp_path / "cache")
+    for key in ground_truth_keys(a, settings, choice.variant, version).values():  # box_on_plane: all cached
+        cache.put(key, {"x": np.zeros((2, 2), np.float32)}, {})
+    pool, done = FakePool(2), []
+    run_mod._execute_local(units, 2, str(tmp_path / "cache"), lambda unit, results: done.append(unit), choice, pool)
+    kinds = [name for name, _ in pool.jobs]
+    truths = [args[4] for name, args in pool.jobs if name == "truth_task"]
+    assert truths == ["oracles", "reference"]  # area_light's only, oracles first
+    assert all(args[1] is b for name, args in pool.jobs if name == "truth_task")
+    assert "unit_task" in kinds and pool.most <= 3  # jobs + 1 at most
+    assert sorted(id(u) for u in done) == sorted(id(u) for u in units)  # every unit once
+    # area_light's task waited for its ground truth
+    first_area = next(i for i, (name, args) in enumerate(pool.jobs) if name == "unit_task" and args[0][0].scene is b)
+    assert first_area > max(i for i, (name, _) in enumerate(pool.jobs) if name == "truth_task")

@@ -1,0 +1,66 @@
+"""Mesh files: a plain OBJ (vertices and triangles only) is read without trimesh, into the
+very arrays trimesh's reading gives; anything else is trimesh's."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from scenes import shapes, validation
+from scenes.loader import LIBRARY_DIR
+
+
+def _by_trimesh(path, monkeypatch):
+    with monkeypatch.context() as m:
+        m.setattr(shapes, "_plain_obj", lambda path: None)
+        return shapes.load_mesh_file(path)
+
+
+def _same(a, b):
+    for name in ("positions", "triangles", "normals"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert x.dtype == y.dtype and x.shape == y.shape, name
+        np.testing.assert_array_equal(x, y, err_msg=name)
+
+
+PLAIN = {
+    "unreferenced_vertex": "# comment\nv 0 0 0\nv 9 9 9\nv 1 0 0\nv 0 1 0\n\nf 1 3 4\n",
+    "indices_out_of_order": "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 4 3 2\nf 2 3 1\n",
+    "duplicate_position": "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 0\nf 1 2 3\nf 4 2 3\n",
+    "exponents_and_degenerate": "v 1e-3 -2.5E2 0.1\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 1 2\n",
+}
+
+
+def test_the_library_mesh_reads_as_trimesh_reads_it(monkeypatch):
+    path = LIBRARY_DIR / "meshes" / "blob_bunny.obj"
+    assert shapes._plain_obj(path) is not None  # the fast path is the one taken
+    _same(shapes.load_mesh_file(path), _by_trimesh(path, monkeypatch))
+
+
+@pytest.mark.parametrize("text", PLAIN.values(), ids=PLAIN.keys())
+def test_plain_obj_files_read_as_trimesh_reads_them(tmp_path, monkeypatch, text):
+    path = tmp_path / "m.obj"
+    path.write_text(text)
+    assert shapes._plain_obj(path) is not None
+    _same(shapes.load_mesh_file(path), _by_trimesh(path, monkeypatch))
+
+
+@pytest.mark.parametrize("text", [
+    "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3 4\n",  # a quad: trimesh triangulates
+    "v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//1 2//1 3//1\n",  # normals
+    "o thing\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",  # any other statement
+    "v 0 0 0\nv 1 0 0\nv 0 1 0\nf -3 -2 -1\n",  # relative indices
+    "v 0 0 0\nv 1 0 0\nf 1 2 9\n",  # out of range: trimesh's error
+    "v 0 0 0 1 0 0\nv 1 0 0 1 0 0\nv 0 1 0 1 0 0\nf 1 2 3\n",  # vertex colours
+])
+def test_anything_else_is_left_to_trimesh(tmp_path, text):
+    path = tmp_path / "m.obj"
+    path.write_text(text)
+    assert shapes._plain_obj(path) is None
+
+
+def test_an_index_out_of_range_is_still_one_error_naming_the_file(tmp_path):
+    path = tmp_path / "m.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nf 1 2 9\n")
+    with pytest.raises(validation.Invalid) as err:
+        shapes.load_mesh_file(path)
+    assert err.value.key == "file" and str(path) in err.value.problem
