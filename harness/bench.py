@@ -3,9 +3,8 @@
 Cases (at res × res): `quad` (2 triangles covering the screen), `sphere20k` (an
 icosphere of 20 480 triangles filling ~80 % of the image height), `grid200k` (a
 screen-covering 317×317-quad grid, 200 978 triangles). Modes: `depth` (depth test and
-write only) and `shaded` (visibility buffer, normal and position interpolation, Lambert
-lighting from one directional light, colour written: the fused per-tile path of
-rasterizer.tileshade). A frame includes clearing the buffers.
+write only) and `shaded` (visibility buffer, normal interpolation, Lambert lighting
+from one directional light, colour written). A frame includes clearing the buffers.
 Each case is run once to warm up, then `repeats` times; the median is reported. The
 framebuffer and visibility buffer are reused from frame to frame, as a renderer does.
 """
@@ -19,10 +18,10 @@ import numpy as np
 
 from rasterizer import transforms
 from rasterizer.framebuffer import Framebuffer
-from rasterizer.pipeline import VisBuffer, draw
-from rasterizer.shading import build_emitters
+from rasterizer.interpolate import Fragments
+from rasterizer.pipeline import VisBuffer, blend, draw
+from rasterizer.shading import build_emitters, direct_radiance
 from rasterizer.state import DEPTH_ONLY, Cull, PipelineState
-from rasterizer.tileshade import Shader, draw_shaded
 from scenes import shapes
 from scenes.model import DirectionalLight
 
@@ -57,24 +56,22 @@ def case_geometry(case: str):
     raise ValueError(f"unknown bench case '{case}' (known: {', '.join(CASES)})")
 
 
-def _shader(pos, nrm, tris, emitters) -> Shader:
-    """One Lambertian material (albedo 0.8) on every triangle, seen from (0, 0, 3)."""
-    faces = np.cross(pos[tris[:, 1]] - pos[tris[:, 0]], pos[tris[:, 2]] - pos[tris[:, 0]])
-    faces /= np.maximum(np.linalg.norm(faces, axis=1, keepdims=True), 1e-300)
-    return Shader.create(tris, pos, nrm, faces, np.zeros(len(tris), np.int32), np.full((1, 3), 0.8),
-                         np.zeros((1, 3)), np.ones(1), np.zeros((1, 3)), np.zeros(3), (0.0, 0.0, 3.0), emitters)
-
-
-def _frame(fb, vis, pos, tris, view_proj, mode, shader):
+def _frame(fb, vis, pos, nrm, tris, view_proj, mode, emitters):
     """One frame into fb (reusing the visibility buffer `vis`, as a renderer reuses its
-    render targets); returns the number of fragments that passed the depth test. The
-    shaded frame is the fused path (rasterizer.tileshade): each tile is rasterized into
-    the visibility buffer, then its normals and positions are interpolated and lit."""
+    render targets); returns the number of fragments that passed the depth test."""
     if mode == "depth":
         fb.clear(depth=1.0)
         return draw(fb, pos, tris, view_proj, DEPTH_ONLY).fragments
     fb.clear(color=(0, 0, 0, 1), depth=1.0)
-    return draw_shaded(fb, shader, view_proj, PipelineState(cull=Cull.NONE), reuse=vis).fragments
+    state = PipelineState(cull=Cull.NONE)
+    vis = draw(fb, pos, tris, view_proj, state, reuse=vis)
+    frags = Fragments(vis)
+    n = frags.interpolate(tris, nrm, np.float32, unit=True)
+    p = frags.interpolate(tris, pos, np.float64)
+    mat = np.zeros(len(frags), np.int32)  # one Lambertian material, albedo 0.8
+    rad = direct_radiance(p, n, (0.0, 0.0, 3.0), mat, np.full((1, 3), 0.8), np.zeros((1, 3)), np.ones(1), emitters)[:, 0]
+    blend(fb, vis, rad, state, frags.pixels)
+    return vis.fragments
 
 
 def bench_raster(res: int = 1024, repeats: int = 10, cases=CASES, modes=MODES, progress=None) -> list[dict]:
@@ -86,12 +83,11 @@ def bench_raster(res: int = 1024, repeats: int = 10, cases=CASES, modes=MODES, p
         for mode in modes:
             fb = Framebuffer.create(res, res)
             vis = VisBuffer.empty(res, res)
-            shader = _shader(pos, nrm, tris, emitters)
-            fragments = _frame(fb, vis, pos, tris, view_proj, mode, shader)  # warm-up (and JIT)
+            fragments = _frame(fb, vis, pos, nrm, tris, view_proj, mode, emitters)  # warm-up (and JIT)
             times = []
             for _ in range(repeats):
                 start = time.perf_counter()
-                _frame(fb, vis, pos, tris, view_proj, mode, shader)
+                _frame(fb, vis, pos, nrm, tris, view_proj, mode, emitters)
                 times.append(time.perf_counter() - start)
             median = statistics.median(times)
             rows.append({
