@@ -151,7 +151,24 @@ void main() {
 """
 
 
-class RasterPeer:
+class _Context:
+    """A peer's GL context, released by close() or at the end of a `with` block."""
+
+    ctx = None
+
+    def close(self) -> None:
+        if self.ctx is not None:
+            self.ctx.release()
+            self.ctx = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class RasterPeer(_Context):
     """One bench raster case (harness.bench.case_geometry) and mode ("depth" or
     "shaded") at res × res in its own GL context (module doc). Use as a context manager
     or call close()."""
@@ -219,17 +236,6 @@ class RasterPeer:
             raise ValueError("a depth-mode frame has no colour")
         raw = self._fbo.read(components=4, dtype="f4")
         return np.frombuffer(raw, np.float32).reshape(self.res, self.res, 4)[::-1]
-
-    def close(self) -> None:
-        if self.ctx is not None:
-            self.ctx.release()
-            self.ctx = None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
 
 _FORWARD_VS = """
@@ -321,7 +327,7 @@ void main() {
 """
 
 
-class ForwardPeer:
+class ForwardPeer(_Context):
     """penumbra's `forward` frame of `scene` (module doc) in its own GL context.
 
     area_samples: samples per rect light, as the technique's parameter (default 16).
@@ -388,17 +394,6 @@ class ForwardPeer:
         ctx.finish()
         rgba = np.frombuffer(self._fbo.read(components=4, dtype="f4"), np.float32)
         return rgba.reshape(self.height, self.width, 4)[::-1, :, :3]
-
-    def close(self) -> None:
-        if self.ctx is not None:
-            self.ctx.release()
-            self.ctx = None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
 
 def _seconds(fn, settle: float = 0.0) -> float:
