@@ -104,16 +104,6 @@ def _attributes(tri, bary, triangles, positions, normals, face_normals, tri_obje
 
 
 @nb.njit(cache=True, parallel=True)
-def _scatter(pixels, values, out):
-    """out[pixels[p]] = values[p] for (K, C) values into the (H·W, C) image out (cast to
-    out's dtype)."""
-    for p in nb.prange(pixels.shape[0]):
-        q = np.uint64(pixels[np.uint64(p)])
-        for c in range(values.shape[1]):
-            out[q, c] = values[np.uint64(p), c]
-
-
-@nb.njit(cache=True, parallel=True)
 def _frame_planes(pixels, offsets, width, radiance, bg, obj, pos, nrm, shadow, color, obj_img, pos_img, nrm_img,
                   shadow_img):
     """Every pixel of the frame's planes written once, row by row: a covered pixel from
@@ -233,17 +223,3 @@ class Fragments:
         out = np.empty((len(self), channels), dtype)
         _gather_pixels(self.pixels, flat, out)
         return out
-
-    def scatter(self, values: np.ndarray, fill=0.0, into: np.ndarray | None = None, dtype=None) -> np.ndarray:
-        """(K, C...) fragment values → (H, W, C...) image of `dtype` (default values'),
-        `fill` elsewhere; or written into the covered pixels of `into`, a contiguous
-        (H, W, C...) image (its dtype is the output's)."""
-        h, w = self.shape
-        tail = values.shape[1:]
-        if into is None:
-            into = np.full((h, w) + tail, fill, values.dtype if dtype is None else dtype)
-        elif into.shape != (h, w) + tail or not into.flags.c_contiguous:
-            raise ValueError(f"scatter: `into` must be a contiguous {(h, w) + tail} image")
-        c = int(np.prod(tail))
-        _scatter(self.pixels, np.ascontiguousarray(values).reshape(len(self), c), into.reshape(h * w, c))
-        return into
