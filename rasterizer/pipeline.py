@@ -100,78 +100,6 @@ def _vertex_stage(positions, model, view_proj, planes):
     return clip, dist
 
 
-@dataclass(frozen=True, eq=False)
-class Setup:
-    """A draw's raster triangles, set up and binned (the stages before traversal).
-
-    raster: the arguments of raster.traverse up to `tiles_x` (triangles, viewport, cull,
-    polygon offset, bins); n_triangles: triangles submitted."""
-
-    raster: tuple
-    n_triangles: int
-
-
-def setup(fb: Framebuffer, positions: np.ndarray, triangles: np.ndarray, view_proj: np.ndarray,
-          state: PipelineState, model: np.ndarray | None = None) -> Setup:
-    """Vertex transform → clipping → triangle setup → binning of one draw (see `draw`)."""
-    h, w = fb.height, fb.width
-    vp = state.viewport
-    vp_arr = np.array([0, 0, w, h] if vp is None else [vp.x, vp.y, vp.width, vp.height], np.int64)
-    if vp_arr[2] <= 0 or vp_arr[3] <= 0:
-        raise ValueError("viewport must have a positive size")
-
-    # Vertex stage: object → world → clip; user clip distances in world space.
-    pos = np.ascontiguousarray(positions, dtype=np.float64)
-    if pos.ndim != 2 or pos.shape[1] not in (3, 4):
-        raise ValueError(f"positions must be (N, 3) or (N, 4), got {pos.shape}")
-    model = np.eye(4) if model is None else np.ascontiguousarray(model, np.float64)
-    planes = np.asarray(state.clip_planes, np.float64).reshape(-1, 4)
-    clip, dist = _vertex_stage(pos, model, np.ascontiguousarray(view_proj, np.float64), planes)
-    tris = np.ascontiguousarray(triangles, dtype=np.int32).reshape(-1, 3)
-
-    # Clipping (near, far, guard band, user planes).
-    guard = (1.0 + 2.0 * _raster.GUARD_PIXELS / vp_arr[2], 1.0 + 2.0 * _raster.GUARD_PIXELS / vp_arr[3])
-    rsrc, rcl, cpos, cbary = _clip.clip_triangles(clip, tris, dist, guard)
-
-    # Setup for binning, binning (traversal sets each triangle up again per tile).
-    cull, front_ccw = int(state.cull), bool(state.front_ccw)
-    bbox = _raster.bounds(clip, tris, cpos, rsrc, rcl, vp_arr, cull, front_ccw)
-    tiles_x = -(-w // _raster.TILE)
-    tiles_y = -(-h // _raster.TILE)
-    starts, items = _raster.bin_triangles(bbox, tiles_x, tiles_y)
-    return Setup((clip, tris, cpos, rsrc, rcl, cbary, vp_arr, cull, front_ccw,
-                  float(state.offset.factor), float(state.offset.units),
-                  starts, items, _raster.tile_order(tiles_x * tiles_y), tiles_x), len(tris))
-
-
-def fragment_state(state: PipelineState) -> tuple:
-    """The per-fragment arguments of raster.traverse after the visibility planes."""
-    return (bool(state.depth.test), int(state.depth.func), bool(state.depth.write),
-            bool(state.stencil.enabled), np.stack([_face_array(state.stencil.front), _face_array(state.stencil.back)]))
-
-
-def target(fb: Framebuffer, state: PipelineState, reuse: VisBuffer | None) -> VisBuffer:
-    """The visibility buffer a draw writes: `reuse`'s planes (cleared) when it fits, a
-    new one, or read-only stand-ins when the state writes no colour."""
-    h, w = fb.height, fb.width
-    if not state.writes_color:
-        return VisBuffer.nothing(h, w)
-    if reuse is not None and reuse.tri.shape == (h, w) and reuse.tri.flags.writeable:
-        reuse.tri.fill(-1)
-        return reuse
-    return VisBuffer.empty(h, w)
-
-
-def count(work, s: Setup, counts) -> int:
-    """Add traversal's counts (passed, rasterized, depth tests, stencil tests) and the
-    draw to `work` (a frame.Work, or None); returns the fragments that passed."""
-    passed, rasterized, depth_tests, stencil_tests = (int(n) for n in counts)
-    if work is not None:
-        work.add(triangles=s.n_triangles, draws=1, fragments_rasterized=rasterized, depth_tests=depth_tests,
-                 stencil_ops=stencil_tests, fragments_passed=passed)
-    return passed
-
-
 def draw(
     fb: Framebuffer,
     positions: np.ndarray,
@@ -193,15 +121,54 @@ def draw(
                instead of allocating new ones (a renderer that draws frame after frame).
     work:      a frame.Work the draw's counts are added to (docs/work.md), or None.
     """
-    s = setup(fb, positions, triangles, view_proj, state, model)
-    vis = target(fb, state, reuse)
+    h, w = fb.height, fb.width
+    vp = state.viewport
+    vp_arr = np.array([0, 0, w, h] if vp is None else [vp.x, vp.y, vp.width, vp.height], np.int64)
+    if vp_arr[2] <= 0 or vp_arr[3] <= 0:
+        raise ValueError("viewport must have a positive size")
+
+    # Vertex stage: object → world → clip; user clip distances in world space.
+    pos = np.ascontiguousarray(positions, dtype=np.float64)
+    if pos.ndim != 2 or pos.shape[1] not in (3, 4):
+        raise ValueError(f"positions must be (N, 3) or (N, 4), got {pos.shape}")
+    model = np.eye(4) if model is None else np.ascontiguousarray(model, np.float64)
+    planes = np.asarray(state.clip_planes, np.float64).reshape(-1, 4)
+    clip, dist = _vertex_stage(pos, model, np.ascontiguousarray(view_proj, np.float64), planes)
+    tris = np.ascontiguousarray(triangles, dtype=np.int32).reshape(-1, 3)
+
+    # Clipping (near, far, guard band, user planes).
+    guard = (1.0 + 2.0 * _raster.GUARD_PIXELS / vp_arr[2], 1.0 + 2.0 * _raster.GUARD_PIXELS / vp_arr[3])
+    rsrc, rcl, cpos, cbary = _clip.clip_triangles(clip, tris, dist, guard)
+
+    # Setup for binning, binning, traversal (which sets each triangle up again per tile).
+    cull, front_ccw = int(state.cull), bool(state.front_ccw)
+    bbox = _raster.bounds(clip, tris, cpos, rsrc, rcl, vp_arr, cull, front_ccw)
+    tiles_x = -(-w // _raster.TILE)
+    tiles_y = -(-h // _raster.TILE)
+    starts, items = _raster.bin_triangles(bbox, tiles_x, tiles_y)
     write_vis = state.writes_color
+    if not write_vis:
+        vis = VisBuffer.nothing(h, w)
+    elif reuse is not None and reuse.tri.shape == (h, w) and reuse.tri.flags.writeable:
+        vis = reuse
+        vis.tri.fill(-1)
+    else:
+        vis = VisBuffer.empty(h, w)
     counts = _raster.traverse(
-        *s.raster, fb.depth, fb.stencil,
+        clip, tris, cpos, rsrc, rcl, cbary, vp_arr, cull, front_ccw,
+        float(state.offset.factor), float(state.offset.units),
+        starts, items, _raster.tile_order(tiles_x * tiles_y), tiles_x,
+        fb.depth, fb.stencil,
         *((vis.tri, vis.bary, vis.depth) if write_vis else _no_vis()),
-        *fragment_state(state), write_vis,
+        bool(state.depth.test), int(state.depth.func), bool(state.depth.write),
+        bool(state.stencil.enabled), np.stack([_face_array(state.stencil.front), _face_array(state.stencil.back)]),
+        write_vis,
     )
-    return VisBuffer(vis.tri, vis.bary, vis.depth, count(work, s, counts))
+    passed, rasterized, depth_tests, stencil_tests = (int(n) for n in counts)
+    if work is not None:
+        work.add(triangles=len(tris), draws=1, fragments_rasterized=rasterized, depth_tests=depth_tests,
+                 stencil_ops=stencil_tests, fragments_passed=passed)
+    return VisBuffer(vis.tri, vis.bary, vis.depth, passed)
 
 
 @nb.njit(cache=True, parallel=True)

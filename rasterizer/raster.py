@@ -305,74 +305,6 @@ def _write_stencil(stencil, i, j, op, s, ref, wmask):
     stencil[i, j] = np.uint8((s & ~wmask) | (ns & wmask))
 
 
-@nb.njit(cache=True, inline="always")
-def raster_tile(tile, clip, tris, cpos, rsrc, rcl, cbary, vp, cull, front_ccw, offset_factor, offset_units,
-                starts, items, tiles_x, depth, stencil, vis_tri, vis_bary, vis_depth,
-                depth_test, depth_func, depth_write, stencil_on, st_faces, write_vis, depth_only_less, counts, k):
-    """Rasterize the triangles binned to `tile` (the body of `traverse`, whose
-    arguments these are; depth_only_less: the vectorized depth-only path applies);
-    its counts go to counts[k] (4,)."""
-    tx0 = (tile % tiles_x) * TILE
-    ty0 = (tile // tiles_x) * TILE
-    rec = np.empty(R_SIZE)
-    count = 0
-    covered = 0
-    depth_tests = 0
-    stencil_tests = 0
-    for it in range(starts[tile], starts[tile + 1]):
-        t = items[it]
-        _setup(clip, tris, cpos, rsrc, rcl, t, vp, cull, front_ccw, offset_factor, offset_units, True, rec)
-        f = 0 if rec[R_FRONT] > 0.0 else 1
-        s_func, s_ref, s_rmask, s_wmask = st_faces[f, 0], st_faces[f, 1], st_faces[f, 2], st_faces[f, 3]
-        s_sfail, s_dpfail, s_dppass = st_faces[f, 4], st_faces[f, 5], st_faces[f, 6]
-        x_lo = max(int(rec[R_BBOX]), tx0)
-        y_lo = max(int(rec[R_BBOX + 1]), ty0)
-        x_hi = min(int(rec[R_BBOX + 2]), tx0 + TILE - 1)
-        y_hi = min(int(rec[R_BBOX + 3]), ty0 + TILE - 1)
-        z0, zx, zy = rec[R_Z], rec[R_Z + 1], rec[R_Z + 2]
-        ox, oy = rec[R_ORG], rec[R_ORG + 1]
-        for i in range(y_lo, y_hi + 1):
-            py = i * SUBPIXEL + HALF
-            j_lo, j_hi = _row_span(rec, py, x_lo, x_hi)
-            z_row = z0 + zy * (py - oy)  # unsnapped origin: u = P − P0
-            covered += max(j_hi - j_lo + 1, 0)
-            if depth_only_less:
-                depth_tests += max(j_hi - j_lo + 1, 0)
-                # Depth-only LESS/LEQUAL with writes and no stencil: a branch-free
-                # min() loop the compiler vectorizes; same result as the general path.
-                count += _depth_span(depth, i, j_lo, j_hi, z_row, zx, ox, depth_func == Func.LEQUAL)
-                continue
-            for j in range(j_lo, j_hi + 1):
-                # Window depth is affine in screen space: evaluate the plane directly.
-                px = j * SUBPIXEL + HALF
-                iu, ju = np.uint64(i), np.uint64(j)  # unsigned: no wraparound code
-                zf = np.float32(min(max(z_row + zx * (px - ox), 0.0), 1.0))
-                # Stencil test, then depth test (GL 4.6 §17.3.5, §17.3.6).
-                s = 0
-                if stencil_on:
-                    stencil_tests += 1
-                    s = np.int64(stencil[iu, ju])
-                    if not _compare(s_func, s_ref & s_rmask, s & s_rmask):
-                        _write_stencil(stencil, iu, ju, s_sfail, s, s_ref, s_wmask)
-                        continue
-                depth_tests += depth_test
-                if depth_test and not _compare(depth_func, zf, depth[iu, ju]):
-                    if stencil_on:
-                        _write_stencil(stencil, iu, ju, s_dpfail, s, s_ref, s_wmask)
-                    continue
-                if stencil_on:
-                    _write_stencil(stencil, iu, ju, s_dppass, s, s_ref, s_wmask)
-                if depth_test and depth_write:
-                    depth[iu, ju] = zf
-                count += 1
-                if write_vis:
-                    _write_vis(rec, rsrc[t], rcl[t], cbary, px, py, zf, vis_tri, vis_bary, vis_depth, iu, ju)
-    counts[k, 0] = count
-    counts[k, 1] = covered
-    counts[k, 2] = depth_tests
-    counts[k, 3] = stencil_tests
-
-
 @nb.njit(cache=True, parallel=True)
 def traverse(
     clip, tris, cpos, rsrc, rcl, cbary, vp, cull, front_ccw, offset_factor, offset_units,
@@ -398,9 +330,66 @@ def traverse(
     depth_only_less = (depth_test and depth_write and (depth_func == Func.LESS or depth_func == Func.LEQUAL)
                        and not stencil_on and not write_vis)
     for k in nb.prange(n_tiles):
-        raster_tile(order[k], clip, tris, cpos, rsrc, rcl, cbary, vp, cull, front_ccw, offset_factor, offset_units,
-                    starts, items, tiles_x, depth, stencil, vis_tri, vis_bary, vis_depth,
-                    depth_test, depth_func, depth_write, stencil_on, st_faces, write_vis, depth_only_less, counts, k)
+        tile = order[k]
+        tx0 = (tile % tiles_x) * TILE
+        ty0 = (tile // tiles_x) * TILE
+        rec = np.empty(R_SIZE)
+        count = 0
+        covered = 0
+        depth_tests = 0
+        stencil_tests = 0
+        for it in range(starts[tile], starts[tile + 1]):
+            t = items[it]
+            _setup(clip, tris, cpos, rsrc, rcl, t, vp, cull, front_ccw, offset_factor, offset_units, True, rec)
+            f = 0 if rec[R_FRONT] > 0.0 else 1
+            s_func, s_ref, s_rmask, s_wmask = st_faces[f, 0], st_faces[f, 1], st_faces[f, 2], st_faces[f, 3]
+            s_sfail, s_dpfail, s_dppass = st_faces[f, 4], st_faces[f, 5], st_faces[f, 6]
+            x_lo = max(int(rec[R_BBOX]), tx0)
+            y_lo = max(int(rec[R_BBOX + 1]), ty0)
+            x_hi = min(int(rec[R_BBOX + 2]), tx0 + TILE - 1)
+            y_hi = min(int(rec[R_BBOX + 3]), ty0 + TILE - 1)
+            z0, zx, zy = rec[R_Z], rec[R_Z + 1], rec[R_Z + 2]
+            ox, oy = rec[R_ORG], rec[R_ORG + 1]
+            for i in range(y_lo, y_hi + 1):
+                py = i * SUBPIXEL + HALF
+                j_lo, j_hi = _row_span(rec, py, x_lo, x_hi)
+                z_row = z0 + zy * (py - oy)  # unsnapped origin: u = P − P0
+                covered += max(j_hi - j_lo + 1, 0)
+                if depth_only_less:
+                    depth_tests += max(j_hi - j_lo + 1, 0)
+                    # Depth-only LESS/LEQUAL with writes and no stencil: a branch-free
+                    # min() loop the compiler vectorizes; same result as the general path.
+                    count += _depth_span(depth, i, j_lo, j_hi, z_row, zx, ox, depth_func == Func.LEQUAL)
+                    continue
+                for j in range(j_lo, j_hi + 1):
+                    # Window depth is affine in screen space: evaluate the plane directly.
+                    px = j * SUBPIXEL + HALF
+                    iu, ju = np.uint64(i), np.uint64(j)  # unsigned: no wraparound code
+                    zf = np.float32(min(max(z_row + zx * (px - ox), 0.0), 1.0))
+                    # Stencil test, then depth test (GL 4.6 §17.3.5, §17.3.6).
+                    s = 0
+                    if stencil_on:
+                        stencil_tests += 1
+                        s = np.int64(stencil[iu, ju])
+                        if not _compare(s_func, s_ref & s_rmask, s & s_rmask):
+                            _write_stencil(stencil, iu, ju, s_sfail, s, s_ref, s_wmask)
+                            continue
+                    depth_tests += depth_test
+                    if depth_test and not _compare(depth_func, zf, depth[iu, ju]):
+                        if stencil_on:
+                            _write_stencil(stencil, iu, ju, s_dpfail, s, s_ref, s_wmask)
+                        continue
+                    if stencil_on:
+                        _write_stencil(stencil, iu, ju, s_dppass, s, s_ref, s_wmask)
+                    if depth_test and depth_write:
+                        depth[iu, ju] = zf
+                    count += 1
+                    if write_vis:
+                        _write_vis(rec, rsrc[t], rcl[t], cbary, px, py, zf, vis_tri, vis_bary, vis_depth, iu, ju)
+        counts[k, 0] = count
+        counts[k, 1] = covered
+        counts[k, 2] = depth_tests
+        counts[k, 3] = stencil_tests
     return counts.sum(axis=0)
 
 

@@ -103,20 +103,13 @@ def _direct_at(p, pos, nrm, eye, mat, albedo, spec, expo, e_light, e_kind, e_pos
 
     pos, nrm: (K, 3) world position and unit shading normal; eye: (3,) camera origin;
     mat: (K,) material row of each point in albedo, spec (O, 3) and expo (O,)."""
-    direct_point(pos[p, 0], pos[p, 1], pos[p, 2], nrm[p, 0], nrm[p, 1], nrm[p, 2], eye, np.uint64(mat[p]),
-                 albedo, spec, expo, e_light, e_kind, e_pos, e_power, e_axis, e_cone, out, p)
-
-
-@nb.njit(cache=True, inline="always")
-def direct_point(px, py, pz, nx, ny, nz, eye, m, albedo, spec, expo, e_light, e_kind, e_pos, e_power, e_axis,
-                 e_cone, out, row):
-    """Add the direct radiance per light towards the eye of the point (px, py, pz) with
-    unit shading normal (nx, ny, nz) and material row m to out[row] (L, 3) float32.
-    Emitter arrays as Emitters; albedo, spec (O, 3) and expo (O,) the material tables."""
     inv_pi = 1.0 / math.pi
+    px, py, pz = pos[p, 0], pos[p, 1], pos[p, 2]
+    nx, ny, nz = nrm[p, 0], nrm[p, 1], nrm[p, 2]
     vx, vy, vz = eye[0] - px, eye[1] - py, eye[2] - pz
     if nx * vx + ny * vy + nz * vz <= 0.0:
         return  # seen from below the shading surface: one-sided BSDF
+    m = np.uint64(mat[p])
     norm_spec = (expo[m] + 8.0) / (8.0 * math.pi)
     has_spec = spec[m, 0] > 0.0 or spec[m, 1] > 0.0 or spec[m, 2] > 0.0
     if has_spec:  # the unit view vector is only needed for the half vector
@@ -160,7 +153,7 @@ def direct_point(px, py, pz, nx, ny, nz, eye, m, albedo, spec, expo, e_light, e_
         li = np.uint64(e_light[e])
         for c in range(3):
             f = albedo[m, c] * inv_pi + spec[m, c] * lobe
-            out[row, li, c] += np.float32(f * e_power[e, c] * scale * cos_i)
+            out[p, li, c] += np.float32(f * e_power[e, c] * scale * cos_i)
 
 
 @nb.njit(cache=True, parallel=True)
