@@ -326,7 +326,7 @@ def run(suite: Suite, out_dir, jobs: int = 1, progress=None, resume: bool = Fals
     payload = {"records": records, "skipped": skipped, "environment": env, "time_s": elapsed}
     checks = _checks(records, thresholds)
     text = json.dumps(payload, indent=1, allow_nan=False, default=json_default)
-    _report(out, suite, records, skipped, finished, env, elapsed, checks)
+    _report(out, suite, records, skipped, finished, env, elapsed, checks, jobs)
     atomic_write(out / "results.json", text)  # last: results.json exists only when complete
     shutil.rmtree(journal, ignore_errors=True)
     if checks is not None:
@@ -358,7 +358,7 @@ def _technique_images(images: dict, band_px: float):
     return TechniqueImages(images["image"], shadow, visibility, valid, images.get("flip"), band)
 
 
-def _report(out: Path, suite: Suite, records, skipped, finished, env, elapsed, checks) -> None:
+def _report(out: Path, suite: Suite, records, skipped, finished, env, elapsed, checks, jobs: int) -> None:
     from reports import SceneImages, record_key, write_report
 
     from .metrics import boundary_band
@@ -380,4 +380,4 @@ def _report(out: Path, suite: Suite, records, skipped, finished, env, elapsed, c
             stress = None
     write_report(out, records, scene_images, thresholds_result=checks, stress=stress,
                  environment={**env, "cases": len(suite.cases), "skipped cases": len(skipped),
-                              "wall time (s)": round(elapsed, 1)})
+                              "wall time (s)": round(elapsed, 1)}, jobs=jobs)

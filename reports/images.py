@@ -79,7 +79,8 @@ def write_png(path, rgb, srgb_chunk: bool = False) -> Path:
     if srgb_chunk:
         info.add(b"sRGB", b"\x00")
     image = Image.fromarray(np.ascontiguousarray(a))
-    return write_atomic(path, lambda tmp: image.save(tmp, format="PNG", pnginfo=info))
+    # zlib level 3: half the time of PIL's default 6, files ~3 % larger (a report's ~600 pictures)
+    return write_atomic(path, lambda tmp: image.save(tmp, format="PNG", pnginfo=info, compress_level=3))
 
 
 def srgb_png(path, linear) -> Path:

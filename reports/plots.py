@@ -24,6 +24,71 @@ def _figure(width_in: float, height_in: float, ncols: int = 1):
     return fig, list(axes)
 
 
+def _text_width_in(texts) -> float:
+    """The widest of matplotlib Text artists, in inches, from the font's metrics
+    (matplotlib's TextToPath: no draw, no renderer)."""
+    from matplotlib.textpath import text_to_path
+
+    return max((text_to_path.get_text_width_height_descent(t.get_text(), t.get_fontproperties(), ismath=False)[0]
+                for t in texts if t.get_text()), default=0.0) / 72.0
+
+
+def _tick_texts_width_in(axis) -> float:
+    """Width (inches) of the widest major tick label `axis` will draw at its current
+    limits and scale."""
+    from matplotlib.font_manager import FontProperties
+    from matplotlib.text import Text
+
+    lo, hi = sorted(axis.get_view_interval())
+    values = [v for v in axis.get_major_locator()() if lo <= v <= hi]
+    size = axis.get_major_ticks()[0].label1.get_fontsize() if values else 9
+    labels = axis.get_major_formatter().format_ticks(values)
+    return _text_width_in([Text(text=s, fontproperties=FontProperties(size=size)) for s in labels])
+
+
+def _place_beside_legend(fig, ax, legend, cols: int, axes_w: float, axes_h: float) -> None:
+    """Size `fig` around one axes of axes_w × axes_h inches with `legend` (`cols`
+    columns) outside on its right: margins from the measured widths of the tick labels and legend entries, so
+    that nothing is cut off and the figure is drawn once (constrained layout measures
+    by drawing the whole figure first, which took half of a plot's time)."""
+    fs = legend.get_texts()[0].get_fontsize() / 72.0 if legend.get_texts() else 0.11
+    # matplotlib.legend.Legend's geometry, in font-size units: border and handle pads,
+    # handle length, column spacing (rcParams legend.*: 0.4, 0.8, 2.0, 2.0)
+    # (labelspacing 0.5); text widths × 1.15: the SVG's text is set in the browser's
+    # sans-serif, which may run wider than the DejaVu Sans it was measured in
+    per_col = 1.15 * _text_width_in(legend.get_texts()) + fs * (legend.handlelength + legend.handletextpad)
+    legend_w = cols * per_col + (cols - 1) * fs * legend.columnspacing + 2 * fs * legend.borderpad
+    rows = math.ceil(len(legend.get_texts()) / cols)
+    axes_h = max(axes_h, fs * (rows * (1 + legend.labelspacing) + 2 * legend.borderpad))
+    left = 0.35 + 1.15 * _tick_texts_width_in(ax.yaxis) + 0.1
+    right = 0.12 + legend_w + 0.1
+    bottom, top = 0.55, 0.35
+    width, height = left + axes_w + right, bottom + axes_h + top
+    fig.set_size_inches(width, height)
+    ax.set_position([left / width, bottom / height, axes_w / width, axes_h / height])
+    legend.set_bbox_to_anchor((1.0 + 0.12 / axes_w, 1.0), transform=ax.transAxes)
+
+
+def _place_row(fig, axes, axes_w: float, axes_h: float, suptitle: bool) -> None:
+    """Size `fig` around a row of axes, each axes_w × axes_h inches, with margins from
+    the measured widths of each one's y tick labels and its title's lines (the
+    measured layout of _place_beside_legend; axes turned off take their slot)."""
+    lefts = [0.12 + ((0.3 + 1.15 * _tick_texts_width_in(ax.yaxis)) if ax.axison else 0.0) + 0.08 for ax in axes]
+    lines = max((ax.get_title().count("\n") + 1 for ax in axes if ax.get_title()), default=0)
+    top = 0.15 + 0.2 * lines + (0.35 if suptitle else 0.0)
+    bottom = 0.55
+    width = sum(lefts) + axes_w * len(axes) + 0.15
+    height = bottom + axes_h + top
+    fig.set_size_inches(width, height)
+    x = 0.0
+    for ax, left in zip(axes, lefts):
+        x += left
+        ax.set_position([x / width, bottom / height, axes_w / width, axes_h / height])
+        x += axes_w
+    if suptitle:
+        fig.suptitle(fig.get_suptitle(), y=1.0 - 0.12 / height, va="top")
+
+
 def _plain_log_labels(fig) -> None:
     """Log and symlog axes labelled as plain numbers (1e-14, 0.01, 100) instead of
     mathtext powers: the same ticks, without matplotlib's mathtext parser, which took
@@ -69,6 +134,20 @@ def cost_front(records, metric: str = "relmse", cost: str = TIME_MS) -> list[int
     return pareto_front([(cost_value(r, cost), metric_value(r, metric)) for r in records])
 
 
+def _svg_rc(plot):
+    """Run a plot function under the report's rcParams, so that its artists get the
+    report's font sizes when they are made (and the layout measures those)."""
+    import functools
+
+    @functools.wraps(plot)
+    def wrapper(*args, **kwargs):
+        import matplotlib
+        with matplotlib.rc_context(_SVG_RC):
+            return plot(*args, **kwargs)
+    return wrapper
+
+
+@_svg_rc
 def error_vs_cost(records, metric: str = "relmse", cost: str = TIME_MS, title: str | None = None,
                   label=None, annotate=None) -> str | None:
     """Error (`metric`) against a cost, one marker per record, coloured by technique; the
@@ -96,7 +175,10 @@ def error_vs_cost(records, metric: str = "relmse", cost: str = TIME_MS, title: s
     # figure) beyond, so that a scene with many techniques keeps its plot and every entry
     entries = len(groups) + bool(front)
     columns = 1 if entries <= 14 else 2
-    fig, (ax,) = _figure(7.2 + 1.6 * (columns - 1), max(3.6, 0.19 * math.ceil(entries / columns) + 0.9))
+    from matplotlib.figure import Figure
+
+    fig = Figure()
+    ax = fig.add_subplot()
     for name in order:
         if name not in groups:
             continue
@@ -124,7 +206,9 @@ def error_vs_cost(records, metric: str = "relmse", cost: str = TIME_MS, title: s
     ax.set_ylabel(metric)
     ax.set_title(title or f"{metric} vs {cost_label(cost).removesuffix(' (ms)')}")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False, ncols=columns)
+    _plain_log_labels(fig)
+    legend = ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False, ncols=columns)
+    _place_beside_legend(fig, ax, legend, columns, 4.6, 2.7)
     return svg_text(fig)
 
 
@@ -151,6 +235,7 @@ def sweep_groups(records, x_param: str) -> dict[str, list[dict]]:
     return groups
 
 
+@_svg_rc
 def plot_sweep(records, x_param: str, metrics, title: str | None = None) -> str | None:
     """One panel per metric (TIME_MS = "time_ms" for time_s.total in ms), x = the
     value of params[x_param], one line per technique (plus its other params).
@@ -369,13 +454,17 @@ def study_panels(records, study: Study) -> list[tuple[Panel, list[Series]]]:
     return out
 
 
+@_svg_rc
 def plot_study(records, study: Study, title: str | None = None) -> str | None:
     """SVG text of `study` over `records` (one panel per drawable Panel, side by side),
     or None when no panel has data."""
     panels = study_panels(records, study)
     if not panels:
         return None
-    fig, axes = _figure(min(max(4.2 * len(panels), 6.4), 12.6), 3.4, ncols=len(panels))
+    from matplotlib.figure import Figure
+
+    fig = Figure()
+    axes = list(fig.subplots(1, len(panels), squeeze=False)[0])
     drawn = [_draw_panel(ax, panel, series) for ax, (panel, series) in zip(axes, panels)]
     if not any(drawn):
         return None
@@ -383,6 +472,8 @@ def plot_study(records, study: Study, title: str | None = None) -> str | None:
         if not ok:
             ax.set_axis_off()
     fig.suptitle(title or study.title)
+    _plain_log_labels(fig)
+    _place_row(fig, axes, 3.3 if len(panels) > 2 else 3.9, 2.6, suptitle=True)
     return svg_text(fig)
 
 

@@ -15,12 +15,13 @@ from jinja2 import Environment, PackageLoader, select_autoescape
 from markupsafe import Markup
 
 from . import images as im
+from .drawing import Drawer
 from .files import write_atomic
 from .plots import DEFAULT_STUDIES, Study, plot_study, series_labels, study_panels
 from .records import DASH, format_number, has_work, metric_names, params_text, record_key, skipped_passes
 from .rows import STATUS_RANK, env_value, json_safe, record_row, shown_params, slug, status_text, threshold_matches
 from .scene_images import SceneImages, TechniqueImages
-from .scene_section import COLOUR_BAR, Indexed, scene_section
+from .scene_section import COLOUR_BAR, Indexed, finish_section, scene_section
 
 __all__ = ["SceneImages", "TechniqueImages", "write_report"]
 
@@ -43,16 +44,17 @@ def _fixed_text(series, study: Study) -> str:
     return text + (f"; fixed: {params_text(fixed)}" if fixed else "")
 
 
-def _study_figures(records: list[dict], scene_names: list[str], studies, scene_slug: dict) -> list[dict]:
-    """One figure per (study, scene) with data: {title, scene, anchor, svg, note,
-    series: [text], params: {x params drawn}}."""
+def _study_figures(records: list[dict], scene_names: list[str], studies, scene_slug: dict,
+                   drawer: Drawer) -> list[dict]:
+    """One figure per (study, scene) with data: {title, scene, anchor, svg (a Future
+    of the SVG text, from `drawer`), note, series: [text], params: {x params drawn}}."""
     out = []
     for study in studies:
         for s in scene_names:
             srecs = [r for r in records if str(r.get("scene", "")) == s]
-            svg = plot_study(srecs, study, title=f"{study.title} — {s}")
-            if not svg:
+            if not study_panels(srecs, study):
                 continue
+            svg = drawer.submit(plot_study, srecs, study, title=f"{study.title} — {s}")
             lines: list[str] = []
             for panel, series in study_panels(srecs, study):
                 for ser, label in zip(series, series_labels(series)):
@@ -62,7 +64,7 @@ def _study_figures(records: list[dict], scene_names: list[str], studies, scene_s
             drawn = {id(r) for _, series in study_panels(srecs, study) for ser in series for r in ser.records}
             lines.append(_references_text([r for r in srecs if id(r) in drawn]))
             out.append({"title": study.title, "scene": s, "slug": scene_slug[s], "anchor": f"study-{study.key}-{scene_slug[s]}",
-                        "svg": Markup(svg), "note": study.note, "series": lines,
+                        "svg": svg, "note": study.note, "series": lines,
                         "params": {p.x_param for p, _ in study_panels(srecs, study)}})
     return out
 
@@ -197,7 +199,7 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
                  sweeps: list[tuple[str, list[str]]] | None = None,
                  studies: tuple[Study, ...] | list[Study] = DEFAULT_STUDIES,
                  stress: list[dict] | None = None,
-                 title: str = "penumbra report") -> Path:
+                 title: str = "penumbra report", jobs: int = 1) -> Path:
     """Write out_dir/index.html (+ images/, records.json) and return its path.
 
     records: result records (plain dicts). scenes: scene name → SceneImages (may
@@ -215,6 +217,8 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
     soft-shadow samples, env-map resolution), one per scene with data.
     stress: records of the stability suite ({group, case, bound, value, limit, holds,
     numbers}); given, the report gets a Stress section and a count in the summary.
+    jobs: processes that draw the plots while this one writes the pictures (1: all
+    here, in turn); the page is the same either way.
     """
     out = Path(out_dir)
     img_dir = out / "images"
@@ -227,10 +231,15 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
     keys = [record_key(r) for r in records]
     ix = Indexed(records, keys, _anchors(records, keys, scene_slug), thresholds)
     rows = [record_row(r, k, metrics, thresholds, a) for r, k, a in zip(records, keys, ix.anchors)]
-    study_figs = _study_figures(records, scene_names, studies, scene_slug)
-    im.write_png(img_dir / COLOUR_BAR, im.colour_bar())
-    scene_ctx = [scene_section(s, scene_slug[s], ix, scenes.get(s), img_dir, error_metric=error_metric,
-                               sweeps=sweeps, study_figs=study_figs) for s in scene_names]
+    with Drawer(jobs) as drawer:  # the plots are drawn while the pictures are written
+        study_figs = _study_figures(records, scene_names, studies, scene_slug, drawer)
+        im.write_png(img_dir / COLOUR_BAR, im.colour_bar())
+        scene_ctx = [scene_section(s, scene_slug[s], ix, scenes.get(s), img_dir, error_metric=error_metric,
+                                   sweeps=sweeps, study_figs=study_figs, drawer=drawer) for s in scene_names]
+        study_figs = [{**f, "svg": Markup(svg)} for f in study_figs if (svg := f["svg"].result())]
+        shown = {f["anchor"] for f in study_figs}
+        scene_ctx = [{**c, "studies": [st for st in c["studies"] if st["anchor"] in shown]}
+                     for c in map(finish_section, scene_ctx)]
     _link_rows(scene_ctx, rows, scene_slug)
     text = json.dumps(json_safe(records), indent=1, ensure_ascii=False)
     write_atomic(out / "records.json", lambda tmp: tmp.write_text(text, encoding="utf-8"))

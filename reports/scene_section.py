@@ -10,6 +10,7 @@ import numpy as np
 from markupsafe import Markup
 
 from . import images as im
+from .drawing import Drawer
 from .plots import error_vs_cost, plot_sweep, varying_params
 from .records import TIME_MS, WORK_COUNTERS, cost_label, format_number, metric_names, metric_value, params_text
 from .rows import env_value, record_row, shown_params, slug, work_text, work_title
@@ -37,18 +38,33 @@ class Indexed:
 
 
 def scene_section(name: str, scene_slug: str, ix: Indexed, images: SceneImages | None, img_dir: Path, *,
-                  error_metric, sweeps, study_figs: list[dict]) -> dict:
-    """The template's context of one scene (`images` may be None: tables and plots only)."""
+                  error_metric, sweeps, study_figs: list[dict], drawer: Drawer) -> dict:
+    """The template's context of one scene (`images` may be None: tables and plots
+    only). Its plots are submitted to `drawer` before the pictures are written, and
+    are Futures in the context until `finish_section`."""
     idx = [i for i, r in enumerate(ix.records) if str(r.get("scene", "")) == name]
     srecs = [ix.records[i] for i in idx]
     ctx = {"name": name, "slug": scene_slug, **_tables(idx, ix),
            "reference": None, "techniques": [], "plots": [], "sweeps": [], "ref_info": _reference_info(srecs),
            "studies": []}
+    if srecs:
+        ctx.update(_plots(srecs, name, ctx["metrics"], error_metric, sweeps, study_figs, drawer))
     if images is not None:
         ctx.update(_pictures(images, scene_slug, idx, ix, img_dir))
-    if srecs:
-        ctx.update(_plots(srecs, name, ctx["metrics"], error_metric, sweeps, study_figs))
     return ctx
+
+
+def finish_section(ctx: dict) -> dict:
+    """`ctx` (a scene_section's) with its plots drawn: the SVG text in place of each
+    Future, and the plots that came back empty (None) left out."""
+    plots = []
+    for pl in ctx["plots"]:
+        panels = [{**pn, "svg": Markup(svg)} for pn in pl["panels"] if (svg := pn["svg"].result())]
+        if panels:
+            plots.append({"metric": pl["metric"], "panels": panels, "costs": " and ".join(
+                "total time (ms)" if p["cost"] == TIME_MS else p["label"] for p in panels)})
+    sweeps = [{"param": sw["param"], "svg": Markup(svg)} for sw in ctx["sweeps"] if (svg := sw["svg"].result())]
+    return {**ctx, "plots": plots, "sweeps": sweeps}
 
 
 def _tables(idx: list[int], ix: Indexed) -> dict:
@@ -124,7 +140,8 @@ def _figures(t: TechniqueImages, sdir: Path, rel: str, f: str, err: np.ndarray, 
     return figs
 
 
-def _plots(srecs: list[dict], scene: str, metrics: list[str], error_metric, sweeps, study_figs) -> dict:
+def _plots(srecs: list[dict], scene: str, metrics: list[str], error_metric, sweeps, study_figs,
+           drawer: Drawer) -> dict:
     """Error-vs-time plots, links to the scene's study figures and sweep plots (of the
     parameters that vary and no study figure plots, unless `sweeps` names them)."""
     em = error_metric.get(scene, "relmse") if isinstance(error_metric, Mapping) else error_metric
@@ -135,33 +152,33 @@ def _plots(srecs: list[dict], scene: str, metrics: list[str], error_metric, swee
     in_studies = {p for f in mine for p in f["params"]}
     plan = sweeps if sweeps is not None else [(p, _default_sweep_metrics(srecs)) for p in varying_params(srecs)
                                               if p not in in_studies]
-    plots = _pareto_plots(srecs, scene, em)
-    drawn = []
-    for x_param, ms in plan:
-        svg = plot_sweep(srecs, x_param, ms, title=f"{scene}: sweep over {x_param}")
-        if svg:
-            drawn.append({"param": x_param, "svg": Markup(svg)})
+    plots = _pareto_plots(srecs, scene, em, drawer)
+    drawn = [{"param": x_param, "svg": drawer.submit(plot_sweep, srecs, x_param, ms,
+                                                     title=f"{scene}: sweep over {x_param}")}
+             for x_param, ms in plan]
     return {"plots": plots, "studies": [{"anchor": f["anchor"], "title": f["title"]} for f in mine],
             "sweeps": drawn}
 
 
-def _pareto_plots(srecs: list[dict], scene: str, metric: str) -> list[dict]:
+def front_note(record: dict) -> str:
+    """A Pareto-front point's note: the params the run set."""
+    return params_text(record.get("params_set") or {})
+
+
+def _pareto_plots(srecs: list[dict], scene: str, metric: str, drawer: Drawer) -> list[dict]:
     """Error-vs-cost plots of one scene: `metric`, then each FOCUS_METRICS name with
-    values; one panel per PARETO_COSTS axis that some record has (time, fragments
-    shaded); front points are annotated with the params the run set."""
+    values; one panel per PARETO_COSTS axis (time, fragments shaded; a panel whose
+    plot comes back None — no record has the cost — is left out by finish_section);
+    front points are annotated with the params the run set."""
     out = []
     for m in dict.fromkeys((metric,) + FOCUS_METRICS):
         if m != metric and sum(metric_value(r, m) is not None for r in srecs) < 2:
             continue
-        panels = []
-        for cost in PARETO_COSTS:
-            svg = error_vs_cost(srecs, m, cost, title=f"{scene}: {m} vs {cost_label(cost).removesuffix(' (ms)')}",
-                                annotate=lambda r: params_text(r.get("params_set") or {}))
-            if svg:
-                panels.append({"cost": cost, "label": cost_label(cost), "svg": Markup(svg)})
-        if panels:
-            out.append({"metric": m, "panels": panels, "costs": " and ".join(
-                "total time (ms)" if p["cost"] == TIME_MS else p["label"] for p in panels)})
+        out.append({"metric": m, "panels": [
+            {"cost": cost, "label": cost_label(cost),
+             "svg": drawer.submit(error_vs_cost, srecs, m, cost, annotate=front_note,
+                                  title=f"{scene}: {m} vs {cost_label(cost).removesuffix(' (ms)')}")}
+            for cost in PARETO_COSTS]})
     return out
 
 

@@ -401,7 +401,29 @@ def built(tmp_path_factory):
     html = path.read_text(encoding="utf-8")
     p = _Parser()
     p.feed(html)
-    return {"out": out, "path": path, "html": html, "parser": p, "records": records, "scenes": scenes}
+    return {"out": out, "path": path, "html": html, "parser": p, "records": records, "scenes": scenes,
+            "thresholds": thresholds, "env": env}
+
+
+def test_report_plots_drawn_in_worker_processes_give_the_same_page(built, tmp_path):
+    """jobs=2 draws the plots in spawned processes while the pictures are written: the
+    page and every picture are byte for byte those of the one-process report."""
+    path = write_report(tmp_path, built["records"], built["scenes"], built["thresholds"], built["env"], jobs=2)
+    assert path.read_text(encoding="utf-8") == built["html"]
+    assert built["html"].count("<svg") >= 2  # the page has plots to compare
+    ours = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*.png"))
+    assert ours == sorted(p.relative_to(built["out"]) for p in built["out"].rglob("*.png"))
+    assert all((tmp_path / p).read_bytes() == (built["out"] / p).read_bytes() for p in ours)
+
+
+def test_drawer_raises_a_plots_error_where_its_result_is_taken():
+    from reports.drawing import Drawer
+
+    with Drawer(1) as drawer:
+        future = drawer.submit(plot_sweep, [{"technique": "t", "params": {"x": 1}}], "x", None)
+        with pytest.raises(TypeError):
+            future.result()
+        assert drawer.submit(plot_sweep, [], "x", ["relmse"]).result() is None
 
 
 def test_report_exists_and_images_resolve(built):
