@@ -32,7 +32,7 @@ def _ground_truth_pass(passes: list, name: str, cached: bool, seconds) -> None:
                    "reason": "from the reference cache" if cached else f"rendered in {seconds:.2f} s"})
 
 
-FLIP_CACHE_VERSION = 2
+FLIP_CACHE_VERSION = 3
 
 
 def _digest(a: np.ndarray) -> str:

@@ -97,8 +97,8 @@ def exposure_range_of(luminance, tonemapper: str = FLIP_TONEMAPPER, source: str 
 
 def hdr_exposure_range(reference, valid=None, test=None, tonemapper: str = FLIP_TONEMAPPER) -> ExposureRange | None:
     """penumbra's HDR-FLIP exposure range for a reference (H, W[, 3]): FLIP's own formula
-    (`exposure_range_of`) over the reference's `valid` pixels ((H, W) bool; None: every
-    pixel, which is FLIP's automatic choice). It depends on the reference and the mask
+    (`exposure_range_of`) over the reference's `valid` pixels ((H, W) bool) that are not
+    black (luminance > 0); None: every pixel, which is FLIP's automatic choice. It depends on the reference and the mask
     alone, so every test image against one reference gets the same range — except when
     the reference is black on them: then all of the reference's pixels, and when it is
     black everywhere, the test image's (when given). None: no range (all black)."""
@@ -108,7 +108,9 @@ def hdr_exposure_range(reference, valid=None, test=None, tonemapper: str = FLIP_
         valid = np.asarray(valid, bool)
         if valid.shape != lum.shape:
             raise ValueError(f"valid has shape {valid.shape}, the images are {lum.shape}")
-        found = exposure_range_of(lum[valid], tonemapper, "valid")
+        # black pixels (hard shadows lit by no other light) look the same at every
+        # exposure: the median is of those that are not, as the background is left out
+        found = exposure_range_of(lum[valid & (lum > 0)], tonemapper, "valid")
         if found is not None:
             return found
     found = exposure_range_of(lum, tonemapper, "reference")

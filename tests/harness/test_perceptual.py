@@ -74,13 +74,31 @@ def test_range_uses_median_and_max_of_the_valid_pixels():
     assert got.count == 4
 
 
-def test_a_black_median_is_raised_to_float32_epsilon_as_flip_does():
-    """More than half of the valid pixels black (a shadow): median 0 → FLIP's 2⁻²³, so
-    stop = log2(x*/2⁻²³) (finite: an infinite stop would make flip-evaluator choose its
-    own range)."""
+def test_black_valid_pixels_do_not_pull_the_median_down():
+    """More than half of the valid pixels black (a shadow lit by no other light): the
+    median is of the lit quarter, which FLIP's formula over all of them would have
+    taken as 0 (raised to 2⁻²³: 24 exposures)."""
     _, ref, valid = scene_pair()
-    ref[24:48, 8:40] = 0.0  # 3/4 of the object
+    ref[OBJECT] = 0.5
+    ref[16:24, 8:40] = 2.0   # the lit quarter: half at Y = 2 ...
+    ref[20:24, 8:40] = 1.0   # ... and half at Y = 1 → upper-middle value 2
+    ref[24:48, 8:40] = 0.0   # 3/4 of the object in shadow
     got = perceptual.hdr_exposure_range(ref, valid)
+    assert got.source == "valid"
+    assert got.start == pytest.approx(math.log2(X_STAR / 2.0), abs=1e-5)
+    assert got.stop == pytest.approx(math.log2(X_STAR / 2.0), abs=1e-5)
+    assert got.count == 2
+    flips_own = perceptual.exposure_range_of(ref[..., 0][valid])  # grey: Y = R
+    assert flips_own.count == 24
+
+
+def test_a_black_median_is_raised_to_float32_epsilon_as_flip_does():
+    """FLIP's formula itself: more than half of the luminances 0 → median raised to
+    FLIP's 2⁻²³, so stop = log2(x*/2⁻²³) (finite: an infinite stop would make
+    flip-evaluator choose its own range)."""
+    y = np.zeros(64, np.float32)
+    y[:16] = 2.0
+    got = perceptual.exposure_range_of(y)
     assert got.start == pytest.approx(math.log2(X_STAR / 2.0), abs=1e-5)
     assert got.stop == pytest.approx(math.log2(X_STAR) + 23.0, abs=1e-5)
     assert got.count == 24
