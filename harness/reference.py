@@ -114,7 +114,9 @@ class Reference:
 #: far too slow for that: they fall back to Mitsuba's own film (box-filtered pixel
 #: area) and `path` integrator (which adds interreflection in mirror scenes), and the
 #: reference's meta says so.
-CENTRE = {"pixel_sampling": "centre", "transport": "direct light at the end of mirror chains"}
+CENTRE = {"pixel_sampling": "centre", "transport": "direct light at the end of mirror chains",
+          # the wavefront size decides which random numbers each sample gets: in the key
+          "wavefront_lanes": transport.MAX_LANES}
 SCALAR_FALLBACK = {"pixel_sampling": "area", "transport": "path (includes diffuse interreflection)"}
 
 

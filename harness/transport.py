@@ -22,8 +22,11 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Wavefront size (paths traced at once): bounds memory (a few hundred bytes a lane).
-MAX_LANES = 1 << 21
+#: Wavefront size (paths traced at once): bounds memory. At 2²¹ and 2²⁰ lanes a worker
+#: peaked at 620 MB on two_mirrors' reference (256², mirror depth 4), at 2¹⁹ at 460 MB
+#: in the same time. It decides which random numbers each sample gets, so references
+#: are cached by it (reference.CENTRE).
+MAX_LANES = 1 << 19
 
 
 def _mis(pdf_a, pdf_b):

@@ -54,7 +54,22 @@ def truth_task(choice, scene, settings, cache_root: str | None, part: str) -> di
     from .ground_truth import ensure_ground_truth
 
     use_variant(choice)
-    return ensure_ground_truth(scene, settings, cache_root, part)
+    try:
+        return ensure_ground_truth(scene, settings, cache_root, part)
+    finally:
+        _release_jit_memory()
+
+
+def _release_jit_memory() -> None:
+    """Hand the buffers Dr.Jit keeps for reuse back to the C allocator, where this
+    worker's next jobs — the rasterizer's numpy arrays — can use them: without it a
+    worker's peak memory was a reference's wavefront plus a technique's frames."""
+    import sys
+
+    if "drjit" in sys.modules:
+        import drjit
+
+        drjit.flush_malloc_cache()
 
 
 def execute(unit: Unit, cache_root: str | None = None) -> list[tuple[int, dict, dict]]:

@@ -10,6 +10,8 @@ import math
 import re
 from dataclasses import dataclass
 
+import numpy as np
+
 from .pareto import pareto_front
 from .records import TIME_MS, cost_label, cost_value, finite_number, metric_value, params_text
 
@@ -108,7 +110,10 @@ def svg_text(fig) -> str:
     from matplotlib.backends.backend_svg import FigureCanvasSVG
     _plain_log_labels(fig)
     buf = io.StringIO()
-    with matplotlib.rc_context(_SVG_RC):
+    # the SVG's ids hash repr()s of numpy scalars, which numpy's print options change
+    # (colour-science sets legacy=1.13 on import): pinned, the text is the same in every
+    # process, whatever it imported (the report's plots are drawn in several)
+    with matplotlib.rc_context(_SVG_RC), np.printoptions(legacy=False):
         FigureCanvasSVG(fig)
         fig.savefig(buf, format="svg", metadata={"Date": None, "Creator": None, "Format": None, "Type": None})
     text = buf.getvalue()

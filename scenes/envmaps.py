@@ -58,9 +58,27 @@ def texel_directions(height: int, width: int) -> np.ndarray:
     return uv_to_direction(*texel_uv(height, width))
 
 
+#: Directions looked up at once: a lookup's temporaries (~150 bytes a direction) stay a
+#: few MB whatever the count (a 512² cube map's 1.6 M texels took 250 MB at once).
+LOOKUP_BLOCK = 1 << 16
+
+
 def lookup(image: np.ndarray, d: np.ndarray) -> np.ndarray:
     """Bilinear radiance (..., 3) float32 of `image` (H, W, 3) towards directions d (..., 3),
-    as Mitsuba's envmap evaluates it (u wraps around, v clamps)."""
+    as Mitsuba's envmap evaluates it (u wraps around, v clamps). Elementwise: evaluated
+    in blocks of LOOKUP_BLOCK directions, with the same values as all at once."""
+    d = np.asarray(d)
+    if d.ndim < 2 or d.size <= 3 * LOOKUP_BLOCK:
+        return _lookup(image, d)
+    flat = d.reshape(-1, d.shape[-1])
+    out = np.empty((len(flat), 3), np.float32)
+    for start in range(0, len(flat), LOOKUP_BLOCK):
+        out[start:start + LOOKUP_BLOCK] = _lookup(image, flat[start:start + LOOKUP_BLOCK])
+    return out.reshape(d.shape[:-1] + (3,))
+
+
+def _lookup(image: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """`lookup` of one block."""
     img = np.asarray(image, dtype=np.float32)
     h, w = img.shape[:2]
     u, v = direction_to_uv(d)

@@ -407,13 +407,18 @@ def built(tmp_path_factory):
 
 def test_report_plots_drawn_in_worker_processes_give_the_same_page(built, tmp_path):
     """jobs=2 draws the plots in spawned processes while the pictures are written: the
-    page and every picture are byte for byte those of the one-process report."""
-    path = write_report(tmp_path, built["records"], built["scenes"], built["thresholds"], built["env"], jobs=2)
-    assert path.read_text(encoding="utf-8") == built["html"]
-    assert built["html"].count("<svg") >= 2  # the page has plots to compare
-    ours = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*.png"))
-    assert ours == sorted(p.relative_to(built["out"]) for p in built["out"].rglob("*.png"))
-    assert all((tmp_path / p).read_bytes() == (built["out"] / p).read_bytes() for p in ours)
+    page and every picture are byte for byte those of the one-process report — also when
+    this process has imported colour-science, which changes numpy's print options."""
+    import colour  # noqa: F401
+
+    args = (built["records"], built["scenes"], built["thresholds"], built["env"])
+    here, there = tmp_path / "one", tmp_path / "two"
+    html = write_report(here, *args).read_text(encoding="utf-8")
+    assert write_report(there, *args, jobs=2).read_text(encoding="utf-8") == html
+    assert html.count("<svg") >= 2  # the page has plots to compare
+    ours = sorted(p.relative_to(there) for p in there.rglob("*.png"))
+    assert ours and ours == sorted(p.relative_to(here) for p in here.rglob("*.png"))
+    assert all((there / p).read_bytes() == (here / p).read_bytes() for p in ours)
 
 
 def test_drawer_raises_a_plots_error_where_its_result_is_taken():

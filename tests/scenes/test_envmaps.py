@@ -92,3 +92,17 @@ def test_checker_cells():
     assert (np.diff(row) != 0).sum() == 7  # 8 cells across
     col = img[:, 3, 0]
     assert (np.diff(col) != 0).sum() == 3  # 4 cells down (the last row joins the last cell)
+
+
+def test_lookup_in_blocks_is_the_lookup_all_at_once(monkeypatch):
+    """More directions than LOOKUP_BLOCK: evaluated block by block, bit for bit the
+    values (and the shape) of one lookup of them all."""
+    rng = np.random.default_rng(3)
+    img = rng.random((16, 32, 3), dtype=np.float32) * 10
+    d = rng.normal(size=(7, 300, 3))
+    monkeypatch.setattr(envmaps, "LOOKUP_BLOCK", 1 << 20)
+    whole = envmaps.lookup(img, d)
+    monkeypatch.setattr(envmaps, "LOOKUP_BLOCK", 256)
+    blocked = envmaps.lookup(img, d)
+    assert blocked.shape == whole.shape == (7, 300, 3) and blocked.dtype == np.float32
+    assert np.array_equal(blocked, whole)
