@@ -251,15 +251,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_render)
 
-    p = sub.add_parser("bench", help="benchmarks (raster | techniques | ground-truth)")
+    p = sub.add_parser("bench", help="benchmarks (raster | techniques | ground-truth | suite)")
     p.add_argument("what", help="raster: rasterizer throughput; techniques: 512² render per technique and a "
-                                "shadow-map bias sweep; ground-truth: Mitsuba reference and oracles")
+                                "shadow-map bias sweep; ground-truth: Mitsuba reference and oracles; suite: "
+                                "whole runs of the default suite (cold, FLIP's share, warm) and each "
+                                "process's peak memory")
     p.add_argument("--res", type=int, default=1024)
     p.add_argument("--repeats", type=int, default=10)
     p.add_argument("--case", action="append", help="only this case (repeatable)")
     p.add_argument("--peer", action="store_true",
                    help="also draw the same meshes with Mesa's llvmpipe (OpenGL through moderngl, "
                         "pip install 'penumbra[peer]') and print penumbra / llvmpipe ratios")
+    p.add_argument("--jobs", type=int, help="bench suite: the runs' worker processes (default: the cores)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)
 

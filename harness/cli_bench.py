@@ -1,9 +1,10 @@
-"""`penumbra bench`: rasterizer throughput, technique render times, ground-truth speed."""
+"""`penumbra bench`: rasterizer throughput, technique render times, ground-truth speed,
+whole runs of the default suite."""
 from __future__ import annotations
 
 import json
 
-from .cli_common import UserError, activate_mitsuba
+from .cli_common import UserError, activate_mitsuba, check_jobs
 
 
 def cmd_bench(args) -> int:
@@ -15,8 +16,12 @@ def cmd_bench(args) -> int:
         return _bench_ground_truth(args)
     if args.what == "techniques":
         return _bench_techniques(args)
+    if args.what == "suite":
+        return _bench_suite(args)
+    if args.jobs is not None:
+        raise UserError("--jobs: only for bench suite")
     if args.what != "raster":
-        raise UserError(f"bench: unknown benchmark '{args.what}' (known: raster, techniques, ground-truth)")
+        raise UserError(f"bench: unknown benchmark '{args.what}' (known: raster, techniques, ground-truth, suite)")
     if not 16 <= args.res <= 8192:
         raise UserError(f"--res {args.res}: must be between 16 and 8192")
     if args.repeats < 1:
@@ -153,3 +158,44 @@ def _bench_ground_truth(args) -> int:
     if args.json:
         print(json.dumps(rows, indent=2))
     return 0
+
+
+def _bench_suite(args) -> int:
+    """bench suite: cold, cold with the FLIP maps cached, warm; `--repeats` rounds (1
+    unless asked: a round is a few minutes)."""
+    from .bench_suite import TARGETS, bench_suite
+
+    if args.peer:
+        raise UserError("--peer: only for bench raster and bench techniques")
+    if args.repeats < 1:
+        raise UserError(f"--repeats {args.repeats}: must be at least 1")
+    repeats = 1 if args.repeats == 10 else args.repeats  # 10 is --repeats' default (for bench raster)
+    jobs = check_jobs(args)
+
+    def show(k, name, run):
+        if not args.json:
+            peaks = ", ".join(f"{role} {mb:.0f} MB" for role, mb in sorted(run["peaks_mb"].items()))
+            flips = run["flip_maps"]
+            print(f"round {k + 1}  {name:<17} {run['wall_s']:7.1f} s  FLIP maps evaluated {flips['ran']}, "
+                  f"from the cache {flips['reused']}; peak memory: {peaks}", flush=True)
+
+    if not args.json:
+        print(f"default suite, penumbra run --jobs {jobs}, fresh caches; {repeats} round(s) of three runs", flush=True)
+    result = bench_suite(jobs, repeats, progress=show)
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    peak = max((mb for role, mb in result["peaks_mb"].items() if role != "resource tracker"), default=0.0)
+    med = " (medians)" if repeats > 1 else ""
+    print(f"cold {result['cold_s']:.1f} s{med}  ({_verdict_s(result['cold_s'], TARGETS['cold_s'])})")
+    print(f"warm {result['warm_s']:.1f} s{med}  ({_verdict_s(result['warm_s'], TARGETS['warm_s'])})")
+    share = result["flip_share"]
+    print(f"FLIP {share:.0%} of the cold run ({result['cold_s'] - result['cold_flip_cached_s']:.1f} s; "
+          f"target ≤ {TARGETS['flip_share']:.0%}: {'met' if share <= TARGETS['flip_share'] else 'missed'})")
+    print(f"peak memory {peak:.0f} MB in one process (target ≤ {TARGETS['peak_mb']:.0f} MB: "
+          f"{'met' if peak <= TARGETS['peak_mb'] else 'missed'})")
+    return 0
+
+
+def _verdict_s(value: float, target: float) -> str:
+    return f"target ≤ {target:g} s: {'met' if value <= target else 'missed'}"

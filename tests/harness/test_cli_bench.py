@@ -128,3 +128,33 @@ def test_techniques_relative_to_forward(penumbra, monkeypatch):
 def test_techniques_repeats_must_be_positive(penumbra):
     r = penumbra("bench", "techniques", "--repeats", 0)
     assert r.rc == 2 and "--repeats" in r.err
+
+
+@pytest.mark.slow
+@pytest.mark.mitsuba
+def test_bench_suite_rounds_measure_cold_flip_and_warm_runs():
+    """bench suite's three runs on one quick scene: the cold run evaluates FLIP maps, the
+    run with only them cached evaluates none (every one read back: the renders are
+    deterministic), and every run samples the peak memory of the run's process and its
+    workers."""
+    from harness.bench_suite import bench_suite
+
+    seen = []
+    result = bench_suite(jobs=2, repeats=1, progress=lambda k, name, run: seen.append(name),
+                         targets=("box_on_plane", "--quick"))
+    assert seen == ["cold", "cold_flip_cached", "warm"]
+    (row,) = result["rounds"]
+    cold, cached, warm = row["cold"]["flip_maps"], row["cold_flip_cached"]["flip_maps"], row["warm"]["flip_maps"]
+    assert cold["ran"] > 0  # (an image equal to another technique's is read back even here)
+    assert cached == warm == {"ran": 0, "reused": cold["ran"] + cold["reused"]}
+    for run in row.values():
+        assert run["wall_s"] > 0
+        assert run["processes"].get("main") == 1 and run["processes"].get("worker", 0) >= 2
+        assert 50 < run["peaks_mb"]["main"] < 4000 and 50 < run["peaks_mb"]["worker"] < 4000
+    assert result["cold_s"] == row["cold"]["wall_s"] and result["warm_s"] == row["warm"]["wall_s"]
+    assert result["flip_share"] == pytest.approx(max(0.0, 1 - row["cold_flip_cached"]["wall_s"] / row["cold"]["wall_s"]))
+
+
+def test_bench_jobs_only_for_the_suite(penumbra):
+    r = penumbra("bench", "raster", "--jobs", "2")
+    assert r.rc == 2 and "--jobs: only for bench suite" in r.err
