@@ -16,8 +16,10 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 from .cli_bench import cmd_bench
+from .cli_convert import cmd_convert
 from .cli_common import (ArgParser, UserError, activate_mitsuba, check_size, ground_truth_settings, load_scene,
-                         out_dir, parse_params, print_result, reference_cache, warn_degenerate)
+                         check_image_out, out_dir, parse_params, print_result, reference_cache,
+                         technique_error, warn_degenerate)
 from .cli_run import cmd_run, cmd_sweep
 from .cli_scenes import cmd_scenes
 from .cli_tune import add_parser as add_tune_parser
@@ -28,24 +30,8 @@ EXIT_USAGE = 2
 # --- commands ----------------------------------------------------------------------
 
 
-def _check_out(path: str) -> Path:
-    from .images import IMAGE_SUFFIXES
-
-    out = Path(path)
-    if out.suffix.lower() not in IMAGE_SUFFIXES:
-        raise UserError(f"--out {path}: must end in .png or .exr")
-    if out.exists() and out.is_dir():
-        raise UserError(f"--out {path}: is a directory")
-    folder = out.parent
-    while not folder.exists() and folder != folder.parent:
-        folder = folder.parent
-    if folder.exists() and not folder.is_dir():
-        raise UserError(f"--out {path}: {folder} is not a folder")
-    return out
-
-
 def cmd_render(args) -> int:
-    out = _check_out(args.out)
+    out = check_image_out(args.out)
     check_size(args)
     scene = load_scene(args.scene, args.width, args.height)  # a bad file fails before the rasterizer loads
     from rasterizer import TechniqueError, render
@@ -55,7 +41,7 @@ def cmd_render(args) -> int:
     try:
         frame = render(scene, args.technique, parse_params(args.param), args.shading)
     except TechniqueError as exc:
-        raise UserError(f"{args.scene}: {exc}") from None
+        raise technique_error(exc, args.technique) from None
     try:
         write_image(out, frame.color, args.exposure)
     except OSError as exc:
@@ -113,7 +99,7 @@ def cmd_compare(args) -> int:
     try:
         get(args.technique).resolve(params)  # a bad technique or parameter fails before Mitsuba starts
     except TechniqueError as exc:
-        raise UserError(f"{args.scene}: {exc}") from None
+        raise technique_error(exc, args.technique) from None
     mi, _ = activate_mitsuba()
     record, *_ = compare(mi, scene, scene.name, args.technique, params, args.shading, settings, reference_cache())
     warn_degenerate([record])
@@ -256,8 +242,9 @@ def build_parser() -> argparse.ArgumentParser:
                                 "shadow-map bias sweep; ground-truth: Mitsuba reference and oracles; suite: "
                                 "whole runs of the default suite (cold, FLIP's share, warm) and each "
                                 "process's peak memory")
-    p.add_argument("--res", type=int, default=1024)
-    p.add_argument("--repeats", type=int, default=10)
+    p.add_argument("--res", type=int, help="image size (default: 1024 for raster, 512 for the others)")
+    p.add_argument("--repeats", type=int, help="frames per row, medians (default 10; ground-truth: at most 5 "
+                                               "renders; suite: rounds of three runs, default 1)")
     p.add_argument("--case", action="append", help="only this case (repeatable)")
     p.add_argument("--peer", action="store_true",
                    help="also draw the same meshes with Mesa's llvmpipe (OpenGL through moderngl, "
@@ -265,6 +252,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, help="bench suite: the runs' worker processes (default: the cores)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("convert", help="an EXR as an sRGB PNG (at an exposure) or an EXR, or its numbers (--json)")
+    p.add_argument("input", metavar="IN", help="a linear .exr (e.g. `penumbra reference`'s mean.exr)")
+    p.add_argument("output", metavar="OUT", nargs="?", help=".png (sRGB, tone mapped as render's) or .exr")
+    p.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops (default 0)")
+    p.add_argument("--json", action="store_true", help="the image's numbers (size, min/mean/median/max per channel "
+                                                       "and of luminance, NaN/Inf/negative counts) as JSON")
+    p.set_defaults(func=cmd_convert)
 
     p = sub.add_parser("doctor", help="Mitsuba variant, LLVM, threads, and why")
     p.add_argument("--json", action="store_true")
@@ -346,11 +341,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     from .runtime import keep_freed_memory
 
     keep_freed_memory()
+    argv = list(sys.argv[1:] if argv is None else argv)
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)
     except UserError as exc:
-        print(f"penumbra: error: {exc}", file=sys.stderr)
+        if "--json" in argv:  # the caller reads stdout as JSON, errors included
+            print(json.dumps(exc.fields()))
+        else:
+            print(f"penumbra: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("penumbra: interrupted", file=sys.stderr)

@@ -10,6 +10,8 @@ from .cli_common import UserError, activate_mitsuba, check_jobs
 def cmd_bench(args) -> int:
     from .bench import CASES, MODES, bench_raster
 
+    if args.what != "suite" and args.repeats is None:
+        args.repeats = 10  # frames per row (ground-truth: at most 5 renders)
     if args.what == "ground-truth":
         if args.peer:
             raise UserError("--peer: only for bench raster and bench techniques (llvmpipe draws no ground truth)")
@@ -22,6 +24,8 @@ def cmd_bench(args) -> int:
         raise UserError("--jobs: only for bench suite")
     if args.what != "raster":
         raise UserError(f"bench: unknown benchmark '{args.what}' (known: raster, techniques, ground-truth, suite)")
+    if args.res is None:
+        args.res = 1024  # bench raster's default size
     if not 16 <= args.res <= 8192:
         raise UserError(f"--res {args.res}: must be between 16 and 8192")
     if args.repeats < 1:
@@ -79,10 +83,12 @@ def _bench_raster_peer(args, cases) -> int:
 
 
 def _bench_res(args) -> int:
-    """--res for the 512²-specified benchmarks: 512 unless the user asked for another size."""
+    """--res for the 512²-specified benchmarks: 512 unless the user gave one."""
+    if args.res is None:
+        return 512
     if not 16 <= args.res <= 4096:
         raise UserError(f"--res {args.res}: must be between 16 and 4096")
-    return 512 if args.res == 1024 else args.res  # 1024 is --res's default (for bench raster)
+    return args.res
 
 
 #: The issue's time targets: each technique's median over penumbra's forward one (the
@@ -167,9 +173,9 @@ def _bench_suite(args) -> int:
 
     if args.peer:
         raise UserError("--peer: only for bench raster and bench techniques")
-    if args.repeats < 1:
+    if args.repeats is not None and args.repeats < 1:
         raise UserError(f"--repeats {args.repeats}: must be at least 1")
-    repeats = 1 if args.repeats == 10 else args.repeats  # 10 is --repeats' default (for bench raster)
+    repeats = 1 if args.repeats is None else args.repeats  # a round takes minutes
     jobs = check_jobs(args)
 
     def show(k, name, run):

@@ -14,7 +14,21 @@ from typing import Optional, Sequence
 
 
 class UserError(Exception):
-    """A mistake in what the user asked for: reported as one line, exit code 2."""
+    """A mistake in what the user asked for: reported as one line, exit code 2 (with
+    --json, as {"error", "file", "key"} on stdout). `file` and `key` name where the
+    mistake is, when it is in a file; by default those of the scene or suite error it
+    was raised from (their .file and .key)."""
+
+    def __init__(self, message: str, file: Optional[str] = None, key: Optional[str] = None):
+        super().__init__(message)
+        self.file, self.key = file, key
+
+    def fields(self) -> dict:
+        """{"error": the line, "file": …, "key": …} (None where not known)."""
+        cause = self.__cause__ or self.__context__
+        file = self.file if self.file is not None else getattr(cause, "file", None)
+        key = self.key if self.key is not None else getattr(cause, "key", None)
+        return {"error": str(self), "file": None if file is None else str(file), "key": key or None}
 
 
 class ArgParser(argparse.ArgumentParser):
@@ -42,6 +56,13 @@ def load_scene(name: str, width: Optional[int] = None, height: Optional[int] = N
         return load(name, width=width, height=height)
     except SceneError as exc:
         raise UserError(str(exc)) from None
+
+
+def technique_error(exc, technique: str) -> UserError:
+    """A rasterizer.TechniqueError as the CLI argument it is about: `--param NAME` for a
+    parameter, `--technique NAME` for the technique itself."""
+    where = f"--param {exc.param}" if getattr(exc, "param", None) else f"--technique {technique}"
+    return UserError(f"{where}: {exc}", key=where)
 
 
 def parse_params(pairs: Sequence[str]) -> dict:
@@ -118,6 +139,25 @@ def check_jobs(args) -> int:
     if not 1 <= jobs <= 64:
         raise UserError(f"--jobs {jobs}: must be between 1 and 64")
     return jobs
+
+
+def check_image_out(path: str, flag: str = "--out") -> Path:
+    """An output image path: .png or .exr, not a directory, under a folder (or a path
+    that can become one)."""
+    from .images import IMAGE_SUFFIXES
+
+    out = Path(path)
+    where = f"{flag} {path}" if flag else str(path)
+    if out.suffix.lower() not in IMAGE_SUFFIXES:
+        raise UserError(f"{where}: must end in .png or .exr")
+    if out.exists() and out.is_dir():
+        raise UserError(f"{where}: is a directory")
+    folder = out.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    if folder.exists() and not folder.is_dir():
+        raise UserError(f"{where}: {folder} is not a folder")
+    return out
 
 
 def out_dir(path: str) -> Path:

@@ -92,9 +92,16 @@ def _execute_suite(args, suite, out: Path) -> dict:
             load_thresholds(thresholds)  # a bad file is an error before any work
         except CheckError as exc:
             raise UserError(str(exc)) from None
+    resume = getattr(args, "resume", False)
+    if resume:
+        from .journal import PARTIAL
+
+        if not (out / PARTIAL).is_dir():
+            done = " (its results.json is a finished run)" if (out / "results.json").is_file() else ""
+            print(f"note: --resume: {out} holds no partial run{done}; running every case", file=sys.stderr)
     try:
         return run(suite, out, jobs=check_jobs(args), progress=_run_progress(args),
-                   resume=getattr(args, "resume", False), thresholds=thresholds,
+                   resume=resume, thresholds=thresholds,
                    scheduler=getattr(args, "scheduler", None))
     except (ResumeError, CheckError, ClusterError, SuiteError) as exc:
         raise UserError(str(exc)) from None
@@ -180,6 +187,9 @@ def _sweep_suite(args):
         except SuiteError as exc:
             raise UserError(str(exc)) from None
     fixed = {k: parse_scalar(v) for k, v in parse_params(args.fixed).items()}
+    for name, _ in (a[0] for a in axes):
+        if name in fixed:
+            raise UserError(f"--set {name}: {name} is swept by --param {name}; give it one or the other")
     sets = [dict(fixed, **dict(combo)) for combo in itertools.product(*axes)]
     tech = get(args.technique)
     for p in sets:
@@ -196,6 +206,12 @@ def _sweep_suite(args):
     cases = tuple(Case(ref, args.technique, p, args.shading) for p in sets)
     return Suite(cases, size=args.size, spp=args.spp, seeds=args.seeds, area_samples=args.area_samples,
                  name=f"sweep {scene.name} · {args.technique}")
+
+
+def _significant(value) -> str:
+    """A swept value as the sweep table prints it: floats to 4 significant digits (a
+    log sweep's 0.0031622776601683794 reads 0.003162), anything else as it is."""
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
 
 
 def cmd_sweep(args) -> int:
@@ -226,8 +242,8 @@ def cmd_sweep(args) -> int:
     head = "  ".join(f"{k:>12}" for k in swept) + "  " + "  ".join(f"{m:>13}" for m in shown) + "      ms"
     print(head)
     for i, r in enumerate(records):
-        cells = "  ".join(f"{r['params'][k]!s:>12}" for k in swept)
-        vals = "  ".join(f"{r['metrics'].get(m):>13.5g}" if r["metrics"].get(m) is not None else f"{'—':>13}"
+        cells = "  ".join(f"{_significant(r['params'][k]):>12}" for k in swept)
+        vals = "  ".join(f"{r['metrics'].get(m):>13.4g}" if r["metrics"].get(m) is not None else f"{'—':>13}"
                          for m in shown)
         print(f"{cells}  {vals}  {r['time_s']['total'] * 1e3:6.1f}{'  ← Pareto (' + error + ' vs time)' if i in front else ''}")
     reused = sum(1 for r in records for p in r["passes"] if p["status"] == "reused")

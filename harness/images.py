@@ -44,3 +44,25 @@ def write_image(path, linear: np.ndarray, exposure: float = 0.0) -> None:
         write_exr(path, linear)
     else:
         write_png(path, linear, exposure)
+
+
+def statistics(linear: np.ndarray) -> dict:
+    """Numbers of a linear (H, W, 3) image: size, per-channel and luminance (Rec.709)
+    min / mean / median / max over the finite values, and how many values are NaN, ±Inf
+    or negative. JSON-ready."""
+    a = np.asarray(linear, np.float64)
+    finite = np.isfinite(a)
+
+    def summary(x: np.ndarray) -> dict:
+        x = x[np.isfinite(x)]
+        if not x.size:
+            return {"min": None, "mean": None, "median": None, "max": None}
+        return {"min": float(x.min()), "mean": float(x.mean()), "median": float(np.median(x)), "max": float(x.max())}
+
+    lum = a @ np.array([0.2126, 0.7152, 0.0722])
+    return {
+        "width": int(a.shape[1]), "height": int(a.shape[0]),
+        "channels": {c: summary(a[..., k]) for k, c in enumerate("RGB")},
+        "luminance": summary(lum),
+        "nan": int(np.isnan(a).sum()), "inf": int(np.isinf(a).sum()), "negative": int((a[finite] < 0).sum()),
+    }

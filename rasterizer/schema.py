@@ -9,7 +9,12 @@ from typing import Any, Callable, Mapping, Optional
 
 
 class TechniqueError(ValueError):
-    """A user mistake in a technique name or parameter (one line)."""
+    """A user mistake in a technique name or parameter (one line); `param`: the
+    parameter's name when the mistake is in one (None: in the technique's name)."""
+
+    def __init__(self, message: str, param: Optional[str] = None):
+        super().__init__(message)
+        self.param = param
 
 
 @dataclass(frozen=True)
@@ -33,16 +38,17 @@ class Param:
             if type(value) is not kind:
                 raise ValueError
         except ValueError:
-            raise TechniqueError(f"parameter '{name}': expected {kind.__name__}, got {value!r}") from None
+            raise TechniqueError(f"parameter '{name}': expected {kind.__name__}, got {value!r}", name) from None
         if self.choices is not None and value not in self.choices:
-            raise TechniqueError(f"parameter '{name}': {value!r} is not one of {', '.join(map(str, self.choices))}")
+            raise TechniqueError(f"parameter '{name}': {value!r} is not one of {', '.join(map(str, self.choices))}",
+                                 name)
         if kind in (int, float):
             if value != value or value in (float("inf"), float("-inf")):
-                raise TechniqueError(f"parameter '{name}': must be finite, got {value!r}")
+                raise TechniqueError(f"parameter '{name}': must be finite, got {value!r}", name)
             if self.minimum is not None and value < self.minimum:
-                raise TechniqueError(f"parameter '{name}': must be ≥ {self.minimum}, got {value!r}")
+                raise TechniqueError(f"parameter '{name}': must be ≥ {self.minimum}, got {value!r}", name)
             if self.maximum is not None and value > self.maximum:
-                raise TechniqueError(f"parameter '{name}': must be ≤ {self.maximum}, got {value!r}")
+                raise TechniqueError(f"parameter '{name}': must be ≤ {self.maximum}, got {value!r}", name)
         return value
 
 
@@ -79,7 +85,8 @@ class Technique:
         unknown = sorted(set(params) - set(self.params))
         if unknown:
             known = ", ".join(sorted(self.params)) or "none"
-            raise TechniqueError(f"unknown parameter '{unknown[0]}' for technique '{self.name}' (known: {known})")
+            raise TechniqueError(f"unknown parameter '{unknown[0]}' for technique '{self.name}' (known: {known})",
+                                 unknown[0])
         return {k: p.coerce(k, params[k]) if k in params else p.default for k, p in self.params.items()}
 
 

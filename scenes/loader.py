@@ -130,12 +130,36 @@ def load(path_or_name: Union[str, os.PathLike], width: Optional[int] = None, hei
         raise SceneError(str(path), "", f"internal error: {type(exc).__name__}: {exc}") from exc
 
 
+#: What a scene argument can be, for the errors about one that is not.
+SCENE_ARGUMENT = "a scene is a library scene's name (`penumbra scenes` lists them) or a .toml scene file"
+
+#: Mesh file suffixes (trimesh reads them): a scene's objects may use them, a scene is not one.
+MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
+
+
+def _not_a_scene(text: str, path: Path) -> Optional[str]:
+    """Why an existing `path` cannot be a scene argument (None: it may be one)."""
+    suffix = path.suffix.lower()
+    if path.is_dir():
+        return f"is a directory; {SCENE_ARGUMENT}"
+    if suffix in MESH_SUFFIXES:
+        return (f"is a mesh file, not a scene; {SCENE_ARGUMENT} — a scene's [[objects]] entry can use it "
+                f'(shape = "mesh", file = "{path.name}")')
+    if suffix == ".xml":
+        return f"Mitsuba XML scenes are not read (yet); {SCENE_ARGUMENT}"
+    return None
+
+
 def _resolve(path_or_name: Union[str, os.PathLike]) -> Path:
     """A TOML path from a path or a bare library name."""
     text = os.fspath(path_or_name)
     is_name = not isinstance(path_or_name, Path) and "/" not in text and os.sep not in text \
-        and not text.endswith(".toml")
+        and not text.endswith(".toml") and not Path(text).suffix.lower() in MESH_SUFFIXES + (".xml",) \
+        and not Path(text).is_dir()
     path = LIBRARY_DIR / f"{text}.toml" if is_name else Path(text)
+    why = None if is_name or not path.exists() else _not_a_scene(text, path)
+    if why:
+        raise SceneError(text, "", why)
     if not path.is_file():
         if is_name:
             names = ", ".join(name for name, _ in library())

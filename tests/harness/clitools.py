@@ -19,6 +19,7 @@ class Result:
     rc: int
     out: str
     err: str
+    args: tuple = ()
 
     def json(self):
         return json.loads(self.out)
@@ -26,7 +27,19 @@ class Result:
 
 def assert_user_error(result: Result, *mentions: str) -> str:
     """Exit code 2, nothing on stdout, exactly one `penumbra: error:` line on stderr that
-    names each of `mentions`, no traceback. Returns the message line."""
+    names each of `mentions`, no traceback. Returns the message line. With --json among
+    the arguments: nothing on stderr, and stdout one JSON object {"error", "file", "key"}
+    whose error is that line's message (returned as the line would read)."""
+    if "--json" in result.args:
+        assert result.rc == 2 and result.err == "", (result.rc, result.err)
+        lines = result.out.splitlines()
+        assert len(lines) == 1, result.out
+        error = json.loads(lines[0])
+        assert set(error) == {"error", "file", "key"} and isinstance(error["error"], str), error
+        assert "\n" not in error["error"] and len(error["error"]) > 5, error
+        for m in mentions:
+            assert m in error["error"], (m, error)
+        return "penumbra: error: " + error["error"]
     assert result.rc == 2, (result.rc, result.err)
     assert result.out == "", result.out
     lines = result.err.splitlines()

@@ -13,8 +13,9 @@ def penumbra(capsys):
 
     def run(*args) -> Result:
         capsys.readouterr()  # drop anything printed before
-        rc = cli.main([str(a) for a in args])
+        argv = [str(a) for a in args]
+        rc = cli.main(argv)
         captured = capsys.readouterr()
-        return Result(rc, captured.out, captured.err)
+        return Result(rc, captured.out, captured.err, tuple(argv))
 
     return run

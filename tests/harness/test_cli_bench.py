@@ -114,6 +114,9 @@ def test_techniques_relative_to_forward(penumbra, monkeypatch):
     assert "target_rel_forward" not in by["pcss"] and "target_rel_forward" not in by["forward"]
     assert "rel_forward" not in by["shadow_map bias sweep ×32"]
     assert by["cubemap"]["res"] == 512  # bench techniques' own default size
+    for res in (1024, 256):  # a size given is the size used, 1024 (bench raster's default) too
+        r = penumbra("bench", "techniques", "--repeats", 1, "--res", res, "--json")
+        assert r.rc == 0 and {x["res"] for x in r.json()} == {res}
 
     r = penumbra("bench", "techniques", "--repeats", 1)
     assert r.rc == 0 and r.err == ""

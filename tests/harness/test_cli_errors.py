@@ -155,7 +155,7 @@ BAD_ARGS = [
     ("param_not_int", ["--param", "area_samples=abc"], "area_samples"),
     ("param_float_for_int", ["--param", "area_samples=1.5"], "area_samples"),
     ("param_zero", ["--param", "area_samples=0"], "area_samples"),
-    ("param_zero_json", ["--json", "--param", "area_samples=0"], "area_samples"),  # stdout stays empty
+    ("param_zero_json", ["--json", "--param", "area_samples=0"], "area_samples"),  # the error as JSON on stdout
     ("param_too_big", ["--param", "area_samples=100000"], "area_samples"),
     ("param_empty_value", ["--param", "area_samples="], "area_samples"),
     ("unknown_shading", ["--shading", "toon"], "--shading"),
@@ -294,3 +294,41 @@ def test_bad_command_line(penumbra, tmp_path, monkeypatch, argv, mention):
     line = assert_user_error(penumbra(*argv), mention)
     assert "penumbra: error: penumbra" not in line, "the program name is not repeated"
     assert listing(tmp_path) == []
+
+
+# --- what a scene argument can be --------------------------------------------------
+
+
+@pytest.mark.parametrize("name,content,says", [
+    ("folder", None, "is a directory"),
+    ("knot.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "is a mesh file, not a scene"),
+    ("cbox.xml", '<scene version="3.0.0"/>\n', "Mitsuba XML scenes are not read"),
+])
+def test_a_scene_argument_that_is_not_a_scene_says_what_one_can_be(penumbra, tmp_path, name, content, says):
+    target = tmp_path / name
+    if content is None:
+        target.mkdir()
+    else:
+        target.write_text(content)
+    line = _render_fails(penumbra, tmp_path, target, str(target), says, "library scene's name", ".toml scene file")
+    assert "TOML" not in line and "missing required key" not in line
+
+
+def test_a_bad_param_names_the_argument_not_the_scene(penumbra, tmp_path):
+    line = _render_fails(penumbra, tmp_path, "box_on_plane", "--param bias", "unknown parameter 'bias'",
+                         extra=("--param", "bias=0.1"))
+    assert "box_on_plane" not in line
+    line = _render_fails(penumbra, tmp_path, "box_on_plane", "--param area_samples", extra=("--param", "area_samples=0"))
+    assert "box_on_plane" not in line
+
+
+def test_json_errors_name_the_file_and_the_key(penumbra, tmp_path):
+    bad = mutate(BOX, tmp_path / "b.toml", b"fov_y = 45", b"fov_y = 400")
+    r = penumbra("render", bad, "--out", tmp_path / "x.png", "--json")
+    assert r.rc == 2 and r.err == ""
+    assert r.json() == {"error": r.json()["error"], "file": str(bad), "key": "camera.fov_y"}
+    assert r.json()["error"].startswith(f"{bad}: camera.fov_y: ")
+    r = penumbra("render", "box_on_plane", "--technique", "forward", "--param", "bias=1", "--out", tmp_path / "x.png",
+                 "--json")
+    assert r.rc == 2 and r.json()["key"] == "--param bias" and r.json()["file"] is None
+    assert not (tmp_path / "x.png").exists()

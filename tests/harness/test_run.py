@@ -237,7 +237,31 @@ def test_sweep_mistakes_are_one_line(penumbra, tmp_path):
     assert_user_error(penumbra("sweep", "box_on_plane", "--technique", "shadow_map", "--param", "bias=1:2"),
                       "start:stop:num")
     assert_user_error(penumbra("sweep", "box_on_plane", "--technique", "shadow_map", "--param", "pcf=1,x"), "pcf")
+    assert_user_error(penumbra("sweep", "box_on_plane", "--technique", "shadow_map", "--param", "bias=0,0.01",
+                               "--set", "bias=0.5", "--out", tmp_path / "out"), "--set bias", "--param bias")
     assert not (tmp_path / "out").exists()
+
+
+def test_resume_without_a_partial_run_says_so_and_runs_everything(penumbra, tmp_path, cache):
+    out = tmp_path / "fresh"
+    r = penumbra("run", "box_on_plane", "--quick", "--resume", "--out", out, "--json", "--jobs", 1)
+    assert r.rc == 0, r.err
+    assert "--resume" in r.err and "holds no partial run" in r.err and "finished run" not in r.err
+    assert r.json()["records"] > 0
+    again = penumbra("run", "box_on_plane", "--quick", "--resume", "--out", out, "--json", "--jobs", 1)
+    assert again.rc == 0 and "its results.json is a finished run" in again.err
+
+
+def test_sweep_table_prints_four_significant_digits(penumbra, tmp_path, cache):
+    r = penumbra("sweep", "box_on_plane", "--technique", "shadow_map", "--param", "bias=0.001:0.01:3:log",
+                 "--size", "32", "--spp", "4", "--seeds", "2", "--area-samples", "4", "--out", tmp_path / "sw")
+    assert r.rc == 0, r.err
+    rows = r.out.splitlines()[1:4]
+    assert [row.split()[0] for row in rows] == ["0.001", "0.003162", "0.01"]
+    for row in rows:  # every metric cell: at most 4 significant digits
+        for cell in row.split()[1:-1]:
+            if cell[0].isdigit():
+                assert len(cell.replace(".", "").lstrip("0").split("e")[0]) <= 4, row
 
 
 # --- a scene is its name -------------------------------------------------------------
