@@ -318,6 +318,7 @@ def run(suite: Suite, out_dir, jobs: int = 1, progress=None, resume: bool = Fals
     env = environment(jobs)
     env["variant"] = choice.variant
     env["suite"] = suite.name
+    env.update({"size": suite.size, "spp": suite.spp, "seeds": suite.seeds, "area_samples": suite.area_samples})
     if scheduler:
         env["scheduler"] = scheduler
     if resumed:

@@ -62,6 +62,42 @@ def test_compare_prints_one_record_with_the_metrics_that_apply(penumbra):
     assert again["metrics"] == metrics
 
 
+def test_compare_out_writes_the_pictures_and_their_numbers(penumbra, tmp_path):
+    """compare --out DIR: the technique image and the reference (EXR and PNG), the
+    |test − reference| luminance, the FLIP map (EXR, and PNG in false colour) and the
+    shadow classes; the EXRs hold the numbers the record's metrics came from."""
+    import numpy as np
+    from PIL import Image
+
+    from scenes.files import read_exr
+
+    out = tmp_path / "pictures"
+    r = penumbra("compare", "box_on_plane", "--technique", "shadow_map", *SMALL, "--out", out, "--json")
+    assert r.rc == 0, r.err
+    record = r.json()
+    names = {"image", "reference", "abs_error", "flip", "shadow", "visibility"}
+    assert {p.name for p in out.iterdir()} == {f"{n}.exr" for n in names} | {
+        f"{n}.png" for n in ("image", "reference", "abs_error", "flip", "shadow_classes")}
+    image, ref = read_exr(out / "image.exr"), read_exr(out / "reference.exr")
+    assert image.shape == ref.shape == (64, 64, 3)
+    lum = np.array([0.2126, 0.7152, 0.0722], np.float32)
+    assert np.allclose(read_exr(out / "abs_error.exr"), np.abs(image @ lum - ref @ lum), atol=1e-5)
+    flip = read_exr(out / "flip.exr")
+    assert flip.shape == (64, 64) and 0.0 <= flip.min() and flip.max() <= 1.0 and flip.max() > 0
+    assert {Image.open(out / f"{n}.png").size for n in ("image", "abs_error", "flip", "shadow_classes")} == {(64, 64)}
+    shadow, vis = read_exr(out / "shadow.exr"), read_exr(out / "visibility.exr")
+    assert shadow.shape == vis.shape == (64, 64) and set(np.unique(vis)) <= {0.0, 1.0}
+    assert record["metrics"]["relmse"] > 0
+    again = penumbra("compare", "box_on_plane", "--technique", "forward", *SMALL, "--out", out)
+    assert again.rc == 0 and f"pictures in {out}" in again.out
+    assert not np.array_equal(read_exr(out / "image.exr"), image)  # forward draws no shadows: rewritten
+
+
+def test_compare_out_must_be_a_folder(penumbra, tmp_path):
+    (tmp_path / "file").write_text("x")
+    assert_user_error(penumbra("compare", "box_on_plane", *SMALL, "--out", tmp_path / "file"), "--out", "folder")
+
+
 def test_compare_area_light_scene_has_soft_shadow_metrics(penumbra):
     record = penumbra("compare", "area_light", *SMALL, "--json").json()
     for name in ("penumbra_mae", "penumbra_rmse", "umbra_error", "lit_error"):
