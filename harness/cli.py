@@ -100,14 +100,42 @@ def cmd_compare(args) -> int:
         get(args.technique).resolve(params)  # a bad technique or parameter fails before Mitsuba starts
     except TechniqueError as exc:
         raise technique_error(exc, args.technique) from None
+    out = _pictures_dir(args.out) if args.out is not None else None
     mi, _ = activate_mitsuba()
-    record, *_ = compare(mi, scene, scene.name, args.technique, params, args.shading, settings, reference_cache())
+    maps: dict = {}
+    record, frame, ref, orc = compare(mi, scene, scene.name, args.technique, params, args.shading, settings,
+                                      reference_cache(), maps=maps)
     warn_degenerate([record])
+    pictures = None
+    if out is not None:
+        from .compare import record_images
+        from .compare_images import write_comparison
+
+        try:
+            pictures = write_comparison(out, record_images(scene, frame, ref, orc, maps))
+        except OSError as exc:
+            raise UserError(f"--out {out}: cannot write ({exc.strerror or exc})") from None
     if args.json:
-        print(json.dumps(record, indent=2, allow_nan=False))
+        print(json.dumps(record if pictures is None else {**record, "pictures": {"dir": str(out), **pictures}},
+                         indent=2, allow_nan=False))
     else:
         _print_record(record)
+        if pictures is not None:
+            print(f"pictures in {out}: {', '.join(pictures['files'])}")
     return 0
+
+
+def _pictures_dir(path: str) -> Path:
+    """compare --out: a folder (made if missing), not a file."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {path}: is a file; compare writes a folder of pictures")
+    folder = out
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    if folder.exists() and not folder.is_dir():
+        raise UserError(f"--out {path}: {folder} is not a folder")
+    return out
 
 
 def _print_record(record: dict) -> None:
@@ -273,6 +301,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help="one record: a technique against the ground truth")
     _technique_args(p)
     _ground_truth_args(p)
+    p.add_argument("--out", metavar="DIR", help="also write the pictures: the image, the reference, |test − "
+                                                "reference|, the FLIP map (EXR and PNG), the shadow classes")
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("run", help="a suite (default: the built-in one) → results.json + index.html")

@@ -115,6 +115,21 @@ def valid_pixels(frame, orc: Oracles, light: int, shows: np.ndarray | None = Non
     return valid if shows is None else valid & shows[light]
 
 
+def record_images(scene: Scene, frame, ref: Reference, orc: Oracles, maps: dict) -> dict:
+    """A record's arrays, as the report and `compare --out` show them: "reference" and
+    "image" (H, W, 3) float32, "flip" (H, W) float32 (compare's maps), and for a scene
+    with lights the first light's "shadow" (the technique's factor), "visibility" (the
+    oracle's: hard, or the area light's) (H, W) float32 and "valid" (H, W) bool."""
+    images = {"reference": ref.mean, "image": frame.color, "flip": maps["flip"]}
+    if scene.lights:
+        light = 0
+        hard = orc.hard[light]
+        images["shadow"] = frame.shadow[light]
+        images["visibility"] = np.nan_to_num(orc.area[light] if np.isnan(hard).all() else hard).astype(np.float32)
+        images["valid"] = valid_pixels(frame, orc, light, maps["shows"])
+    return images
+
+
 def pool_metrics(parts: list, root: bool = False) -> m.Metric:
     """Combine per-light metrics (means over their pixels) into one mean over all the
     pixels counted; `root` for RMS metrics."""

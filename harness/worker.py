@@ -105,7 +105,7 @@ def run_units(units, cache_root: str | None = None, choice=None):
 def _unit_results(mi, unit: Unit, cache, truth: dict) -> list[tuple[int, dict, dict]]:
     from rasterizer import PassMemo
 
-    from .compare import compare, valid_pixels
+    from .compare import compare, record_images
 
     memo = PassMemo(unit.scene)
     scene = unit.scene
@@ -115,14 +115,7 @@ def _unit_results(mi, unit: Unit, cache, truth: dict) -> list[tuple[int, dict, d
         maps: dict = {}
         record, frame, ref, orc = compare(mi, scene, unit.scene_name, case.technique, dict(case.params), case.shading,
                                           unit.settings, cache, memo=memo, maps=maps, truth=truth)
-        images = {"reference": ref.mean, "image": frame.color, "flip": maps["flip"]}
-        if scene.lights:
-            light = 0
-            hard = orc.hard[light]
-            images["shadow"] = frame.shadow[light]
-            images["visibility"] = np.nan_to_num(orc.area[light] if np.isnan(hard).all() else hard).astype(np.float32)
-            images["valid"] = valid_pixels(frame, orc, light, maps["shows"])
-        out.append((index, record, images))
+        out.append((index, record, record_images(scene, frame, ref, orc, maps)))
     return out
 
 
