@@ -18,7 +18,7 @@ from typing import Optional, Sequence
 from .cli_bench import cmd_bench
 from .cli_convert import cmd_convert
 from .cli_common import (ArgParser, UserError, activate_mitsuba, check_size, ground_truth_settings, load_scene,
-                         check_image_out, out_dir, parse_params, print_result, reference_cache,
+                         check_image_out, ground_truth_progress, out_dir, parse_params, print_result, reference_cache,
                          technique_error, warn_degenerate)
 from .cli_run import cmd_run, cmd_sweep
 from .cli_scenes import cmd_scenes
@@ -71,7 +71,8 @@ def cmd_reference(args) -> int:
     scene = load_scene(args.scene, args.width, args.height)
     settings = ground_truth_settings(args)
     mi, _ = activate_mitsuba()
-    ref = reference(mi, scene, settings, reference_cache())
+    with ground_truth_progress(args):
+        ref = reference(mi, scene, settings, reference_cache())
     result = {
         "path": str(ref.path / "mean.exr"), "variance_path": str(ref.path / "variance.exr"),
         "cached": ref.cached, "time_s": ref.meta["time_s"], "variant": ref.meta["variant"],
@@ -103,8 +104,9 @@ def cmd_compare(args) -> int:
     out = _pictures_dir(args.out) if args.out is not None else None
     mi, _ = activate_mitsuba()
     maps: dict = {}
-    record, frame, ref, orc = compare(mi, scene, scene.name, args.technique, params, args.shading, settings,
-                                      reference_cache(), maps=maps)
+    with ground_truth_progress(args):
+        record, frame, ref, orc = compare(mi, scene, scene.name, args.technique, params, args.shading, settings,
+                                          reference_cache(), maps=maps)
     warn_degenerate([record])
     pictures = None
     if out is not None:

@@ -6,7 +6,9 @@ and the reference cache.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import logging
 import os
 import sys
 from pathlib import Path
@@ -56,6 +58,25 @@ def load_scene(name: str, width: Optional[int] = None, height: Optional[int] = N
         return load(name, width=width, height=height)
     except SceneError as exc:
         raise UserError(str(exc)) from None
+
+
+@contextlib.contextmanager
+def ground_truth_progress(args):
+    """While Mitsuba renders a reference or oracles, one line on stderr per seed and
+    oracle as it finishes (harness.reference's INFO log); nothing with --json."""
+    logger = logging.getLogger("harness.reference")
+    if getattr(args, "json", False):
+        yield
+        return
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("  %(message)s"))
+    logger.addHandler(handler)
+    level, logger.level = logger.level, logging.INFO
+    try:
+        yield
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
 
 
 def technique_error(exc, technique: str) -> UserError:

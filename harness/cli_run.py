@@ -77,6 +77,44 @@ def _run_progress(args):
     return progress
 
 
+def _skipped_lines(args):
+    """The cases a run skips, on stderr once before it starts: one line per reason, with
+    how many and which (the report and results.json list each); None with --json."""
+    if args.json:
+        return None
+    from .suite import display_name
+
+    def show(skips):
+        by_reason: dict = {}
+        for sk in skips:
+            by_reason.setdefault(sk["skipped"], []).append(f"{display_name(sk['scene'])} · {sk['technique']}")
+        print(f"skipping {len(skips)} cases that do not apply (listed in the report):", file=sys.stderr)
+        for reason, which in by_reason.items():
+            shown = ", ".join(dict.fromkeys(which[:3])) + (f", … ({len(which) - 3} more)" if len(which) > 3 else "")
+            print(f"  {len(which):4d} × {reason}: {shown}", file=sys.stderr)
+        sys.stderr.flush()
+    return show
+
+
+def _truth_progress(args):
+    """A line on stderr as each reference or oracle set a run renders is done (above a
+    tqdm bar on a terminal); None with --json."""
+    if args.json:
+        return None
+
+    def show(scene, part, done, total):
+        what = "path-traced reference" if part == "reference" else "oracles"
+        line = f"ground truth {done}/{total}: {display_name(scene)} {what} rendered"
+        if sys.stderr.isatty():
+            from tqdm import tqdm
+
+            tqdm.write(line, file=sys.stderr)
+        else:
+            print(line, file=sys.stderr, flush=True)
+    from .suite import display_name
+    return show
+
+
 def _execute_suite(args, suite, out: Path) -> dict:
     from .check import CheckError
     from .distributed import ClusterError
@@ -102,7 +140,8 @@ def _execute_suite(args, suite, out: Path) -> dict:
     try:
         return run(suite, out, jobs=check_jobs(args), progress=_run_progress(args),
                    resume=resume, thresholds=thresholds,
-                   scheduler=getattr(args, "scheduler", None))
+                   scheduler=getattr(args, "scheduler", None), truth_progress=_truth_progress(args),
+                   on_skipped=_skipped_lines(args))
     except (ResumeError, CheckError, ClusterError, SuiteError) as exc:
         raise UserError(str(exc)) from None
 

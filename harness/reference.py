@@ -9,6 +9,7 @@ run of the same suite renders nothing.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +24,10 @@ from .cache import ReferenceCache, cache_key
 from .metrics import noise_floor
 from .mitsuba_scene import integrator_depth, to_mitsuba
 from .variant import mitsuba_version
+
+#: Progress of ground-truth renders (INFO: each seed and oracle as it finishes); the CLI
+#: shows it on stderr (cli_common.ground_truth_progress).
+_log = logging.getLogger(__name__)
 
 ORACLE_VERSION = 3  # bump when an oracle's definition changes: old entries stop matching (3: chain_lit)
 REFERENCE_VERSION = 2  # 2: pixel centres, mirror chains ending in direct light (CENTRE)
@@ -141,7 +146,15 @@ def _render_reference(mi, scene: Scene, settings: ReferenceSettings, work_dir: P
     start = time.perf_counter()
     mi_scene = to_mitsuba(mi, scene, work_dir, max_depth=depth, spp=per_seed)
     seeds = settings.render_seeds()
-    images = np.stack([estimate(mi, mi_scene, scene, per_seed, s, depth) for s in seeds])
+    cam = scene.camera
+    _log.info("%s: path-tracing the reference, %d seeds × %d spp at %d×%d (%s)", scene.name, len(seeds), per_seed,
+              cam.width, cam.height, mi.variant())
+    renders = []
+    for k, s in enumerate(seeds):
+        renders.append(estimate(mi, mi_scene, scene, per_seed, s, depth))
+        _log.info("%s: reference seed %d of %d done (%.1f s)", scene.name, k + 1, len(seeds),
+                  time.perf_counter() - start)
+    images = np.stack(renders)
     seconds = time.perf_counter() - start
     mean = images.mean(axis=0)
     variance = images.var(axis=0, ddof=1) / settings.seeds
@@ -205,6 +218,8 @@ class Oracles:
 def _render_oracles(mi, scene: Scene, settings: ReferenceSettings, work_dir: Path):
     times = {}
     start = time.perf_counter()
+    _log.info("%s: ray-tracing the oracles (primary hits, visibility of %d light(s), reflections)", scene.name,
+              len(scene.lights))
     mi_scene = to_mitsuba(mi, scene, work_dir)
     hit = oracle.primary(mi, mi_scene, scene)
     times["primary"] = time.perf_counter() - start
@@ -219,6 +234,8 @@ def _render_oracles(mi, scene: Scene, settings: ReferenceSettings, work_dir: Pat
             area[index], sigma[index] = oracle.area_visibility(mi, mi_scene, scene, hit, index,
                                                                settings.area_samples,
                                                                seed=settings.oracle_seed(index))
+            _log.info("%s: area light %d visibility done, %d rays a pixel (%.1f s)", scene.name, index,
+                      settings.area_samples, time.perf_counter() - start)
     times["area"] = time.perf_counter() - t
     t = time.perf_counter()
     env = oracle.environment_reflection(mi, mi_scene, scene, hit)

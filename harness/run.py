@@ -161,7 +161,7 @@ def start_pool(jobs: int) -> ProcessPoolExecutor:
     return pool
 
 
-def _execute_local(units, jobs: int, cache_root, on_done, choice=None, pool=None) -> None:
+def _execute_local(units, jobs: int, cache_root, on_done, choice=None, pool=None, on_truth=None) -> None:
     """Run units in this process (jobs = 1) or in `pool`'s workers (started by
     `start_pool(jobs)` unless given); on_done(unit, results) as each finishes. With
     workers, the ground truth comes first: each distinct reference and oracle set missing
@@ -200,12 +200,13 @@ def _execute_local(units, jobs: int, cache_root, on_done, choice=None, pool=None
     ready = {name for name, (*_, key) in truths.items() if cache.get(key) is not None}  # no job for those
     pool = pool if pool is not None else start_pool(jobs)
     try:
-        _schedule(pool, jobs, tasks, needs, truths, ready, cache_root, choice, on_done)
+        _schedule(pool, jobs, tasks, needs, truths, ready, cache_root, choice, on_done, on_truth)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _schedule(pool, jobs: int, tasks, needs, truths: dict, ready: set, cache_root, choice, on_done) -> None:
+def _schedule(pool, jobs: int, tasks, needs, truths: dict, ready: set, cache_root, choice, on_done,
+              on_truth=None) -> None:
     """Keep `jobs` + 1 jobs in the pool (so that the order is this one, not the pool's
     queue's): the missing ground truth first — a scene's oracles, then its reference,
     scenes by the work they hold up — then the tasks whose ground truth is in the cache,
@@ -218,6 +219,7 @@ def _schedule(pool, jobs: int, tasks, needs, truths: dict, ready: set, cache_roo
         for name in need:
             held_up[name] = held_up.get(name, 0) + size(task)
     queue = sorted((k for k in truths if k not in ready), key=lambda k: (-held_up[k], not k.startswith("oracles"), k))
+    made = set(queue)  # the ground truth this run renders (on_truth counts it)
     waiting = sorted(zip(tasks, needs), key=lambda tn: -size(tn[0]))
     pending: dict = {}
 
@@ -243,6 +245,9 @@ def _schedule(pool, jobs: int, tasks, needs, truths: dict, ready: set, cache_roo
             result = future.result()
             if kind == "truth":
                 ready.add(item)
+                if on_truth:
+                    scene, _, part, _ = truths[item]
+                    on_truth(scene.name, part, len(ready & made), len(made))
             else:
                 finished.append((item, result))
         fill()  # the workers get their next job before this process journals the results
@@ -254,11 +259,14 @@ def _schedule(pool, jobs: int, tasks, needs, truths: dict, ready: set, cache_roo
 
 
 def run(suite: Suite, out_dir, jobs: int = 1, progress=None, resume: bool = False, thresholds=None,
-        scheduler: str | None = None) -> dict:
+        scheduler: str | None = None, truth_progress=None, on_skipped=None) -> dict:
     """Run every case; write out_dir/results.json and out_dir/index.html. Returns the
     results dict ({records, skipped, environment, time_s}). thresholds: a thresholds
     TOML whose verdicts the report shows; scheduler: a Dask scheduler address (the units
-    run as tasks on that cluster instead of local processes)."""
+    run as tasks on that cluster instead of local processes). truth_progress(scene name,
+    "reference" | "oracles", done, total): each ground-truth job of local workers as it
+    finishes. progress(done, total, case) after each record, counting the cases that
+    run; on_skipped([skip records]) once, before any runs."""
     from .variant import choose_variant
 
     out = Path(out_dir)
@@ -272,17 +280,19 @@ def run(suite: Suite, out_dir, jobs: int = 1, progress=None, resume: bool = Fals
     out.mkdir(parents=True, exist_ok=True)
     journal = journal_dir(out, suite, resume)
     finished: dict = {}
-    total = len(suite.cases)
-    count = [len(skips)]
+    cases = {i: case for unit in units for i, case in unit.cases}
+    total, count = len(cases), [0]  # the cases that run: the skipped are reported once, here
+    if on_skipped is not None and skips:
+        on_skipped([s for _, s in skips])
 
     def on_done(unit, results, reused=False):
         if not reused:
             save_unit(journal, unit, results)
-        for i, record, images in results:
+        for i, record, images in results:  # one progress step per record (a sweep's too)
             finished[i] = (record, images)
-        count[0] += len(results)
-        if progress:
-            progress(count[0], total, unit.cases[-1][1])
+            count[0] += 1
+            if progress:
+                progress(count[0], total, cases[i])
 
     todo = []
     for unit in units:
@@ -308,7 +318,7 @@ def run(suite: Suite, out_dir, jobs: int = 1, progress=None, resume: bool = Fals
             finally:
                 client.close()
         else:
-            _execute_local(todo, jobs, cache_root, on_done, choice, pool)
+            _execute_local(todo, jobs, cache_root, on_done, choice, pool, truth_progress)
     finally:
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)

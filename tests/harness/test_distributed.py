@@ -90,7 +90,8 @@ def test_cluster_run_gives_the_local_runs_metrics(cluster, local, cache, tmp_pat
               progress=lambda done, total, case: seen.append((done, total)))
     _same_records(got, local)
     assert len(got["records"]) == len(SUITE.cases)
-    assert seen[-1] == (len(SUITE.cases), len(SUITE.cases)) and len(seen) == UNITS  # one per finished unit
+    n = len(SUITE.cases)
+    assert seen == [(k, n) for k in range(1, n + 1)]  # one step per record, as the units finish
     assert got["environment"]["scheduler"] == c.scheduler_address
     assert (tmp_path / "out" / "results.json").exists()
     # the ground-truth tasks rendered everything before the units ran: no unit rendered

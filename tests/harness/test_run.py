@@ -128,6 +128,19 @@ def test_a_sweep_unit_reuses_the_passes_its_parameter_does_not_change(tmp_path, 
         v for k, v in t.items() if k not in ("total", "reused", "shadow_lookup")))
 
 
+def test_progress_counts_the_cases_that_run_one_record_at_a_time(tmp_path, cache):
+    """The two shadow-map records are one unit (a sweep), still two progress steps; the
+    mirror case does not apply: reported once through on_skipped, not counted."""
+    suite = Suite(_small_suite().cases + (Case("box_on_plane", "mirror"),), **SMALL)
+    steps, skipped = [], []
+    run(suite, tmp_path / "p", jobs=1, progress=lambda done, total, case: steps.append((done, total, case)),
+        on_skipped=skipped.append)
+    assert [(d, t) for d, t, _ in steps] == [(1, 4), (2, 4), (3, 4), (4, 4)]
+    assert sorted(c.technique for *_, c in steps) == ["forward", "shadow_map", "shadow_map", "shadow_volume"]
+    assert {c.params.get("bias") for *_, c in steps if c.technique == "shadow_map"} == {0.0, 0.003}
+    assert len(skipped) == 1 and [s["technique"] for s in skipped[0]] == ["mirror"]
+
+
 def test_interrupted_run_writes_no_results_and_resume_finishes_it(tmp_path, cache):
     suite = _small_suite()
     full = run(suite, tmp_path / "full", jobs=1)
