@@ -14,6 +14,7 @@ import importlib.metadata
 import numpy as np
 
 from rasterizer import render
+from rasterizer.techniques import get as get_technique
 from scenes.model import Scene
 
 from . import degenerate, perceptual, regions
@@ -237,7 +238,7 @@ def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, sha
     record = {
         "scene": scene_name,
         "technique": technique,
-        "params": dict(frame.params),
+        "params": get_technique(technique).used(frame.params),  # not those that do not apply (multi_light's inner)
         "params_set": dict(params or {}),
         "shading": shading,
         "metrics": m.with_noise_flags(values, floors),

@@ -20,13 +20,16 @@ class TechniqueError(ValueError):
 @dataclass(frozen=True)
 class Param:
     """One technique parameter: default value (its type is the parameter's type), a short
-    doc, and optional bounds or choices."""
+    doc, and optional bounds or choices. `when` = (other parameter, value): the parameter
+    applies only when that one has that value (multi_light's inner-technique parameters);
+    otherwise it must stay at its default and records do not list it (Technique.used)."""
 
     default: Any
     doc: str
     choices: Optional[tuple] = None
     minimum: Optional[float] = None
     maximum: Optional[float] = None
+    when: Optional[tuple] = None
 
     def coerce(self, name: str, value: Any) -> Any:
         kind = type(self.default)
@@ -88,6 +91,13 @@ class Technique:
             raise TechniqueError(f"unknown parameter '{unknown[0]}' for technique '{self.name}' (known: {known})",
                                  unknown[0])
         return {k: p.coerce(k, params[k]) if k in params else p.default for k, p in self.params.items()}
+
+    def used(self, params: Mapping[str, Any]) -> dict:
+        """The resolved `params` this technique uses with them: those whose Param.when
+        holds (or that have none) — what a record lists as its params."""
+        def applies(p: Optional[Param]) -> bool:
+            return p is None or p.when is None or params.get(p.when[0]) == p.when[1]
+        return {k: v for k, v in params.items() if applies(self.params.get(k))}
 
 
 #: The doc of most techniques' `area_samples` parameter, and the planar shadows' one.

@@ -306,8 +306,10 @@ TECHNIQUE = Technique("multi_light", "Soft shadows: an area light as many point 
                      choices=PATTERNS),
     "seed": Param(0, "seed of the jittered pattern", minimum=0, maximum=2**32 - 1),
     "inner": Param("shadow_volume", "hard-shadow technique per sample", choices=INNER),
-    **{key: dataclasses.replace(_SV[key], doc=f"inner=shadow_volume: {_SV[key].doc}") for key in VOLUME_KEYS},
-    **{key: dataclasses.replace(_SM[key], doc=f"inner=shadow_map: {_SM[key].doc}") for key in MAP_KEYS},
+    **{key: dataclasses.replace(_SV[key], doc=f"inner=shadow_volume: {_SV[key].doc}",
+                                when=("inner", "shadow_volume")) for key in VOLUME_KEYS},
+    **{key: dataclasses.replace(_SM[key], doc=f"inner=shadow_map: {_SM[key].doc}",
+                                when=("inner", "shadow_map")) for key in MAP_KEYS},
     "resolution": Param(512, "inner=shadow_map: cube-map texels per side per face, per sample",
-                        minimum=16, maximum=8192),
+                        minimum=16, maximum=8192, when=("inner", "shadow_map")),
 }, not_composable="it replaces each area light by point lights; its shadows belong to those lights")

@@ -146,3 +146,12 @@ def test_scalar_fallback_gives_the_same_record_shape(tmp_path):
     assert record["metrics"]["acne_rate"] == 0.0
     # scalar variants cannot trace pixel centres at speed: the record says what it got instead
     assert record["reference"]["pixel_sampling"] == "area" and record["reference"]["transport"].startswith("path")
+
+
+def test_a_multi_light_record_lists_only_its_inner_techniques_parameters(penumbra):
+    from rasterizer.techniques.multi_light import MAP_KEYS, VOLUME_KEYS
+
+    record = penumbra("compare", "area_light", "--technique", "multi_light", "--param", "samples=4", *SMALL,
+                      "--json").json()
+    assert record["params"]["inner"] == "shadow_volume" and set(VOLUME_KEYS) <= set(record["params"])
+    assert not set(MAP_KEYS) & set(record["params"]) and "resolution" not in record["params"]

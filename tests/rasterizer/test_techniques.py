@@ -49,3 +49,20 @@ def test_a_scene_with_nothing_but_the_sky_renders(technique):
     frame = render(empty, technique)
     assert np.isfinite(frame.color).all() and (frame.object_id == -1).all()
     np.testing.assert_array_equal(frame.color, render(empty, "forward").color)  # the sky itself
+
+
+def test_a_record_lists_only_the_parameters_the_technique_uses():
+    """multi_light's inner-technique parameters apply to one inner technique each
+    (Param.when): `used` keeps the chosen inner's and drops the other's, which resolve
+    checks are at their defaults; techniques without conditions keep everything."""
+    from rasterizer.techniques import get
+    from rasterizer.techniques.multi_light import MAP_KEYS, VOLUME_KEYS
+
+    ml = get("multi_light")
+    volume = ml.used(ml.resolve({"samples": 4}))
+    assert set(MAP_KEYS) & set(volume) == set() and "resolution" not in volume
+    assert set(VOLUME_KEYS) <= set(volume) and volume["samples"] == 4
+    maps = ml.used(ml.resolve({"inner": "shadow_map", "bias": 0.01}))
+    assert set(VOLUME_KEYS) & set(maps) == set() and maps["bias"] == 0.01 and "resolution" in maps
+    sm = get("shadow_map")
+    assert sm.used(sm.resolve({})) == sm.resolve({})
