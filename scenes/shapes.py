@@ -174,7 +174,9 @@ def smooth_normals(positions: np.ndarray, triangles: np.ndarray) -> np.ndarray:
 
 def load_mesh_file(path: Union[str, os.PathLike], smooth: bool = True) -> Mesh:
     """An OBJ/PLY file as a Mesh (trimesh, ``process=False``; triangulated). Zero-area
-    triangles and unreferenced vertices are dropped. Raises `Invalid` (key "file").
+    triangles and unreferenced vertices are dropped. The vertex normals are the file's
+    where it has them (OBJ `vn`, PLY nx/ny/nz; normalized), else area-weighted from the
+    triangles; `smooth=False` gives face normals either way. Raises `Invalid` (key "file").
 
     An OBJ of nothing but comments, `v x y z` and triangles `f i j k` (plain 1-based
     indices in range) is read here (`_plain_obj`): trimesh and the SciPy it imports take
@@ -183,20 +185,63 @@ def load_mesh_file(path: Union[str, os.PathLike], smooth: bool = True) -> Mesh:
         raise v.Invalid("file", f"no such mesh file: {os.fspath(path)}")
     _check_text(path)
     plain = _plain_obj(path)
+    normals = None
     if plain is not None:
         positions, triangles = plain
     else:
-        import trimesh  # lazy: only other mesh files need it
-
-        try:
-            loaded = trimesh.load(os.fspath(path), force="mesh", process=False)
-            positions = np.asarray(loaded.vertices, dtype=np.float64)
-            triangles = np.asarray(loaded.faces, dtype=np.int64).reshape(-1, 3)
-        except Exception as exc:  # trimesh raises anything from IndexError to ImportError
-            raise v.Invalid("file", f"cannot read mesh {os.fspath(path)}: {type(exc).__name__}: {exc}") from None
-    positions, triangles = _clean(positions, triangles, os.fspath(path))
-    mesh = _mesh(positions, triangles, smooth_normals(positions, triangles))
+        positions, triangles, normals = _trimesh_arrays(path)
+    positions, triangles, normals = _clean(positions, triangles, os.fspath(path), normals)
+    computed = smooth_normals(positions, triangles)
+    mesh = _mesh(positions, triangles, computed if normals is None else _file_normals(normals, computed))
     return mesh if smooth else flatten(mesh)
+
+
+def _trimesh_arrays(path) -> tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
+    """(positions, triangles, the file's vertex normals or None) via trimesh. Loaded
+    without `force="mesh"`, which drops a file's normals; a file of several meshes is
+    joined into one (and its normals, if any, recomputed)."""
+    import trimesh  # lazy: only other mesh files need it
+
+    try:
+        loaded = trimesh.load(os.fspath(path), process=False)
+        if not isinstance(loaded, trimesh.Trimesh):
+            loaded = trimesh.load(os.fspath(path), force="mesh", process=False)
+            normals = None
+        else:
+            normals = np.asarray(loaded.vertex_normals, np.float64) if _has_normals(path) else None
+        positions = np.asarray(loaded.vertices, dtype=np.float64)
+        triangles = np.asarray(loaded.faces, dtype=np.int64).reshape(-1, 3)
+    except Exception as exc:  # trimesh raises anything from IndexError to ImportError
+        raise v.Invalid("file", f"cannot read mesh {os.fspath(path)}: {type(exc).__name__}: {exc}") from None
+    if normals is not None and normals.shape != positions.shape:
+        normals = None
+    return positions, triangles, normals
+
+
+def _has_normals(path) -> bool:
+    """Whether the file stores vertex normals: an OBJ's `vn` lines, a PLY's nx property."""
+    name = os.fspath(path).lower()
+    try:
+        if name.endswith(".obj"):
+            with open(path, encoding="utf-8") as f:
+                return any(line.startswith("vn ") for line in f)
+        if name.endswith(".ply"):
+            with open(path, "rb") as f:
+                header = f.read(1 << 16).split(b"end_header", 1)[0]
+            return any(line.split()[-1:] == [b"nx"] for line in header.splitlines() if line.startswith(b"property"))
+    except (OSError, UnicodeDecodeError):
+        return False
+    return False
+
+
+def _file_normals(normals: np.ndarray, computed: np.ndarray) -> np.ndarray:
+    """The file's vertex normals, unit length; where one is zero or not finite, the
+    area-weighted normal computed from the triangles instead."""
+    length = np.linalg.norm(normals, axis=1)
+    ok = np.isfinite(normals).all(axis=1) & (length > 1e-12)
+    out = computed.copy()
+    out[ok] = normals[ok] / length[ok, None]
+    return out
 
 
 def _plain_obj(path: Union[str, os.PathLike]) -> Optional[tuple[np.ndarray, np.ndarray]]:
@@ -244,8 +289,9 @@ def _check_text(path: Union[str, os.PathLike]) -> None:
         raise v.Invalid("file", f"cannot read mesh {os.fspath(path)}: {exc.strerror or exc}") from None
 
 
-def _clean(positions: np.ndarray, triangles: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
-    """Check a loaded mesh; drop zero-area triangles and unreferenced vertices."""
+def _clean(positions: np.ndarray, triangles: np.ndarray, name: str, normals: Optional[np.ndarray] = None):
+    """Check a loaded mesh; drop zero-area triangles and unreferenced vertices (and their
+    normals, when given). Returns (positions, triangles, normals or None)."""
     if positions.ndim != 2 or positions.shape[1] != 3 or not np.isfinite(positions).all():
         raise v.Invalid("file", f"mesh {name} has missing or non-finite vertex positions")
     if len(positions) and np.abs(positions).max() > v.MAX_MAGNITUDE:
@@ -258,7 +304,7 @@ def _clean(positions: np.ndarray, triangles: np.ndarray, name: str) -> tuple[np.
     if len(triangles) == 0:
         raise v.Invalid("file", f"mesh {name} has no triangles of non-zero area")
     used, inverse = np.unique(triangles, return_inverse=True)
-    return positions[used], inverse.reshape(-1, 3)
+    return positions[used], inverse.reshape(-1, 3), None if normals is None else normals[used]
 
 
 # --- builders --------------------------------------------------------------------

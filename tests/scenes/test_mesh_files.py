@@ -64,3 +64,49 @@ def test_an_index_out_of_range_is_still_one_error_naming_the_file(tmp_path):
     with pytest.raises(validation.Invalid) as err:
         shapes.load_mesh_file(path)
     assert err.value.key == "file" and str(path) in err.value.problem
+
+
+# --- normals from the file ----------------------------------------------------------
+
+_QUAD = "v 0 0 0\nv 1 0 0\nv 1 0 1\nv 0 0 1\n"
+
+
+def test_obj_vertex_normals_from_the_file_are_used_normalized(tmp_path):
+    """`vn` normals (one tilted, one of length 2, one zero) rather than the quad's
+    computed ones; a zero normal falls back to the computed one."""
+    from scenes.shapes import load_mesh_file, smooth_normals
+
+    path = tmp_path / "quad.obj"
+    path.write_text(_QUAD + "vn 0 1 0\nvn 0.6 0.8 0\nvn 0 0 0\nvn 0 2 0\nf 1//1 3//3 2//2\nf 1//1 4//4 3//3\n")
+    mesh = load_mesh_file(path)
+    computed = smooth_normals(mesh.positions, mesh.triangles)
+    by_vertex = {tuple(p): n for p, n in zip(mesh.positions, mesh.normals)}
+    assert np.allclose(by_vertex[(1.0, 0.0, 0.0)], [0.6, 0.8, 0.0])
+    assert np.allclose(by_vertex[(0.0, 0.0, 1.0)], [0.0, 1.0, 0.0])  # (0, 2, 0) normalized
+    k = [i for i, p in enumerate(mesh.positions) if tuple(p) == (1.0, 0.0, 1.0)][0]
+    assert np.allclose(mesh.normals[k], computed[k])  # the zero one
+    assert np.allclose(np.linalg.norm(mesh.normals, axis=1), 1.0)
+    flat = load_mesh_file(path, smooth=False)  # smooth = false: face normals whatever the file says
+    assert np.allclose(np.abs(flat.normals[:, 1]), 1.0)
+
+
+def test_ply_normals_from_the_file_are_used(tmp_path):
+    import trimesh
+
+    from scenes.shapes import load_mesh_file
+
+    tilted = np.array([[0.0, 1.0, 0.0], [0.6, 0.8, 0.0], [0.0, 0.8, 0.6]])
+    mesh = trimesh.Trimesh(vertices=[[0, 0, 0], [1, 0, 0], [1, 0, 1]], faces=[[0, 2, 1]], vertex_normals=tilted,
+                           process=False)
+    path = tmp_path / "tri.ply"
+    path.write_bytes(trimesh.exchange.ply.export_ply(mesh, include_attributes=True))
+    assert np.allclose(load_mesh_file(path).normals, tilted, atol=1e-6)
+
+
+def test_a_mesh_file_without_normals_gets_the_computed_ones(tmp_path):
+    from scenes.shapes import load_mesh_file, smooth_normals
+
+    path = tmp_path / "plain.obj"
+    path.write_text(_QUAD + "vt 0 0\nf 1/1 3/1 2/1\nf 1/1 4/1 3/1\n")  # not the plain reader's format: trimesh's
+    mesh = load_mesh_file(path)
+    assert np.allclose(mesh.normals, smooth_normals(mesh.positions, mesh.triangles))
