@@ -333,7 +333,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fixed technique parameter (repeatable)")
     p.add_argument("--shading", default="phong", choices=["flat", "gouraud", "phong"])
     p.add_argument("--size", type=int, default=256, help="image width = height (default 256)")
-    p.add_argument("--spp", type=int, default=64, help="reference samples per pixel per seed (default 64)")
+    p.add_argument("--spp", type=int, default=64,
+                   help="reference samples per pixel in all, split over the seeds (default 64)")
     p.add_argument("--seeds", type=int, default=4, help="independent reference renders (default 4)")
     p.add_argument("--area-samples", type=int, default=256, dest="area_samples",
                    help="area-light oracle rays per pixel (default 256)")
@@ -386,6 +387,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except KeyboardInterrupt:
         print("penumbra: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `penumbra scenes | head`: the reader has what it wanted
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
+        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover

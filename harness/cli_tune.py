@@ -77,6 +77,8 @@ def add_parser(subparsers) -> None:
                    help="stratified light samples per pixel for the area-light oracle (default 256)")
     p.add_argument("--rounds", type=int, default=DEFAULT_ROUNDS, help="bias refinement rounds (default 3)")
     p.add_argument("--max", type=int, dest="max_value", help="top of the samples/resolution range")
+    p.add_argument("--pow2", action="store_true",
+                   help="samples/resolution search: powers of two only (the smallest that meets the target)")
     p.add_argument("--out", help="also write the result (curve included) as tune.json in this folder")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_tune)
@@ -89,6 +91,8 @@ def _mode(args) -> str:
     bias = args.technique == "shadow_map" and args.target is None
     if bias and args.max_value is not None:
         raise TuneError("--max applies to a samples/resolution search (give --target)")
+    if bias and args.pow2:
+        raise TuneError("--pow2 applies to a samples/resolution search (give --target)")
     if not bias and args.weights is not None:
         raise TuneError("--weights applies to shadow_map bias tuning (without --target)")
     if not 0 <= args.rounds <= 20:
@@ -126,7 +130,8 @@ def cmd_tune(args) -> int:
         if mode == "bias":
             result = tune_bias(scene, orc, params, weights, args.shading, args.rounds)
         else:
-            result = tune_samples(scene, orc, args.technique, target, params, args.shading, args.max_value)
+            result = tune_samples(scene, orc, args.technique, target, params, args.shading, args.max_value,
+                                  pow2=args.pow2)
     except (TuneError, TechniqueError) as exc:
         raise UserError(f"tune: {args.scene}: {exc}") from None
     result = {"scene": scene.name, **result}

@@ -163,7 +163,7 @@ def soft_metrics(scene: Scene, frame, orc: Oracles, shows: np.ndarray | None = N
     return {name: pool_metrics([p[name] for p in parts], root=name.endswith("rmse")) for name in m.SOFT_SHADOW_NAMES}
 
 
-def _ground_truth(mi, scene: Scene, settings: ReferenceSettings, cache: ReferenceCache, truth: dict | None):
+def ground_truth(mi, scene: Scene, settings: ReferenceSettings, cache: ReferenceCache, truth: dict | None):
     """(reference, oracles, shows, degenerate reasons) of the scene — all the scene's, not
     a record's; with `truth` (a dict kept by the caller for the records of one scene)
     read from the cache and derived once, and kept there."""
@@ -192,7 +192,7 @@ def compare(mi, scene: Scene, scene_name: str, technique: str, params: dict, sha
     decide it; planar mirrors are covered to the technique's deepest recursion).
     Returns (record dict, frame, reference, oracles) — the arrays for reports."""
     frame = render(scene, technique, params, shading, memo)
-    ref, orc, shows, reasons = _ground_truth(mi, scene, settings, cache, truth)
+    ref, orc, shows, reasons = ground_truth(mi, scene, settings, cache, truth)
     passes = list(frame.passes)
     _ground_truth_pass(passes, "reference", ref.cached, ref.meta.get("time_s", 0.0))
     _ground_truth_pass(passes, "oracles", orc.cached, sum(orc.meta.get("time_s", {}).values()))

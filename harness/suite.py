@@ -5,7 +5,7 @@ A suite file is TOML; every key is checked (unknown keys, wrong types, bad value
 
     [suite]                       # optional table; these are the defaults
     size = 256                    # image width = height, pixels (8 … 4096)
-    spp = 64                      # path-traced samples per pixel per seed
+    spp = 64                      # path-traced samples per pixel in all (spp / seeds a seed)
     seeds = 4                     # independent reference renders (≥ 2: the noise estimate)
     area_samples = 256            # stratified rays per pixel of the area-light oracle
     reference_seed = 0            # which realization of the reference noise (0 … 32767)
@@ -17,7 +17,10 @@ A suite file is TOML; every key is checked (unknown keys, wrong types, bad value
                                   # scenes with one name in a suite are an error
     techniques = ["shadow_map"]   # registered names, or "*": every technique
     shading = "phong"             # optional: flat | gouraud | phong
-    params = { pcf = 3 }          # optional: fixed technique parameters
+    params = { pcf = 3 }          # optional: fixed technique parameters; a shadow map's
+                                  # bias = "tuned" (slope_bias, normal_offset too) leaves it
+                                  # to `penumbra tune`'s search on the scene (harness.tuned)
+    tuned = ["bias", "slope_bias"]  # optional: the same as params = { bias = "tuned", … }
     [case.grid]                   # optional: the parameters to sweep (cartesian product)
     bias = [0.0, 0.001, 0.003]    # a list of values, or
     slope_bias = { start = 0.0, stop = 4.0, num = 5 }            # linspace, or
@@ -38,9 +41,11 @@ from pathlib import Path
 
 from scenes import validation as v
 
+from .tuned import TUNED, check_tunable, without_tuned
+
 SUITE_KEYS = {"size": (int, 8, 4096), "spp": (int, 1, 1 << 20), "seeds": (int, 2, 64),
               "area_samples": (int, 1, 1 << 16), "reference_seed": (int, 0, (1 << 15) - 1)}
-CASE_KEYS = {"scenes", "techniques", "shading", "params", "grid"}
+CASE_KEYS = {"scenes", "techniques", "shading", "params", "grid", "tuned"}
 RANGE_KEYS = {"start", "stop", "num", "log"}
 MAX_GRID = 10_000  # parameter sets per case: a typo like num = 1e9 is an error, not a hang
 
@@ -269,17 +274,43 @@ def _expand_case(entry, key, path: Path, techniques, shading_modes, technique_er
     axes = []
     for name, spec in grid.items():
         axes.append([(name, v) for v in grid_values(spec, f"{key}.grid.{name}", fail)])
+    tuned = entry.get("tuned", [])
+    if not isinstance(tuned, list) or not all(isinstance(n, str) for n in tuned):
+        fail(f"{key}.tuned", f"must be a list of parameter names, got {tuned!r}")
+    for name in tuned:
+        if name in grid:
+            fail(f"{key}.tuned", f"'{name}' is both tuned and a grid axis")
+        if name in params and params[name] != TUNED:
+            fail(f"{key}.tuned", f"'{name}' is both tuned and set in params (= {params[name]!r})")
+    params = {**params, **{name: TUNED for name in tuned}}
     sets = [dict(params, **dict(combo)) for combo in itertools.product(*axes)] if axes else [dict(params)]
     if len(sets) * len(scenes) * len(tech_list) > MAX_GRID:
         fail(f"{key}.grid", f"{len(sets) * len(scenes) * len(tech_list)} cases: more than {MAX_GRID}")
+    # "tuned" applies to the techniques with a shadow map; the others run without it (an
+    # error only when none of the case's techniques has one, or a name is not tunable)
+    with_map = [t for t in tech_list if _has_shadow_map(t)]
+    if not with_map and any(v == TUNED for p in sets for v in p.values()):
+        fail(f"{key}.tuned" if tuned else f"{key}.params",
+             f"only shadow_map's bias parameters can be tuned; none of {', '.join(tech_list)} has a shadow map")
+    out = []
     for t in tech_list:
         for p in sets:
+            if t not in with_map:
+                p = without_tuned(p)
+            why = check_tunable(t, p)
+            if why:
+                fail(f"{key}.tuned" if tuned else f"{key}.params", f"technique '{t}': {why}")
             try:
-                techniques[t].resolve(p)
+                techniques[t].resolve(without_tuned(p))
             except technique_error as exc:
                 where = f"{key}.grid" if any(k in grid for k in p) else f"{key}.params"
                 fail(where, f"technique '{t}': {exc}")
-    return [Case(s, t, p, shading) for s in scenes for t in tech_list for p in sets]
+            out += [(t, p)]
+    return [Case(s, t, p, shading) for s in scenes for t, p in out]
+
+
+def _has_shadow_map(technique: str) -> bool:
+    return technique == "shadow_map" or technique.endswith("+shadow_map")
 
 
 def grid_values(spec, key, fail) -> list:

@@ -282,11 +282,20 @@ def _applies(scene, orc, technique: str) -> None:
         raise TuneError("the scene has no reflective surface under an environment: nothing to measure")
 
 
-def smallest_meeting(meets, lo: int, hi: int) -> int | None:
+def smallest_meeting(meets, lo: int, hi: int, pow2: bool = False) -> int | None:
     """The smallest integer n in [lo, hi] with meets(n), assuming meets is monotone
     (False … False True … True): doubling from lo until it holds (the last doubling is
     clamped to hi), then bisection between the last failure and the first success.
-    None when even hi fails. Calls meets O(log(hi/lo)) times."""
+    None when even hi fails. Calls meets O(log(hi/lo)) times. `pow2`: the smallest power
+    of two in [lo, hi] that meets it (doubling from the first power of two ≥ lo, no
+    bisection; None when the largest power of two ≤ hi fails)."""
+    if pow2:
+        n = 1 << max(0, math.ceil(math.log2(max(lo, 1))))
+        while n <= hi:
+            if meets(n):
+                return n
+            n *= 2
+        return None
     n, failed = lo, None
     while not meets(n):
         if n >= hi:
@@ -319,9 +328,10 @@ def check_search(technique: str, base: dict, hi: int | None) -> int:
 
 
 def tune_samples(scene, orc, technique: str, target: tuple[str, float], base: dict | None = None,
-                 shading: str = "phong", hi: int | None = None, band_px: float = 2.0) -> dict:
+                 shading: str = "phong", hi: int | None = None, band_px: float = 2.0, pow2: bool = False) -> dict:
     """The smallest value of `technique`'s KNOBS parameter (samples or resolution) whose
-    `target` metric (name, value) is ≤ the value; base: the other parameters. Returns
+    `target` metric (name, value) is ≤ the value (`pow2`: the smallest power of two);
+    base: the other parameters. Returns
     the result dict: chosen (None when not met: `met` false), the best reached, every
     candidate measured in order with its metric and time."""
     knob = KNOBS[technique]
@@ -346,7 +356,7 @@ def tune_samples(scene, orc, technique: str, target: tuple[str, float], base: di
                        "render_s": times.get("total"), "wall_s": time.perf_counter() - t}
         return seen[n]["met"]
 
-    chosen = smallest_meeting(meets, knob.lo, top)
+    chosen = smallest_meeting(meets, knob.lo, top, pow2)
     candidates = list(seen.values())
     reached = [c for c in candidates if c[name] is not None]
     best = min(reached, key=lambda c: (c[name], c["value"])) if reached else None
@@ -355,6 +365,6 @@ def tune_samples(scene, orc, technique: str, target: tuple[str, float], base: di
         "shading": shading, "params": base, "param": knob.param, "range": [knob.lo, top],
         "target": {"metric": name, "value": goal}, "met": chosen is not None, "chosen": chosen,
         "at_chosen": seen[chosen] if chosen is not None else None, "best": best,
-        "monotone_assumed": True, "candidates": candidates, "evaluations": len(candidates),
+        "monotone_assumed": True, "powers_of_two": pow2, "candidates": candidates, "evaluations": len(candidates),
         "time_s": {"search": time.perf_counter() - start},
     }

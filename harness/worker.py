@@ -113,10 +113,33 @@ def _unit_results(mi, unit: Unit, cache, truth: dict) -> list[tuple[int, dict, d
     out = []
     for index, case in unit.cases:
         maps: dict = {}
-        record, frame, ref, orc = compare(mi, scene, unit.scene_name, case.technique, dict(case.params), case.shading,
+        params, tuned = _tuned_params(mi, unit, case, cache, truth)
+        record, frame, ref, orc = compare(mi, scene, unit.scene_name, case.technique, params, case.shading,
                                           unit.settings, cache, memo=memo, maps=maps, truth=truth)
+        if tuned is not None:  # the record says what the suite asked and what the search chose
+            from .tuned import tune_pass
+
+            record = {**record, "params_set": dict(case.params), "tuned": tuned,
+                      "passes": [tune_pass(tuned)] + record["passes"]}
         out.append((index, record, record_images(scene, frame, ref, orc, maps)))
     return out
+
+
+def _tuned_params(mi, unit: Unit, case, cache, truth: dict) -> tuple[dict, dict | None]:
+    """(the case's params with any "tuned" bias replaced by the search's choice, the
+    record's `tuned` entry or None): harness.tuned, against the scene's oracles."""
+    from .tuned import resolve_tuned, tuned_names
+
+    params = dict(case.params)
+    if not tuned_names(params):
+        return params, None
+    from .compare import ground_truth
+    from .reference import oracles_key
+    from .variant import mitsuba_version
+
+    _, orc, _, _ = ground_truth(mi, unit.scene, unit.settings, cache, truth)
+    key = oracles_key(unit.scene, unit.settings, mi.variant(), mitsuba_version(mi))
+    return resolve_tuned(unit.scene, case.technique, params, case.shading, orc, key, cache)
 
 
 #: Size-like parameters the warm-up render sets to their minimum (the kernels numba
@@ -148,13 +171,16 @@ def _warm_up(unit: Unit) -> None:
         step = env.image.shape[1] // _WARM_UP_ENV_WIDTH
         image = np.ascontiguousarray(env.image[::step, ::step])
         small = dataclasses.replace(small, environment=dataclasses.replace(env, image=image))
+    from .tuned import without_tuned
+
     _, case = unit.cases[0]
     spec = get(case.technique).params
-    params = dict(case.params)
+    given = without_tuned(case.params)  # a tuned bias: the warm-up loads the same kernels at the default
+    params = dict(given)
     for name in _SIZES:
         if name in spec and spec[name].minimum is not None:
             params[name] = type(spec[name].default)(max(spec[name].minimum, 4 if name == "resolution" else 1))
     try:
         render(small, case.technique, params, case.shading)
     except TechniqueError:  # a size the technique ties to another parameter (multi_light's inner)
-        render(small, case.technique, dict(case.params), case.shading)
+        render(small, case.technique, given, case.shading)

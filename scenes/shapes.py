@@ -21,9 +21,9 @@ stairs     ``steps``, ``width``, ``tread``, ``rise``: a closed solid staircase s
            towards −z: step k (k = 0 lowest) covers z in [D/2 − (k+1)·tread,
            D/2 − k·tread] with its tread at y = (k+1)·rise, so risers face +z; a back
            wall at z = −D/2. Flat faces (unshared vertices per face).
-mesh       ``file`` (OBJ or PLY, relative to the scene file), ``smooth = true``: loaded
-           with trimesh, zero-area triangles dropped; smooth: area-weighted vertex
-           normals; false: flat.
+mesh       ``file`` (OBJ, PLY or another format trimesh reads, relative to the scene
+           file), ``smooth = true``: zero-area triangles dropped; smooth: the file's
+           vertex normals where it has them, else area-weighted ones; false: flat.
 ========== ============================================================================
 
 Every shape also takes ``flat = false``; true gives unshared vertices with face normals.

@@ -99,3 +99,18 @@ def test_exr_from_subprocess_equals_in_process_frame(tmp_path):
     assert proc.stdout.startswith("wrote a.exr")
     np.testing.assert_array_equal(read_exr(tmp_path / "a.exr"),
                                   rasterizer.render(scenes.load("env_checker", 20, 20)).color)
+
+
+@pytest.mark.parametrize("args", [("scenes",), ("run", "--list")])
+def test_a_reader_that_stops_early_gets_no_traceback(args):
+    """`penumbra scenes | head -1`: the pipe is closed before penumbra writes (here: at
+    once), which must end quietly, exit 0, no BrokenPipeError traceback."""
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-m", "harness", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    proc.stdout.close()  # the reader is gone before the first line
+    err = proc.stderr.read()
+    assert proc.wait(timeout=60) == 0, err
+    assert "Traceback" not in err and "BrokenPipe" not in err, err

@@ -310,3 +310,30 @@ def test_two_different_scenes_with_one_name_stop_the_run_before_anything_is_writ
         run(suite, out, jobs=1)
     assert str(a) in str(info.value) and str(b) in str(info.value)
     assert not out.exists()
+
+
+def test_a_tuned_bias_is_tune_bias_choice_searched_once_then_cached(tmp_path, cache):
+    """params = { bias = "tuned" }: the record's bias is what tune_bias chooses on the
+    scene at the suite's size against its oracles (the others held at theirs), its
+    params_set keeps "tuned", a `tune` pass says it ran; a second run reads the choice
+    back from the cache (pass "reused") and gets the same record params."""
+    from harness.cache import ReferenceCache
+    from harness.reference import ReferenceSettings, oracles
+    from harness.tune import tune_bias
+    from harness.variant import DeferredMitsuba, choose_variant
+    from scenes import load
+
+    suite = Suite((Case("torus_self_shadow", "shadow_map", {"bias": "tuned", "pcf": 3}),), **SMALL)
+    first = run(suite, tmp_path / "a", jobs=1)["records"][0]
+    assert first["params_set"] == {"bias": "tuned", "pcf": 3} and isinstance(first["params"]["bias"], float)
+    assert first["tuned"]["params"] == ["bias"] and not first["tuned"]["cached"]
+    assert first["passes"][0]["name"] == "tune" and first["passes"][0]["status"] == "ran"
+    scene = load("torus_self_shadow", width=SMALL["size"], height=SMALL["size"])
+    settings = ReferenceSettings(spp=SMALL["spp"], seeds=SMALL["seeds"], area_samples=SMALL["area_samples"])
+    orc = oracles(DeferredMitsuba(choose_variant()), scene, settings, ReferenceCache(tmp_path / "cache"))
+    assert orc.cached  # the run's oracles
+    want = tune_bias(scene, orc, base={"pcf": 3, "slope_bias": 0.0, "normal_offset": 0.0})["chosen"]
+    assert first["params"]["bias"] == want["bias"] and first["params"]["slope_bias"] == 0.0
+    again = run(suite, tmp_path / "b", jobs=1)["records"][0]
+    assert again["tuned"]["cached"] and again["passes"][0]["status"] == "reused"
+    assert again["params"] == first["params"] and again["metrics"] == first["metrics"]

@@ -143,3 +143,35 @@ def test_unique_resolves_a_composition_s_defaults():
     cases = unique([Case("two_mirrors", "mirror+shadow_volume", {}), Case("two_mirrors", "mirror+shadow_volume",
                                                                           {"depth": 2})])
     assert len(cases) == 1
+
+
+# --- tuned parameters ----------------------------------------------------------------
+
+
+def test_tuned_names_become_tuned_params_for_the_techniques_with_a_shadow_map(tmp_path):
+    suite = load_suite(write(tmp_path, '[[case]]\nscenes = ["torus_self_shadow"]\n'
+                                       'techniques = ["shadow_map", "shadow_volume", "mirror+shadow_map"]\n'
+                                       'tuned = ["bias"]\n'
+                                       '[[case]]\nscenes = ["torus_self_shadow"]\ntechniques = ["shadow_map"]\n'
+                                       'params = { slope_bias = "tuned" }\n'))
+    by = {(c.technique, tuple(sorted(c.params.items()))) for c in suite.cases}
+    assert ("shadow_map", (("bias", "tuned"),)) in by and ("mirror+shadow_map", (("bias", "tuned"),)) in by
+    assert ("shadow_volume", ()) in by
+    assert ("shadow_map", (("slope_bias", "tuned"),)) in by
+    assert all(c.params.get("bias") != "tuned" for c in suite.cases if c.technique == "shadow_volume")
+
+
+@pytest.mark.parametrize("case,mentions", [
+    ('techniques = ["shadow_volume"]\ntuned = ["bias"]\n', ["case[0].tuned", "has a shadow map"]),
+    ('techniques = ["shadow_map"]\ntuned = ["pcf"]\n', ["case[0].tuned", "'pcf' cannot be tuned"]),
+    ('techniques = ["shadow_map"]\ntuned = ["bias"]\nparams = { bias = 0.1 }\n', ["both tuned and set"]),
+    ('techniques = ["shadow_map"]\ntuned = ["bias"]\n[case.grid]\nbias = [0.0, 0.1]\n', ["both tuned and a grid"]),
+    ('techniques = ["shadow_map"]\ntuned = "bias"\n', ["case[0].tuned", "list"]),
+    ('techniques = ["shadow_map"]\nparams = { pcf = "tuned" }\n', ["case[0].params", "'pcf' cannot be tuned"]),
+])
+def test_tuned_mistakes_name_the_key(tmp_path, case, mentions):
+    path = write(tmp_path, '[[case]]\nscenes = ["torus_self_shadow"]\n' + case)
+    with pytest.raises(SuiteError) as err:
+        load_suite(path)
+    for m in mentions:
+        assert m in str(err.value), str(err.value)

@@ -142,6 +142,23 @@ def test_smallest_meeting_finds_the_threshold_of_a_monotone_predicate():
     assert tune.smallest_meeting(lambda n: n >= 1000, 16, 1000) == 1000  # the clamped last step
 
 
+def test_smallest_meeting_in_powers_of_two():
+    """pow2: the smallest power of two that meets it, found by doubling alone, from the
+    first power of two ≥ lo, never past hi."""
+    for threshold, want in ((1, 1), (2, 2), (37, 64), (64, 64), (65, 128)):
+        calls = []
+
+        def meets(n, t=threshold):
+            calls.append(n)
+            return n >= t
+        assert tune.smallest_meeting(meets, 1, 1024, pow2=True) == want
+        assert calls == [1 << k for k in range(len(calls))] and calls[-1] == want
+    assert tune.smallest_meeting(lambda n: n >= 1000, 16, 1000, pow2=True) is None  # 1024 is past hi
+    seen = []
+    assert tune.smallest_meeting(lambda n: seen.append(n) or n >= 40, 5, 1024, pow2=True) == 64
+    assert seen == [8, 16, 32, 64]
+
+
 @pytest.mark.mitsuba
 def test_samples_search_returns_the_smallest_count_meeting_the_target(mi, cache):
     scene = load("area_light", width=48, height=48)
@@ -174,6 +191,7 @@ def test_samples_search_returns_the_smallest_count_meeting_the_target(mi, cache)
     (["--technique", "forward"], ["forward", "shadow_map"]),
     (["--technique", "multi_light", "--weights", "acne=1"], ["--weights"]),
     (["--max", "64"], ["--max"]),
+    (["--pow2"], ["--pow2"]),
     (["--target", "edge_error=0.1", "--param", "resolution=64"], ["resolution"]),
     (["--target", "edge_error=0.1", "--max", "100000"], ["--max"]),
     (["--param", "bias=0", "--param", "slope_bias=0", "--param", "normal_offset=0"], ["nothing to tune"]),
@@ -199,6 +217,18 @@ def test_cli_json_has_the_fields_and_out_writes_them(penumbra, tmp_path, user_ca
     assert set(result["curve"]) == set(tune.BIAS_KINDS) and result["evaluations"] > 0
     assert result["time_s"]["total"] >= result["time_s"]["search"] > 0
     assert json.loads((tmp_path / "t" / "tune.json").read_text()) == {k: v for k, v in result.items() if k != "out"}
+
+
+@pytest.mark.mitsuba
+def test_cli_pow2_measures_powers_of_two_only(penumbra, user_cache):
+    r = penumbra("tune", "box_on_plane", "--width", 48, "--height", 48, "--target", "edge_error=0.3",
+                 "--param", "slope_bias=1", "--max", 200, "--pow2", "--json")
+    assert r.rc in (0, 1), r.err
+    result = r.json()
+    values = [c["value"] for c in result["candidates"]]
+    assert result["powers_of_two"] and all(v & (v - 1) == 0 for v in values) and max(values) <= 200
+    if result["met"]:
+        assert result["chosen"] == values[-1] and all(not c["met"] for c in result["candidates"][:-1])
 
 
 @pytest.mark.mitsuba
