@@ -51,6 +51,29 @@ def cmd_render(args) -> int:
                                       f"{args.shading} shading) in {frame.time_s['total'] * 1e3:.1f} ms")
 
 
+def cmd_export(args) -> int:
+    out = Path(args.output)
+    if out.suffix.lower() != ".xml":
+        raise UserError(f"{args.output}: must end in .xml")
+    if out.is_dir():
+        raise UserError(f"{args.output}: is a directory")
+    check_size(args)
+    if not 1 <= args.spp <= 1 << 20:
+        raise UserError(f"--spp {args.spp}: must be between 1 and {1 << 20}")
+    scene = load_scene(args.scene, args.width, args.height)
+    activate_mitsuba()
+    from .export import export_scene
+
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        result = export_scene(scene, out, args.spp)
+    except OSError as exc:
+        raise UserError(f"{args.output}: cannot write ({exc.strerror or exc})") from None
+    notes = "".join(f"\n  approximated: {n}" for n in result["substitutions"])
+    return print_result(args, result, f"wrote {out} ({len(scene.objects)} objects, {len(result['files'])} files "
+                                      f"beside it){notes}")
+
+
 def cmd_doctor(args) -> int:
     from .variant import doctor_info
 
@@ -282,6 +305,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, help="bench suite: the runs' worker processes (default: the cores)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("export", help="a scene as Mitsuba 3 XML (PLY meshes beside it), to open in Mitsuba")
+    p.add_argument("scene", metavar="SCENE", help="library scene name or path to a scene .toml")
+    p.add_argument("output", metavar="OUT.xml")
+    p.add_argument("--width", type=int)
+    p.add_argument("--height", type=int)
+    p.add_argument("--spp", type=int, default=64, help="the sensor's sample count (default 64)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("convert", help="an EXR as an sRGB PNG (at an exposure) or an EXR, or its numbers (--json)")
     p.add_argument("input", metavar="IN", help="a linear .exr (e.g. `penumbra reference`'s mean.exr)")
