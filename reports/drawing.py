@@ -2,8 +2,9 @@
 
 A report's SVG plots need only records (plain dicts), and matplotlib spends a
 plot's time in Python: with `jobs` > 1 they are drawn by `jobs` spawned processes
-while the caller encodes the PNGs, and collected before the page is rendered. With jobs = 1 each plot is drawn when it is submitted. Either way the
-SVG text is the same: the plot functions are deterministic (svg.hashsalt).
+while the caller encodes the PNGs, and collected before the page is rendered. With
+jobs = 1 each plot is drawn when it is submitted. Either way the SVG text is the same:
+the plot functions are deterministic (svg.hashsalt, numpy's print options pinned).
 """
 from __future__ import annotations
 

@@ -155,7 +155,8 @@ def test_bench_suite_rounds_measure_cold_flip_and_warm_runs():
         assert run["processes"].get("main") == 1 and run["processes"].get("worker", 0) >= 2
         assert 50 < run["peaks_mb"]["main"] < 4000 and 50 < run["peaks_mb"]["worker"] < 4000
     assert result["cold_s"] == row["cold"]["wall_s"] and result["warm_s"] == row["warm"]["wall_s"]
-    assert result["flip_share"] == pytest.approx(max(0.0, 1 - row["cold_flip_cached"]["wall_s"] / row["cold"]["wall_s"]))
+    share = 1 - row["cold_flip_cached"]["wall_s"] / row["cold"]["wall_s"]
+    assert result["flip_share"] == pytest.approx(max(0.0, share))
 
 
 def test_bench_jobs_only_for_the_suite(penumbra):

@@ -318,7 +318,8 @@ def test_a_bad_param_names_the_argument_not_the_scene(penumbra, tmp_path):
     line = _render_fails(penumbra, tmp_path, "box_on_plane", "--param bias", "unknown parameter 'bias'",
                          extra=("--param", "bias=0.1"))
     assert "box_on_plane" not in line
-    line = _render_fails(penumbra, tmp_path, "box_on_plane", "--param area_samples", extra=("--param", "area_samples=0"))
+    line = _render_fails(penumbra, tmp_path, "box_on_plane", "--param area_samples",
+                         extra=("--param", "area_samples=0"))
     assert "box_on_plane" not in line
 
 
