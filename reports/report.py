@@ -52,20 +52,21 @@ def _study_figures(records: list[dict], scene_names: list[str], studies, scene_s
     for study in studies:
         for s in scene_names:
             srecs = [r for r in records if str(r.get("scene", "")) == s]
-            if not study_panels(srecs, study):
+            panels = study_panels(srecs, study)
+            if not panels:
                 continue
             svg = drawer.submit(plot_study, srecs, study, title=f"{study.title} — {s}")
             lines: list[str] = []
-            for panel, series in study_panels(srecs, study):
+            for panel, series in panels:
                 for ser, label in zip(series, series_labels(series)):
                     line = f"{label}: {_fixed_text(ser, study)}"
                     if line not in lines:
                         lines.append(line)
-            drawn = {id(r) for _, series in study_panels(srecs, study) for ser in series for r in ser.records}
+            drawn = {id(r) for _, series in panels for ser in series for r in ser.records}
             lines.append(_references_text([r for r in srecs if id(r) in drawn]))
             out.append({"title": study.title, "scene": s, "slug": scene_slug[s], "anchor": f"study-{study.key}-{scene_slug[s]}",
                         "svg": svg, "note": study.note, "series": lines,
-                        "params": {p.x_param for p, _ in study_panels(srecs, study)}})
+                        "params": {p.x_param for p, _ in panels}})
     return out
 
 
