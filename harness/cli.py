@@ -33,7 +33,7 @@ EXIT_USAGE = 2
 def cmd_render(args) -> int:
     out = check_image_out(args.out)
     check_size(args)
-    scene = load_scene(args.scene, args.width, args.height)  # a bad file fails before the rasterizer loads
+    scene = load_scene(args.scene, args.width, args.height, args)  # a bad file fails before the rasterizer loads
     from rasterizer import TechniqueError, render
 
     from .images import write_image
@@ -60,7 +60,7 @@ def cmd_export(args) -> int:
     check_size(args)
     if not 1 <= args.spp <= 1 << 20:
         raise UserError(f"--spp {args.spp}: must be between 1 and {1 << 20}")
-    scene = load_scene(args.scene, args.width, args.height)
+    scene = load_scene(args.scene, args.width, args.height, args)
     activate_mitsuba()
     from .export import export_scene
 
@@ -91,7 +91,7 @@ def cmd_reference(args) -> int:
     from .reference import reference
 
     check_size(args)
-    scene = load_scene(args.scene, args.width, args.height)
+    scene = load_scene(args.scene, args.width, args.height, args)
     settings = ground_truth_settings(args)
     mi, _ = activate_mitsuba()
     with ground_truth_progress(args):
@@ -112,7 +112,7 @@ def cmd_reference(args) -> int:
 
 def cmd_compare(args) -> int:
     check_size(args)
-    scene = load_scene(args.scene, args.width, args.height)
+    scene = load_scene(args.scene, args.width, args.height, args)
     settings = ground_truth_settings(args)
     params = parse_params(args.param)
     from rasterizer import TechniqueError
@@ -254,6 +254,8 @@ def _technique_args(p) -> None:
     p.add_argument("--technique", default="forward")
     p.add_argument("--param", action="append", default=[], metavar="K=V", help="technique parameter (repeatable)")
     p.add_argument("--shading", default="phong", choices=["flat", "gouraud", "phong"])
+    p.add_argument("--approximate", action="store_true",
+                   help="a Mitsuba XML scene: substitute what penumbra cannot draw (listed) instead of failing")
 
 
 def _ground_truth_args(p) -> None:
@@ -312,6 +314,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--width", type=int)
     p.add_argument("--height", type=int)
     p.add_argument("--spp", type=int, default=64, help="the sensor's sample count (default 64)")
+    p.add_argument("--approximate", action="store_true", help="as render's (a Mitsuba XML SCENE)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_export)
 

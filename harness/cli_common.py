@@ -49,13 +49,19 @@ def print_result(args, result: dict, text: str) -> int:
     return 0
 
 
-def load_scene(name: str, width: Optional[int] = None, height: Optional[int] = None):
+def load_scene(name: str, width: Optional[int] = None, height: Optional[int] = None, args=None):
     """A library scene or scene file (optionally at another size); a SceneError is a
-    UserError."""
+    UserError. `args.approximate` (where the command has it): a Mitsuba XML scene's
+    undrawable parts substituted instead of failing, each listed on stderr."""
     from scenes import SceneError, load
 
+    approximate = bool(getattr(args, "approximate", False))
     try:
-        return load(name, width=width, height=height)
+        scene = load(name, width=width, height=height, approximate=approximate)
+        if approximate and "approximated: " in scene.purpose:
+            for note in scene.purpose.split("approximated: ", 1)[1].split("; "):
+                print(f"note: {name}: approximated: {note}", file=sys.stderr)
+        return scene
     except SceneError as exc:
         raise UserError(str(exc)) from None
 

@@ -27,7 +27,7 @@ def _suite_from_targets(targets: Sequence[str], quick: bool):
     """The suite to run: the default suite, one suite file, or scenes (library names or
     scene files) × every technique that applies."""
     from .run import default_suite, quick_settings
-    from .suite import Case, Suite, SuiteError, load_suite, unique
+    from .suite import Case, Suite, SuiteError, is_scene_file, load_suite, unique
 
     if not targets:
         return default_suite(quick=quick)
@@ -41,10 +41,10 @@ def _suite_from_targets(targets: Sequence[str], quick: bool):
             raise UserError(str(exc)) from None
         return quick_settings(suite) if quick else suite
     for t in targets:  # a bad scene fails here, before the rasterizer loads
-        load_scene(str(Path(t).resolve()) if t.endswith(".toml") else t, 8, 8)
+        load_scene(str(Path(t).resolve()) if is_scene_file(t) else t, 8, 8)
     from rasterizer import registry
 
-    refs = [str(Path(t).resolve()) if t.endswith(".toml") else t for t in targets]
+    refs = [str(Path(t).resolve()) if is_scene_file(t) else t for t in targets]
     suite = Suite(unique(Case(r, tech) for r in refs for tech in sorted(registry())), name="scenes")
     return quick_settings(suite) if quick else suite
 
@@ -200,7 +200,7 @@ def _sweep_suite(args):
     from rasterizer import TechniqueError, registry
     from rasterizer.techniques import get
 
-    from .suite import Case, Suite, SuiteError, parse_scalar, parse_values
+    from .suite import Case, Suite, SuiteError, is_scene_file, parse_scalar, parse_values
 
     if "+" in args.technique:
         try:
@@ -236,7 +236,7 @@ def _sweep_suite(args):
             tech.resolve(p)
         except TechniqueError as exc:
             raise UserError(f"--param: {exc}") from None
-    ref = str(Path(args.scene).resolve()) if args.scene.endswith(".toml") else args.scene
+    ref = str(Path(args.scene).resolve()) if is_scene_file(args.scene) else args.scene
     scene = load_scene(ref, 8, 8)
     for key, lo, hi in (("size", 8, 4096), ("spp", 1, 1 << 20), ("seeds", 2, 64), ("area_samples", 1, 1 << 16)):
         value = getattr(args, key)

@@ -244,9 +244,9 @@ def _expand_case(entry, key, path: Path, techniques, shading_modes, technique_er
     scene_list = _names(entry["scenes"], f"{key}.scenes", library_names, fail, "scene")
     scenes = []
     for j, s in enumerate(scene_list):
-        ref = s if s in library_names else str((path.parent / s).resolve()) if s.endswith(".toml") else None
+        ref = s if s in library_names else str((path.parent / s).resolve()) if is_scene_file(s) else None
         if ref is None:
-            fail(f"{key}.scenes[{j}]", f"'{s}' is neither a library scene nor a .toml path")
+            fail(f"{key}.scenes[{j}]", f"'{s}' is neither a library scene nor a .toml or .xml path")
         if ref not in loaded:
             try:
                 loaded[ref] = (f"{key}.scenes[{j}]", load(ref, width=8, height=8))  # now, not in a worker
@@ -346,10 +346,18 @@ def fingerprint(suite: Suite) -> str:
     return hashlib.sha256(body.encode()).hexdigest()[:16]
 
 
+def is_scene_file(ref: str) -> bool:
+    """Whether a scene reference is a file path (a .toml scene or a Mitsuba .xml), not a
+    library name."""
+    return ref.endswith(".toml") or ref.lower().endswith(".xml")
+
+
 def display_name(scene_ref: str) -> str:
     """The scene name records carry: the scene's `name` key (a library name as is: a
     library scene's name is its file stem, the loader enforces it). A file whose name
     cannot be read here (the loader reports why) falls back to its stem."""
+    if scene_ref.lower().endswith(".xml"):
+        return Path(scene_ref).stem  # an imported scene's name (scenes.mitsuba_xml)
     if not scene_ref.endswith(".toml"):
         return scene_ref
     try:

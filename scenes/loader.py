@@ -114,12 +114,18 @@ def library() -> list[tuple[str, Path]]:
     return sorted((p.stem, p) for p in LIBRARY_DIR.glob("*.toml"))
 
 
-def load(path_or_name: Union[str, os.PathLike], width: Optional[int] = None, height: Optional[int] = None) -> Scene:
-    """Load and validate a scene: a TOML path, or a library name like ``box_on_plane``.
+def load(path_or_name: Union[str, os.PathLike], width: Optional[int] = None, height: Optional[int] = None,
+         approximate: bool = False) -> Scene:
+    """Load and validate a scene: a TOML path, a Mitsuba 3 XML file (scenes.mitsuba_xml;
+    `approximate`: substitute what cannot be drawn instead of failing), or a library
+    name like ``box_on_plane``.
 
     `width` / `height` override the camera's image size. Every problem with the file
     (or the overrides) raises `SceneError`.
     """
+    text = os.fspath(path_or_name)
+    if text.lower().endswith(".xml") and Path(text).is_file():
+        return _load_xml(Path(text), width, height, approximate)
     path = _resolve(path_or_name)
     try:
         data = _read_toml(path)
@@ -131,7 +137,8 @@ def load(path_or_name: Union[str, os.PathLike], width: Optional[int] = None, hei
 
 
 #: What a scene argument can be, for the errors about one that is not.
-SCENE_ARGUMENT = "a scene is a library scene's name (`penumbra scenes` lists them) or a .toml scene file"
+SCENE_ARGUMENT = ("a scene is a library scene's name (`penumbra scenes` lists them), a .toml scene file or a "
+                  "Mitsuba 3 .xml scene")
 
 #: Mesh file suffixes (trimesh reads them): a scene's objects may use them, a scene is not one.
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
@@ -145,9 +152,22 @@ def _not_a_scene(text: str, path: Path) -> Optional[str]:
     if suffix in MESH_SUFFIXES:
         return (f"is a mesh file, not a scene; {SCENE_ARGUMENT} — a scene's [[objects]] entry can use it "
                 f'(shape = "mesh", file = "{path.name}")')
-    if suffix == ".xml":
-        return f"Mitsuba XML scenes are not read (yet); {SCENE_ARGUMENT}"
     return None
+
+
+def _load_xml(path: Path, width: Optional[int], height: Optional[int], approximate: bool) -> Scene:
+    from .mitsuba_xml import XmlError, load_xml
+
+    for key, value in (("width", width), ("height", height)):
+        if value is not None and not 1 <= value <= 8192:
+            raise SceneError(str(path), f"camera.{key}", f"must be between 1 and 8192, got {value}")
+    try:
+        scene, _ = load_xml(path, width, height, approximate)
+    except XmlError as exc:
+        raise SceneError(str(path), exc.key, exc.problem) from None
+    except Exception as exc:  # a bug must still read as one line naming the file
+        raise SceneError(str(path), "", f"internal error: {type(exc).__name__}: {exc}") from exc
+    return scene
 
 
 def _resolve(path_or_name: Union[str, os.PathLike]) -> Path:

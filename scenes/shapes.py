@@ -190,9 +190,9 @@ def load_mesh_file(path: Union[str, os.PathLike], smooth: bool = True) -> Mesh:
         positions, triangles = plain
     else:
         positions, triangles, normals = _trimesh_arrays(path)
-    positions, triangles, normals = _clean(positions, triangles, os.fspath(path), normals)
+    positions, triangles, normals = clean_mesh(positions, triangles, os.fspath(path), normals)
     computed = smooth_normals(positions, triangles)
-    mesh = _mesh(positions, triangles, computed if normals is None else _file_normals(normals, computed))
+    mesh = _mesh(positions, triangles, computed if normals is None else file_normals(normals, computed))
     return mesh if smooth else flatten(mesh)
 
 
@@ -234,7 +234,7 @@ def _has_normals(path) -> bool:
     return False
 
 
-def _file_normals(normals: np.ndarray, computed: np.ndarray) -> np.ndarray:
+def file_normals(normals: np.ndarray, computed: np.ndarray) -> np.ndarray:
     """The file's vertex normals, unit length; where one is zero or not finite, the
     area-weighted normal computed from the triangles instead."""
     length = np.linalg.norm(normals, axis=1)
@@ -248,7 +248,7 @@ def _plain_obj(path: Union[str, os.PathLike]) -> Optional[tuple[np.ndarray, np.n
     """(positions (N, 3) float64, triangles (M, 3) int64, 0-based) of an OBJ file made only
     of blank lines, comments, `v x y z` and `f i j k` with 1-based indices of existing
     vertices; None for any other file (trimesh reads it). Vertices no face uses are kept
-    (trimesh drops them; `_clean` drops them either way, in the same order)."""
+    (trimesh drops them; `clean_mesh` drops them either way, in the same order)."""
     if not os.fspath(path).lower().endswith(".obj"):
         return None
     positions, triangles = [], []
@@ -289,7 +289,7 @@ def _check_text(path: Union[str, os.PathLike]) -> None:
         raise v.Invalid("file", f"cannot read mesh {os.fspath(path)}: {exc.strerror or exc}") from None
 
 
-def _clean(positions: np.ndarray, triangles: np.ndarray, name: str, normals: Optional[np.ndarray] = None):
+def clean_mesh(positions: np.ndarray, triangles: np.ndarray, name: str, normals: Optional[np.ndarray] = None):
     """Check a loaded mesh; drop zero-area triangles and unreferenced vertices (and their
     normals, when given). Returns (positions, triangles, normals or None)."""
     if positions.ndim != 2 or positions.shape[1] != 3 or not np.isfinite(positions).all():

@@ -302,7 +302,6 @@ def test_bad_command_line(penumbra, tmp_path, monkeypatch, argv, mention):
 @pytest.mark.parametrize("name,content,says", [
     ("folder", None, "is a directory"),
     ("knot.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "is a mesh file, not a scene"),
-    ("cbox.xml", '<scene version="3.0.0"/>\n', "Mitsuba XML scenes are not read"),
 ])
 def test_a_scene_argument_that_is_not_a_scene_says_what_one_can_be(penumbra, tmp_path, name, content, says):
     target = tmp_path / name
