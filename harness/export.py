@@ -14,7 +14,9 @@ ElementTree. What differs, and why:
   reflectance = specular) — an approximation, listed in a comment at the top of the file
   and in the command's output;
 - the integrator is Mitsuba's `path` at the depth penumbra's references use
-  (mitsuba_scene.integrator_depth), hide_emitters off.
+  (mitsuba_scene.integrator_depth), hide_emitters off;
+- shape ids are the objects' names, with a role other than "auto" appended as
+  `name.role-<role>` (what penumbra's importer, scenes.mitsuba_xml, reads back).
 Everything else — camera, lights, diffuse and mirror materials — is exactly what the
 references render.
 """
@@ -28,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from scenes.files import atomic_write, write_exr
+from scenes.mitsuba_xml import ROLE_MARK
 from scenes.model import Scene
 
 from .mitsuba_scene import BSDF_NAME, bsdf_dict, integrator_depth, light_dict, sensor_dict
@@ -143,9 +146,10 @@ def export_scene(scene: Scene, out: Path, spp: int = 64) -> dict:
         bsdf, note = stock_bsdf(scene.material_of(obj))
         if note:
             notes.append(note)
-        _plugin(root, f"obj{i}", {"type": "ply", "filename": str(ply), "face_normals": False, "bsdf": bsdf})
+        _plugin(root, shape_id(obj.name, obj.role), {"type": "ply", "filename": str(ply), "face_normals": False,
+                                                     "bsdf": bsdf})
     for i, light in enumerate(scene.lights):
-        _plugin(root, f"light{i}", light_dict(mi, light))
+        _plugin(root, light.name or f"light{i}", light_dict(mi, light))
     if scene.environment is not None:
         exr = Path("textures") / "environment.exr"
         (folder / exr.parent).mkdir(parents=True, exist_ok=True)
@@ -161,6 +165,13 @@ def export_scene(scene: Scene, out: Path, spp: int = 64) -> dict:
     text = '<?xml version="1.0" encoding="utf-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
     atomic_write(out, text)
     return {"xml": str(out), "files": files, "substitutions": notes}
+
+
+def shape_id(name: str, role: str) -> str:
+    """An object's shape id: its name, and its role when it is not "auto" as
+    `name.role-<role>` (penumbra's own annotation, which scenes.mitsuba_xml reads back
+    and Mitsuba takes as a plain id)."""
+    return name if role == "auto" else f"{name}{ROLE_MARK}{role}"
 
 
 def _safe(name: str) -> str:

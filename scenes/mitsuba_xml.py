@@ -11,7 +11,8 @@ with `approximate` — is left out or replaced, each substitution listed in
   clip, the film's size; the far clip, at most 1.5 × the farthest vertex or light from
   the eye (the rasterizer's depth range).
 - shapes: every mesh Mitsuba loads (obj, ply, serialized, cube, …) as its world-space
-  triangles and vertex normals (computed when the file has none); `rectangle` as two
+  triangles and vertex normals (computed when the file has none; an id
+  `name.role-<role>` sets the object's role, as `penumbra export` writes it); `rectangle` as two
   triangles and `sphere` as an icosphere (subdivision 4), with their to_world; with an
   `area` emitter a rectangle is a rect light and a sphere a sphere light.
 - BSDFs (inside `twosided` too — a planar two-sided surface is turned to face the
@@ -42,6 +43,10 @@ from .model import (Camera, DirectionalLight, Environment, Material, Mesh, Objec
 MIRROR_ALPHA = 0.05
 #: The α a smooth plastic is given (exponent 2/α² − 2 = 19998).
 SMOOTH_PLASTIC_ALPHA = 0.01
+#: A shape id `name.role-<role>` gives the object that role (what `penumbra export` writes).
+ROLE_MARK = ".role-"
+ROLES = ("occluder", "receiver", "both", "auto")
+
 #: Icosphere subdivisions of an imported sphere (5120 triangles).
 SPHERE_SUBDIVISIONS = 4
 
@@ -229,14 +234,16 @@ class _Importer:
         else:
             self.problem(what, "this shape type is not supported", "left out")
             return None
-        name = shape.id() or f"shape{index}"
+        name, role = shape.id() or f"shape{index}", "auto"
+        if ROLE_MARK in name and name.rsplit(ROLE_MARK, 1)[1] in ROLES:
+            name, role = name.rsplit(ROLE_MARK, 1)
         material = self.material(shape.bsdf(), what)
         if material is None:
             return None
         if shape.bsdf().class_name() == "TwoSidedBRDF":
             mesh = self.facing(mesh)
         return Object(name=name, shape="mesh", params={"file": f"{self.path.name}#{name}"},
-                      transform=np.eye(4), material=material, mesh=mesh, role="auto")
+                      transform=np.eye(4), material=material, mesh=mesh, role=role)
 
     def facing(self, mesh) -> Mesh:
         """A two-sided planar surface (a wall, a floor), one-sided as penumbra's BRDFs

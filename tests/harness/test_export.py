@@ -71,3 +71,49 @@ def test_export_cli_writes_the_xml_and_its_files(penumbra, tmp_path):
     assert_user_error(penumbra("export", "box_on_plane", tmp_path / "box.txt"), "must end in .xml")
     assert_user_error(penumbra("export", tmp_path / "nope.toml", tmp_path / "a.xml"), "no such scene file")
     assert not (tmp_path / "a.xml").exists()
+
+
+def _direction(cam):
+    d = np.subtract(cam.target, cam.origin)
+    return d / np.linalg.norm(d)
+
+
+@pytest.mark.parametrize("name", [n for n, _ in library()])
+def test_toml_to_xml_and_back_is_the_same_scene(mi, tmp_path, name):
+    """export, then import (scenes.mitsuba_xml): the same objects (names, roles) and
+    triangles (to the PLY's float32), camera, lights, materials, environment pixels and
+    features. Blinn-Phong comes back with its
+    albedo and exponent but its specular scaled by roughplastic's coating Fresnel (the
+    export's documented approximation)."""
+    from harness.export import export_scene
+
+    scene = load(name, width=SIZE, height=SIZE)
+    export_scene(scene, tmp_path / f"{name}.xml", spp=4)
+    back = load(tmp_path / f"{name}.xml")
+    a, b = scene.camera, back.camera
+    assert (a.width, a.height) == (b.width, b.height) and b.fov_y == pytest.approx(a.fov_y, rel=1e-5)
+    assert np.allclose(a.origin, b.origin, atol=1e-5) and np.allclose(_direction(a), _direction(b), atol=1e-6)
+    assert b.near == pytest.approx(a.near, rel=1e-6) and b.far <= a.far
+    assert len(back.objects) == len(scene.objects)
+    for o, q in zip(scene.objects, back.objects):
+        scale = max(1.0, float(np.abs(o.mesh.positions).max()))
+        assert (q.name, q.role) == (o.name, o.role)  # the role rides in the shape id
+        assert np.array_equal(o.mesh.triangles, q.mesh.triangles), o.name
+        assert np.allclose(o.mesh.positions, q.mesh.positions, atol=1e-6 * scale), o.name
+        assert np.allclose(o.mesh.normals, q.mesh.normals, atol=1e-5), o.name
+        m, n = scene.material_of(o), back.material_of(q)
+        assert np.allclose(m.albedo, n.albedo, atol=1e-6) and np.allclose(m.mirror, n.mirror, atol=1e-6), o.name
+        if max(m.specular) > 0:
+            assert n.exponent == pytest.approx(m.exponent, rel=1e-4) and max(n.specular) > 0
+    assert [type(light).__name__ for light in scene.lights] == [type(light).__name__ for light in back.lights]
+    for la, lb in zip(scene.lights, back.lights):
+        for field in ("position", "u", "v", "direction", "intensity", "radiance", "irradiance"):
+            if hasattr(la, field):
+                assert np.allclose(getattr(la, field), getattr(lb, field), atol=1e-5), (type(la).__name__, field)
+        for field in ("radius", "cutoff_angle", "beam_width"):
+            if hasattr(la, field):
+                assert getattr(lb, field) == pytest.approx(getattr(la, field), rel=1e-5), field
+    assert (scene.environment is None) == (back.environment is None)
+    if scene.environment is not None:
+        assert np.allclose(scene.environment.image, back.environment.image, rtol=1e-6, atol=1e-7)
+    assert back.features == scene.features
