@@ -412,17 +412,47 @@ _PLACEMENT = MappingProxyType({
 })
 
 
-def _objects(tables: list, materials: Mapping[str, Material], base_dir: Path) -> tuple[Object, ...]:
+def _objects(tables: list, materials: dict, base_dir: Path) -> tuple[Object, ...]:
+    """The objects; a mesh with `mtl = true` is one object per OBJ material, whose
+    materials are added to `materials` (named "object/material")."""
     if not tables:
         raise v.Invalid("objects", "must list at least one object ([[objects]])")
     objects, seen = [], {}
     for i, table in enumerate(tables):
-        obj = _object(table, f"objects[{i}]", materials, base_dir)
-        if obj.name in seen:
-            raise v.Invalid(f"objects[{i}].name", f"duplicate object name {obj.name!r} (also objects[{seen[obj.name]}])")
-        seen[obj.name] = i
-        objects.append(obj)
+        for obj in _object_or_parts(table, f"objects[{i}]", materials, base_dir):
+            if obj.name in seen:
+                raise v.Invalid(f"objects[{i}].name",
+                                f"duplicate object name {obj.name!r} (also objects[{seen[obj.name]}])")
+            seen[obj.name] = i
+            objects.append(obj)
     return tuple(objects)
+
+
+def _object_or_parts(table: Any, where: str, materials: dict, base_dir: Path) -> list[Object]:
+    obj = _object(table, where, materials, base_dir)
+    if obj.shape != "mesh" or not obj.params.get("mtl"):
+        return [obj]
+    try:
+        parts = shapes.load_mtl_parts(shapes.resolve_file(obj.params["file"], base_dir), smooth=obj.params["smooth"])
+    except v.Invalid as exc:
+        raise exc.within(where) from None
+    out = []
+    for part in parts:
+        name = f"{obj.name}/{part.name}"
+        if part.kd is None:  # faces with no .mtl material: the object's own
+            out.append(dataclasses.replace(obj, name=name, mesh=shapes.transform_mesh(part.mesh, obj.transform)))
+            continue
+        try:
+            materials[name] = _material(name, {"albedo": list(part.kd), "specular": list(part.ks),
+                                               **({"exponent": part.ns} if part.ns is not None and max(part.ks) > 0
+                                                  else {})})
+        except v.Invalid as exc:
+            raise v.Invalid(f"{where}.file", f"{obj.params['file']}: material '{part.name}': {exc.key}: "
+                                             f"{exc.problem}") from None
+        mesh = shapes.flatten(part.mesh) if obj.params.get("flat") else part.mesh
+        out.append(dataclasses.replace(obj, name=name, material=name,
+                                       mesh=shapes.transform_mesh(mesh, obj.transform)))
+    return out
 
 
 def _object(table: Any, where: str, materials: Mapping[str, Material], base_dir: Path) -> Object:

@@ -22,8 +22,10 @@ stairs     ``steps``, ``width``, ``tread``, ``rise``: a closed solid staircase s
            D/2 − k·tread] with its tread at y = (k+1)·rise, so risers face +z; a back
            wall at z = −D/2. Flat faces (unshared vertices per face).
 mesh       ``file`` (OBJ, PLY or another format trimesh reads, relative to the scene
-           file), ``smooth = true``: zero-area triangles dropped; smooth: the file's
-           vertex normals where it has them, else area-weighted ones; false: flat.
+           file), ``smooth = true``, ``mtl = false``: zero-area triangles dropped;
+           smooth: the file's vertex normals where it has them, else area-weighted
+           ones; false: flat. mtl: the loader splits an OBJ by its .mtl materials
+           (`load_mtl_parts`).
 ========== ============================================================================
 
 Every shape also takes ``flat = false``; true gives unshared vertices with face normals.
@@ -33,6 +35,7 @@ billion triangles.
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any, Mapping, Optional, Sequence, Union
 
@@ -81,6 +84,7 @@ SHAPE_PARAMS: Mapping[str, Mapping[str, tuple]] = MappingProxyType({
     "mesh": MappingProxyType({
         "file": (v.text(), v.REQUIRED),
         "smooth": (v.boolean, True),
+        "mtl": (v.boolean, False),
     }),
 })
 
@@ -119,7 +123,7 @@ def make_shape(kind: str, params: Mapping[str, Any], base_dir: Union[str, os.Pat
     p = shape_params(kind, params)
     flat = p.pop("flat")
     if kind == "mesh":
-        mesh = load_mesh_file(_resolve(p["file"], base_dir), smooth=p["smooth"])
+        mesh = load_mesh_file(resolve_file(p["file"], base_dir), smooth=p["smooth"])
     else:
         mesh = _BUILDERS[kind](**p)
     return flatten(mesh) if flat else mesh
@@ -194,6 +198,51 @@ def load_mesh_file(path: Union[str, os.PathLike], smooth: bool = True) -> Mesh:
     computed = smooth_normals(positions, triangles)
     mesh = _mesh(positions, triangles, computed if normals is None else file_normals(normals, computed))
     return mesh if smooth else flatten(mesh)
+
+
+@dataclass(frozen=True)
+class MtlPart:
+    """The triangles of one OBJ material (`usemtl`) and that material's .mtl values:
+    kd, ks (RGB, as written; kd None: no .mtl entry for these faces), ns (the exponent;
+    None where not given)."""
+    name: str
+    mesh: Mesh
+    kd: tuple
+    ks: tuple
+    ns: Optional[float]
+
+
+def load_mtl_parts(path: Union[str, os.PathLike], smooth: bool = True) -> list[MtlPart]:
+    """An OBJ split by its materials (trimesh groups the faces by `usemtl`), each part's
+    mesh as `load_mesh_file` makes one and its .mtl Kd / Ks / Ns. Raises `Invalid` (key
+    "file") for a file that cannot be read."""
+    import trimesh
+
+    name = os.fspath(path)
+    if not os.path.isfile(path):
+        raise v.Invalid("file", f"no such mesh file: {name}")
+    _check_text(path)
+    try:
+        loaded = trimesh.load(name, process=False)
+    except Exception as exc:  # trimesh raises anything from IndexError to ImportError
+        raise v.Invalid("file", f"cannot read mesh {name}: {type(exc).__name__}: {exc}") from None
+    parts = loaded.geometry.items() if isinstance(loaded, trimesh.Scene) else [("", loaded)]
+    out = []
+    for key, geometry in parts:
+        material = getattr(geometry.visual, "material", None)
+        values = getattr(material, "kwargs", None) or {}
+        positions = np.asarray(geometry.vertices, np.float64)
+        triangles = np.asarray(geometry.faces, np.int64).reshape(-1, 3)
+        normals = np.asarray(geometry.vertex_normals, np.float64) if _has_normals(path) else None
+        positions, triangles, normals = clean_mesh(positions, triangles, name, normals)
+        computed = smooth_normals(positions, triangles)
+        mesh = _mesh(positions, triangles, computed if normals is None else file_normals(normals, computed))
+        ns = values.get("ns")
+        out.append(MtlPart(str(getattr(material, "name", key) or key or "default"), mesh if smooth else flatten(mesh),
+                           None if "kd" not in values else tuple(float(c) for c in np.ravel(values["kd"])[:3]),
+                           tuple(float(c) for c in np.ravel(values.get("ks", (0.0, 0.0, 0.0)))[:3]),
+                           None if ns is None else float(np.ravel(ns)[0])))
+    return out
 
 
 def _trimesh_arrays(path) -> tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
@@ -513,7 +562,8 @@ def _normalize(x: np.ndarray, fallback: Optional[Sequence[float]] = None) -> np.
     return out
 
 
-def _resolve(file: str, base_dir: Union[str, os.PathLike, None]) -> str:
+def resolve_file(file: str, base_dir: Union[str, os.PathLike, None]) -> str:
+    """A mesh file's path: relative to `base_dir` (the scene file's folder) when given."""
     return os.path.join(os.fspath(base_dir), file) if base_dir is not None else file
 
 

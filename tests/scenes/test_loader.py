@@ -154,7 +154,7 @@ def test_objects_are_placed_in_world_space(write):
     assert np.allclose(ball.transform[:3, 3], [0, 1, 0])
     assert np.allclose(np.linalg.norm(ball.mesh.positions - [0, 1, 0], axis=1), 1.0)  # radius 0.5 · 2
     assert not ball.mesh.positions.flags.writeable and not ball.transform.flags.writeable
-    assert blob.params == {"file": "tri.obj", "smooth": True, "flat": False}
+    assert blob.params == {"file": "tri.obj", "smooth": True, "mtl": False, "flat": False}
     assert np.allclose(blob.mesh.positions.max(axis=0), [1, 2, 0])
     assert s.material_of(ball).name == "shiny"
 

@@ -110,3 +110,54 @@ def test_a_mesh_file_without_normals_gets_the_computed_ones(tmp_path):
     path.write_text(_QUAD + "vt 0 0\nf 1/1 3/1 2/1\nf 1/1 4/1 3/1\n")  # not the plain reader's format: trimesh's
     mesh = load_mesh_file(path)
     assert np.allclose(mesh.normals, smooth_normals(mesh.positions, mesh.triangles))
+
+
+# --- .mtl materials ------------------------------------------------------------------
+
+_MTL = "newmtl red\nKd 0.8 0.1 0.1\nKs 0.2 0.2 0.2\nNs 40\nnewmtl blue\nKd 0.1 0.1 0.8\n"
+_TWO_PARTS = ("mtllib m.mtl\n" + _QUAD + "v 2 0 0\nv 2 0 1\n"
+              "usemtl red\nf 1 3 2\nf 1 4 3\nusemtl blue\nf 2 5 6\nf 2 6 3\n")
+
+
+def _mtl_scene(tmp_path, obj_text, mtl_text=_MTL):
+    from scenes import load
+
+    (tmp_path / "m.mtl").write_text(mtl_text)
+    (tmp_path / "parts.obj").write_text(obj_text)
+    text = (LIBRARY_DIR / "mesh_sphere_light.toml").read_text()
+    text = text.replace('file = "meshes/blob_bunny.obj"', 'file = "parts.obj"\nmtl = true')
+    text = text.replace('name = "mesh_sphere_light"', 'name = "parts"')
+    (tmp_path / "s.toml").write_text(text)
+    return load(tmp_path / "s.toml")
+
+
+def test_mtl_materials_split_the_mesh_into_one_object_per_material(tmp_path):
+    """mtl = true: Kd → albedo, Ks → specular, Ns → exponent (where Ks is given), one
+    object per `usemtl` group, named object/material; the triangles are the file's."""
+    scene = _mtl_scene(tmp_path, _TWO_PARTS)
+    parts = {o.name: o for o in scene.objects if o.name.startswith("bunny/")}
+    assert set(parts) == {"bunny/red", "bunny/blue"}
+    red, blue = scene.material_of(parts["bunny/red"]), scene.material_of(parts["bunny/blue"])
+    assert red.albedo == pytest.approx((0.8, 0.1, 0.1)) and red.specular == pytest.approx((0.2, 0.2, 0.2))
+    assert red.exponent == 40.0
+    assert blue.albedo == pytest.approx((0.1, 0.1, 0.8)) and max(blue.specular) == 0.0
+    assert all(len(o.mesh.triangles) == 2 for o in parts.values())
+    whole = [o for o in scene.objects if o.name.startswith("bunny")]
+    assert sum(len(o.mesh.positions) for o in whole) >= 6
+
+
+def test_faces_without_an_mtl_material_keep_the_objects_own(tmp_path):
+    scene = _mtl_scene(tmp_path, _TWO_PARTS.replace("usemtl blue\n", "usemtl nowhere\n"))
+    names = {o.name: o.material for o in scene.objects if o.name.startswith("bunny/")}
+    assert names["bunny/red"] == "bunny/red"
+    (other,) = [m for n, m in names.items() if n != "bunny/red"]
+    assert other == "clay"  # the [[objects]] entry's material
+
+
+def test_an_mtl_value_out_of_range_is_the_files_error(tmp_path):
+    from scenes import SceneError
+
+    with pytest.raises(SceneError) as err:
+        _mtl_scene(tmp_path, _TWO_PARTS, _MTL.replace("Kd 0.8 0.1 0.1", "Kd 1.8 0.1 0.1"))
+    text = str(err.value)
+    assert "objects[1].file" in text and "parts.obj" in text and "material 'red'" in text and "albedo" in text
