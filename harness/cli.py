@@ -124,7 +124,7 @@ def cmd_compare(args) -> int:
         get(args.technique).resolve(params)  # a bad technique or parameter fails before Mitsuba starts
     except TechniqueError as exc:
         raise technique_error(exc, args.technique) from None
-    out = _pictures_dir(args.out) if args.out is not None else None
+    out = out_dir(args.out) if args.out is not None else None
     mi, _ = activate_mitsuba()
     maps: dict = {}
     with ground_truth_progress(args):
@@ -148,19 +148,6 @@ def cmd_compare(args) -> int:
         if pictures is not None:
             print(f"pictures in {out}: {', '.join(pictures['files'])}")
     return 0
-
-
-def _pictures_dir(path: str) -> Path:
-    """compare --out: a folder (made if missing), not a file."""
-    out = Path(path)
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out {path}: is a file; compare writes a folder of pictures")
-    folder = out
-    while not folder.exists() and folder != folder.parent:
-        folder = folder.parent
-    if folder.exists() and not folder.is_dir():
-        raise UserError(f"--out {path}: {folder} is not a folder")
-    return out
 
 
 def _print_record(record: dict) -> None:

@@ -179,17 +179,23 @@ def check_image_out(path: str, flag: str = "--out") -> Path:
         raise UserError(f"{where}: must end in .png or .exr")
     if out.exists() and out.is_dir():
         raise UserError(f"{where}: is a directory")
-    folder = out.parent
+    _check_can_make(out.parent, where)
+    return out
+
+
+def _check_can_make(folder: Path, where: str) -> None:
+    """`folder` exists as a folder or can be made: its nearest existing ancestor is one."""
     while not folder.exists() and folder != folder.parent:
         folder = folder.parent
     if folder.exists() and not folder.is_dir():
         raise UserError(f"{where}: {folder} is not a folder")
-    return out
 
 
 def out_dir(path: str) -> Path:
-    """--out as a folder (made later, by the command); an existing file is a UserError."""
+    """--out as a folder (made later, by the command); an existing file, or one where a
+    folder above it would have to be, is a UserError."""
     out = Path(path)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: is not a folder")
+    _check_can_make(out, f"--out {out}")
     return out

@@ -14,10 +14,7 @@ atomically.
 """
 from __future__ import annotations
 
-import inspect
 from pathlib import Path
-
-import numpy as np
 
 
 def write_comparison(out: Path, images: dict) -> dict:
@@ -27,7 +24,7 @@ def write_comparison(out: Path, images: dict) -> dict:
     from scenes.files import write_exr
 
     from .images import write_png
-    from .metrics import boundary_band
+    from .metrics import picture_band
 
     out.mkdir(parents=True, exist_ok=True)
     err = im.abs_error(images["image"], images["reference"])
@@ -43,8 +40,7 @@ def write_comparison(out: Path, images: dict) -> dict:
     }
     if "shadow" in images:
         vis, valid = images["visibility"], images["valid"]
-        band_px = inspect.signature(boundary_band).parameters["band_px"].default  # the metrics' band
-        band = boundary_band(np.nan_to_num(vis, nan=0.0) > 0.5, band_px, valid)
+        band = picture_band(vis, valid)  # the metrics' band
         files.update({
             "shadow.exr": lambda p: write_exr(p, images["shadow"]),
             "visibility.exr": lambda p: write_exr(p, vis),

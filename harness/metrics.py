@@ -134,7 +134,17 @@ def valid_mask(raster_object_id, oracle_object_id, facing=None, edge_px: int = 1
     return valid & ~edge
 
 
-def boundary_band(reference_lit, band_px: float = 2.0, valid=None) -> np.ndarray:
+#: The boundary band's width (pixels) the records' metrics use.
+BAND_PX = 2.0
+
+
+def picture_band(visibility, valid=None, band_px: float = BAND_PX) -> np.ndarray:
+    """`boundary_band` of a visibility picture as the report and `compare --out` read it:
+    (H, W) float, > 0.5 lit, NaN shadowed."""
+    return boundary_band(np.nan_to_num(visibility, nan=0.0) > 0.5, band_px, valid)
+
+
+def boundary_band(reference_lit, band_px: float = BAND_PX, valid=None) -> np.ndarray:
     """Boundary band: (H, W) bool.
 
     reference_lit: (H, W) bool reference visibility. A pixel is in the band when a

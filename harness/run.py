@@ -30,8 +30,6 @@ import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
-import numpy as np
-
 from scenes.files import atomic_write
 
 from .journal import journal_dir, json_default, load_unit, save_unit
@@ -360,12 +358,12 @@ def _technique_images(images: dict, band_px: float):
     reference visibility as the picture reads it (> 0.5 lit, NaN shadowed)."""
     from reports import TechniqueImages
 
-    from .metrics import boundary_band
+    from .metrics import picture_band
 
     shadow, visibility, valid = images.get("shadow"), images.get("visibility"), images.get("valid")
     band = None
     if shadow is not None and visibility is not None:
-        band = boundary_band(np.nan_to_num(visibility, nan=0.0) > 0.5, band_px, valid)
+        band = picture_band(visibility, valid, band_px)
     return TechniqueImages(images["image"], shadow, visibility, valid, images.get("flip"), band)
 
 

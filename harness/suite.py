@@ -41,7 +41,7 @@ from pathlib import Path
 
 from scenes import validation as v
 
-from .tuned import TUNED, check_tunable, without_tuned
+from .tuned import TUNED, check_tunable, has_shadow_map, without_tuned
 
 SUITE_KEYS = {"size": (int, 8, 4096), "spp": (int, 1, 1 << 20), "seeds": (int, 2, 64),
               "area_samples": (int, 1, 1 << 16), "reference_seed": (int, 0, (1 << 15) - 1)}
@@ -288,7 +288,7 @@ def _expand_case(entry, key, path: Path, techniques, shading_modes, technique_er
         fail(f"{key}.grid", f"{len(sets) * len(scenes) * len(tech_list)} cases: more than {MAX_GRID}")
     # "tuned" applies to the techniques with a shadow map; the others run without it (an
     # error only when none of the case's techniques has one, or a name is not tunable)
-    with_map = [t for t in tech_list if _has_shadow_map(t)]
+    with_map = [t for t in tech_list if has_shadow_map(t)]
     if not with_map and any(v == TUNED for p in sets for v in p.values()):
         fail(f"{key}.tuned" if tuned else f"{key}.params",
              f"only shadow_map's bias parameters can be tuned; none of {', '.join(tech_list)} has a shadow map")
@@ -308,9 +308,6 @@ def _expand_case(entry, key, path: Path, techniques, shading_modes, technique_er
             out += [(t, p)]
     return [Case(s, t, p, shading) for s in scenes for t, p in out]
 
-
-def _has_shadow_map(technique: str) -> bool:
-    return technique == "shadow_map" or technique.endswith("+shadow_map")
 
 
 def grid_values(spec, key, fail) -> list:

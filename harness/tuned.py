@@ -31,12 +31,17 @@ def tuned_names(params: dict) -> list[str]:
     return [k for k in BIAS_KINDS if params.get(k) == TUNED]
 
 
+def has_shadow_map(technique: str) -> bool:
+    """Whether the technique draws shadow_map's shadows (itself, or `reflection+shadow_map`)."""
+    return technique == "shadow_map" or technique.endswith("+shadow_map")
+
+
 def check_tunable(technique: str, params: dict) -> str | None:
     """Why the case cannot be tuned (None: it can): only shadow_map's bias parameters."""
     asked = [k for k, v in params.items() if v == TUNED]
     if not asked:
         return None
-    if technique != "shadow_map" and not technique.endswith("+shadow_map"):
+    if not has_shadow_map(technique):
         return f"only shadow_map's bias parameters can be tuned; technique '{technique}' has no shadow map"
     wrong = [k for k in asked if k not in BIAS_KINDS]
     if wrong:

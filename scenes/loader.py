@@ -158,11 +158,13 @@ def _not_a_scene(text: str, path: Path) -> Optional[str]:
 def _load_xml(path: Path, width: Optional[int], height: Optional[int], approximate: bool) -> Scene:
     from .mitsuba_xml import XmlError, load_xml
 
-    for key, value in (("width", width), ("height", height)):
-        if value is not None and not 1 <= value <= 8192:
-            raise SceneError(str(path), f"camera.{key}", f"must be between 1 and 8192, got {value}")
     try:
+        for key, value in (("width", width), ("height", height)):
+            if value is not None:
+                _SIZE(value, f"{key} (override)")  # as a TOML scene's overrides are checked
         scene, _ = load_xml(path, width, height, approximate)
+    except v.Invalid as exc:
+        raise SceneError(str(path), exc.key, exc.problem) from None
     except XmlError as exc:
         raise SceneError(str(path), exc.key, exc.problem) from None
     except Exception as exc:  # a bug must still read as one line naming the file

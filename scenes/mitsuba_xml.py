@@ -225,7 +225,7 @@ class _Importer:
                                                           [-1, 1, 0, 1]], float).T).T[:, :3]
             normal = np.cross(corners[1] - corners[0], corners[3] - corners[0])
             normal = np.tile(normal / np.linalg.norm(normal), (4, 1))
-            mesh = _mesh(corners, np.array([[0, 1, 2], [0, 2, 3]]), normal)
+            mesh = shapes.mesh_from_arrays(corners, np.array([[0, 1, 2], [0, 2, 3]]), what, normal)
         elif kind == "Sphere":
             unit = shapes.icosphere(1.0, SPHERE_SUBDIVISIONS)
             mesh = shapes.transform_mesh(unit, _matrix(p["to_world"]))
@@ -258,20 +258,17 @@ class _Importer:
         facing = np.einsum("ij,ij->i", normal, np.asarray(self.eye, np.float64) - p.mean(axis=1))
         if facing.sum() >= 0:
             return mesh
-        return _mesh(mesh.positions, mesh.triangles[:, ::-1], -mesh.normals)
+        return shapes.mesh_from_arrays(mesh.positions, mesh.triangles[:, ::-1], "flipped", -mesh.normals)
 
     def mesh_arrays(self, p, what: str):
         positions = np.asarray(p["vertex_positions"], np.float64).reshape(-1, 3)
-        triangles = np.asarray(p["faces"], np.int64).reshape(-1, 3)
         normals = np.asarray(p["vertex_normals"], np.float64).reshape(-1, 3) if "vertex_normals" in p else None
-        if normals is not None and normals.shape != positions.shape:
-            normals = None
         try:
-            positions, triangles, normals = shapes.clean_mesh(positions, triangles, what, normals)
+            return shapes.mesh_from_arrays(positions, np.asarray(p["faces"]).reshape(-1, 3), what,
+                                           normals if normals is not None and normals.shape == positions.shape
+                                           else None)
         except v.Invalid as exc:
             raise XmlError(what, exc.problem) from None
-        computed = shapes.smooth_normals(positions, triangles)
-        return _mesh(positions, triangles, computed if normals is None else shapes.file_normals(normals, computed))
 
     def shape_light(self, shape, kind: str, what: str, emitter):
         radiance = _rgb(self.mi.traverse(emitter), "radiance", what)
@@ -362,12 +359,3 @@ class _Importer:
             return Environment(kind="file", image=image, params={"scale": 1.0}, path=str(self.path))
         self.problem(what, "this emitter is not supported", "left out")
         return None
-
-
-def _mesh(positions, triangles, normals) -> Mesh:
-    """A Mesh of the contract's dtypes, contiguous and read-only."""
-    arrays = (np.ascontiguousarray(positions, np.float64), np.ascontiguousarray(triangles, np.int32),
-              np.ascontiguousarray(normals, np.float64))
-    for a in arrays:
-        a.setflags(write=False)
-    return Mesh(*arrays)

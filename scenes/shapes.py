@@ -194,10 +194,19 @@ def load_mesh_file(path: Union[str, os.PathLike], smooth: bool = True) -> Mesh:
         positions, triangles = plain
     else:
         positions, triangles, normals = _trimesh_arrays(path)
-    positions, triangles, normals = clean_mesh(positions, triangles, os.fspath(path), normals)
-    computed = smooth_normals(positions, triangles)
-    mesh = _mesh(positions, triangles, computed if normals is None else file_normals(normals, computed))
+    mesh = mesh_from_arrays(positions, triangles, os.fspath(path), normals)
     return mesh if smooth else flatten(mesh)
+
+
+def mesh_from_arrays(positions, triangles, name: str, normals=None) -> Mesh:
+    """A Mesh from loaded arrays (positions (N, 3), triangles (M, 3), optional vertex
+    normals (N, 3)): checked and cleaned (`_clean`), the given normals normalized
+    (`_file_normals`), area-weighted ones where none are given. `name` names the source
+    in errors (`Invalid`, key "file")."""
+    positions, triangles, normals = _clean(np.asarray(positions, np.float64), np.asarray(triangles, np.int64),
+                                               name, None if normals is None else np.asarray(normals, np.float64))
+    computed = smooth_normals(positions, triangles)
+    return _mesh(positions, triangles, computed if normals is None else _file_normals(normals, computed))
 
 
 @dataclass(frozen=True)
@@ -222,21 +231,15 @@ def load_mtl_parts(path: Union[str, os.PathLike], smooth: bool = True) -> list[M
     if not os.path.isfile(path):
         raise v.Invalid("file", f"no such mesh file: {name}")
     _check_text(path)
-    try:
-        loaded = trimesh.load(name, process=False)
-    except Exception as exc:  # trimesh raises anything from IndexError to ImportError
-        raise v.Invalid("file", f"cannot read mesh {name}: {type(exc).__name__}: {exc}") from None
+    loaded = _trimesh_load(path)
     parts = loaded.geometry.items() if isinstance(loaded, trimesh.Scene) else [("", loaded)]
+    with_normals = _has_normals(path)
     out = []
     for key, geometry in parts:
         material = getattr(geometry.visual, "material", None)
         values = getattr(material, "kwargs", None) or {}
-        positions = np.asarray(geometry.vertices, np.float64)
-        triangles = np.asarray(geometry.faces, np.int64).reshape(-1, 3)
-        normals = np.asarray(geometry.vertex_normals, np.float64) if _has_normals(path) else None
-        positions, triangles, normals = clean_mesh(positions, triangles, name, normals)
-        computed = smooth_normals(positions, triangles)
-        mesh = _mesh(positions, triangles, computed if normals is None else file_normals(normals, computed))
+        mesh = mesh_from_arrays(geometry.vertices, np.asarray(geometry.faces).reshape(-1, 3), name,
+                                geometry.vertex_normals if with_normals else None)
         ns = values.get("ns")
         out.append(MtlPart(str(getattr(material, "name", key) or key or "default"), mesh if smooth else flatten(mesh),
                            None if "kd" not in values else tuple(float(c) for c in np.ravel(values["kd"])[:3]),
@@ -251,20 +254,31 @@ def _trimesh_arrays(path) -> tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]
     joined into one (and its normals, if any, recomputed)."""
     import trimesh  # lazy: only other mesh files need it
 
+    loaded = _trimesh_load(path)
+    joined = not isinstance(loaded, trimesh.Trimesh)
+    if joined:
+        loaded = _trimesh_load(path, force="mesh")
+    normals = None
     try:
-        loaded = trimesh.load(os.fspath(path), process=False)
-        if not isinstance(loaded, trimesh.Trimesh):
-            loaded = trimesh.load(os.fspath(path), force="mesh", process=False)
-            normals = None
-        else:
-            normals = np.asarray(loaded.vertex_normals, np.float64) if _has_normals(path) else None
+        if not joined and _has_normals(path):
+            normals = np.asarray(loaded.vertex_normals, np.float64)
         positions = np.asarray(loaded.vertices, dtype=np.float64)
         triangles = np.asarray(loaded.faces, dtype=np.int64).reshape(-1, 3)
-    except Exception as exc:  # trimesh raises anything from IndexError to ImportError
+    except Exception as exc:  # trimesh computes some of these lazily, and raises anything
         raise v.Invalid("file", f"cannot read mesh {os.fspath(path)}: {type(exc).__name__}: {exc}") from None
     if normals is not None and normals.shape != positions.shape:
         normals = None
     return positions, triangles, normals
+
+
+def _trimesh_load(path, **options):
+    """trimesh.load(path, process=False, **options); its failures are `Invalid` (key "file")."""
+    import trimesh
+
+    try:
+        return trimesh.load(os.fspath(path), process=False, **options)
+    except Exception as exc:  # trimesh raises anything from IndexError to ImportError
+        raise v.Invalid("file", f"cannot read mesh {os.fspath(path)}: {type(exc).__name__}: {exc}") from None
 
 
 def _has_normals(path) -> bool:
@@ -283,7 +297,7 @@ def _has_normals(path) -> bool:
     return False
 
 
-def file_normals(normals: np.ndarray, computed: np.ndarray) -> np.ndarray:
+def _file_normals(normals: np.ndarray, computed: np.ndarray) -> np.ndarray:
     """The file's vertex normals, unit length; where one is zero or not finite, the
     area-weighted normal computed from the triangles instead."""
     length = np.linalg.norm(normals, axis=1)
@@ -297,7 +311,7 @@ def _plain_obj(path: Union[str, os.PathLike]) -> Optional[tuple[np.ndarray, np.n
     """(positions (N, 3) float64, triangles (M, 3) int64, 0-based) of an OBJ file made only
     of blank lines, comments, `v x y z` and `f i j k` with 1-based indices of existing
     vertices; None for any other file (trimesh reads it). Vertices no face uses are kept
-    (trimesh drops them; `clean_mesh` drops them either way, in the same order)."""
+    (trimesh drops them; `_clean` drops them either way, in the same order)."""
     if not os.fspath(path).lower().endswith(".obj"):
         return None
     positions, triangles = [], []
@@ -338,7 +352,7 @@ def _check_text(path: Union[str, os.PathLike]) -> None:
         raise v.Invalid("file", f"cannot read mesh {os.fspath(path)}: {exc.strerror or exc}") from None
 
 
-def clean_mesh(positions: np.ndarray, triangles: np.ndarray, name: str, normals: Optional[np.ndarray] = None):
+def _clean(positions: np.ndarray, triangles: np.ndarray, name: str, normals: Optional[np.ndarray] = None):
     """Check a loaded mesh; drop zero-area triangles and unreferenced vertices (and their
     normals, when given). Returns (positions, triangles, normals or None)."""
     if positions.ndim != 2 or positions.shape[1] != 3 or not np.isfinite(positions).all():
