@@ -8,6 +8,14 @@ ElementTree. What differs, and why:
 - meshes are PLY files beside the XML (`meshes/<object>.ply`: the scene's world-space
   positions, triangles and vertex normals, written by trimesh), shapes of type `ply`;
 - the environment's pixels are an EXR beside it (`textures/environment.exr`);
+- a textured material's pixels are an EXR beside it too (`textures/<k>_<material>.exr`,
+  float32 linear, read with `raw` so that Mitsuba decodes nothing), a `bitmap` with the
+  references' filter_type, wrap_mode and accel (harness.mitsuba_scene.texture_settings); the
+  PLY files of the objects using it carry their texture coordinates as Mitsuba's
+  (s, t) = (u, 1 − v): Mitsuba's PLY loader takes them as stored (its OBJ loader flips
+  v), and its bitmap puts t = 0 at the picture's top row. A trilinear (mip-mapped)
+  filter is written as bilinear, as the references draw it — listed as an
+  approximation, since the rasterizer's filter does not survive the trip;
 - penumbra's normalized Blinn-Phong lobe is a Python BSDF registered at run time, which
   stock Mitsuba lacks: it is written as `roughplastic` (Beckmann, α = √(2/(e + 2)), the
   usual Blinn–Beckmann correspondence; diffuse reflectance = albedo, specular
@@ -33,10 +41,12 @@ from scenes.files import atomic_write, write_exr
 from scenes.mitsuba_xml import ROLE_MARK
 from scenes.model import Scene
 
-from .mitsuba_scene import BSDF_NAME, bsdf_dict, integrator_depth, light_dict, sensor_dict
+from .mitsuba_scene import (BSDF_NAME, bsdf_dict, integrator_depth, light_dict, mitsuba_texcoords, sensor_dict,
+                            texture_settings)
 
 #: Plugin types by the XML element they are written as.
 _EMITTERS = {"point", "spot", "directional", "area", "envmap", "constant"}
+_TEXTURES = {"bitmap", "checkerboard"}
 _SHAPES = {"ply", "obj", "rectangle", "sphere", "cube", "disk", "cylinder", "serialized"}
 _BY_KEY = {"sampler": "sampler", "film": "film", "rfilter": "rfilter", "integrator": "integrator",
            "sensor": "sensor", "bsdf": "bsdf", "emitter": "emitter"}
@@ -60,6 +70,8 @@ def _element(key: str, plugin: dict) -> str:
         return "shape"
     if kind in _EMITTERS:
         return "emitter"
+    if kind in _TEXTURES:
+        return "texture"
     return "bsdf"
 
 
@@ -104,24 +116,43 @@ def _plugin(parent: ET.Element, key: str, plugin: dict) -> None:
             _property(el, name, value)
 
 
-def stock_bsdf(material) -> tuple[dict, str | None]:
+def stock_bsdf(material, texture: dict | None = None) -> tuple[dict, str | None]:
     """A BSDF stock Mitsuba loads for the material, and the substitution made (None when
-    it is the references' own)."""
-    d = bsdf_dict(material)
+    it is the references' own). `texture`: the textured material's bitmap (texture_file)."""
+    d = bsdf_dict(material, texture)
     if d["type"] != BSDF_NAME:
         return d, None
     alpha = math.sqrt(2.0 / (material.exponent + 2.0))
+    diffuse = {"type": "rgb", "value": [float(c) for c in material.albedo]} if texture is None else texture
     return ({"type": "roughplastic", "distribution": "beckmann", "alpha": alpha,
-             "diffuse_reflectance": {"type": "rgb", "value": [float(c) for c in material.albedo]},
+             "diffuse_reflectance": diffuse,
              "specular_reflectance": {"type": "rgb", "value": [float(c) for c in material.specular]}},
             f"material '{material.name}': normalized Blinn-Phong (exponent {material.exponent:g}) as roughplastic "
             f"(Beckmann, alpha {alpha:.4g})")
 
 
-def _write_ply(path: Path, mesh) -> None:
+def texture_file(material, folder: Path, index: int) -> tuple[dict, Path, str | None]:
+    """Write a textured material's pixels as `textures/<index>_<name>.exr` under
+    `folder`: (its bitmap plugin, the file relative to folder, the substitution made or None)."""
+    texture = material.texture
+    exr = Path("textures") / f"{index:02d}_{_safe(material.name)}.exr"
+    (folder / exr.parent).mkdir(parents=True, exist_ok=True)
+    write_exr(folder / exr, texture.image)
+    note = None
+    if texture.filter == "trilinear":
+        note = (f"material '{material.name}': trilinear (mip-mapped) texture filter as bilinear "
+                "(as the references filter it)")
+    return {"type": "bitmap", "filename": str(exr), **texture_settings(texture)}, exr, note
+
+
+def _write_ply(path: Path, mesh, uvs: bool = False) -> None:
+    """The mesh as a binary PLY: positions, normals and, with `uvs`, its texture
+    coordinates as Mitsuba's (s, t) (mitsuba_texcoords)."""
     import trimesh
 
-    tm = trimesh.Trimesh(vertices=mesh.positions, faces=mesh.triangles, vertex_normals=mesh.normals, process=False)
+    visual = trimesh.visual.TextureVisuals(uv=mitsuba_texcoords(mesh.uvs).astype(np.float64)) if uvs else None
+    tm = trimesh.Trimesh(vertices=mesh.positions, faces=mesh.triangles, vertex_normals=mesh.normals, process=False,
+                         visual=visual)
     data = trimesh.exchange.ply.export_ply(tm, encoding="binary", vertex_normal=True)
     atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
 
@@ -138,12 +169,22 @@ def export_scene(scene: Scene, out: Path, spp: int = 64) -> dict:
     _plugin(root, "integrator", {"type": "path", "max_depth": int(integrator_depth(scene)), "hide_emitters": False})
     cam = scene.camera
     _plugin(root, "sensor", {**sensor_dict(mi, scene, spp), "to_world": LookAt(cam.origin, cam.target, cam.up)})
+    textures: dict = {}  # material name → its bitmap plugin (one EXR per material)
     for i, obj in enumerate(scene.objects):
+        material = scene.material_of(obj)
+        if material.texture is not None and material.name not in textures:
+            textures[material.name], exr, note = texture_file(material, folder, len(textures))
+            files.append(str(exr))
+            if note:
+                notes.append(note)
+        if material.texture is not None and obj.mesh.uvs is None:
+            raise ValueError(f"object '{obj.name}': material '{material.name}' has a texture, but the mesh has no "
+                             "texture coordinates")
         ply = Path("meshes") / f"{i:02d}_{_safe(obj.name)}.ply"
         (folder / ply.parent).mkdir(parents=True, exist_ok=True)
-        _write_ply(folder / ply, obj.mesh)
+        _write_ply(folder / ply, obj.mesh, uvs=material.texture is not None)
         files.append(str(ply))
-        bsdf, note = stock_bsdf(scene.material_of(obj))
+        bsdf, note = stock_bsdf(material, textures.get(material.name))
         if note:
             notes.append(note)
         _plugin(root, shape_id(obj.name, obj.role), {"type": "ply", "filename": str(ply), "face_normals": False,

@@ -11,6 +11,14 @@ emitter (to_world maps [−1, 1]² to p ± u/2 ± v/2 and +z to the emitting sid
 `conductor` scaled by the mirror reflectance; environment → `envmap` from an EXR of
 the scene's own equirect pixels.
 
+Albedo textures: the reflectance (Blinn-Phong's albedo) is a `bitmap` texture of the
+material's very float32 pixels (`raw`: no second sRGB decode), filter_type `bilinear`
+for penumbra's trilinear and bilinear (the reference reconstructs the texture at its
+sample points; mip-mapping is the rasterizer's antialiasing) and `nearest` for
+nearest, the same wrap_mode; the objects using it get vertex texture coordinates
+(u, 1 − v): Mitsuba's bitmap has v = 0 at the picture's top row, penumbra's at the
+bottom (scenes.model.Texture). Objects without a texture get no texture coordinates.
+
 Shape ids: objects are `obj<i>` and area-light emitters `light<i>`, so oracles map
 Mitsuba's hits back to the rasterizer's object ids (lights: len(objects) + i).
 """
@@ -22,9 +30,13 @@ from pathlib import Path
 import numpy as np
 
 from scenes.files import write_exr
-from scenes.model import DirectionalLight, Material, PointLight, RectLight, Scene, SphereLight, SpotLight
+from scenes.model import (DirectionalLight, Material, PointLight, RectLight, Scene, SphereLight, SpotLight,
+                          Texture)
 
 BSDF_NAME = "penumbra_blinn_phong"
+
+#: Mitsuba's bitmap filter_type for each penumbra texture filter.
+MITSUBA_FILTER = {"trilinear": "bilinear", "bilinear": "bilinear", "nearest": "nearest"}
 
 
 def integrator_depth(scene: Scene, mirror_recursion: int = 1) -> int:
@@ -51,16 +63,24 @@ def register_bsdf(mi) -> None:
     f(wi, wo) = albedo/π + specular·(e + 8)/(8π)·max(0, n·h)^e, both directions above the
     surface (one-sided, like Mitsuba's own BSDFs). Sampling: a mixture of cosine-weighted
     hemisphere sampling and the Blinn lobe's half-vector density (e + 1)/(2π)·cos^e θh,
-    chosen by the lobes' luminance weights; eval/pdf are exact, so estimates are unbiased."""
+    chosen by the lobes' luminance weights; eval/pdf are exact, so estimates are unbiased.
+    "albedo" is an RGB triple or a texture (evaluated at the hit; the mixture weight then
+    uses its mean)."""
     import drjit as dr
 
     class BlinnPhong(mi.BSDF):
         def __init__(self, props):
             mi.BSDF.__init__(self, props)
-            self.albedo = mi.Color3f(props["albedo"])
+            albedo = props["albedo"]
+            if isinstance(albedo, mi.Texture):
+                self.texture = albedo
+                kd = float(np.ravel(np.asarray(albedo.mean(), np.float64))[0])
+            else:
+                self.texture = None
+                self.albedo = mi.Color3f(albedo)
+                kd = float(np.mean(albedo))
             self.specular = mi.Color3f(props["specular"])
             self.exponent = mi.Float(props["exponent"])
-            kd = float(np.mean(props["albedo"]))
             ks = float(np.mean(props["specular"]))
             self.p_spec = mi.Float(ks / (kd + ks) if kd + ks > 0 else 0.0)
             flags = (mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.GlossyReflection
@@ -68,11 +88,14 @@ def register_bsdf(mi) -> None:
             self.m_components = [flags]
             self.m_flags = flags
 
-        def _value(self, wi, wo):
+        def _albedo(self, si, active):
+            return self.albedo if self.texture is None else self.texture.eval(si, active)
+
+        def _value(self, wi, wo, albedo):
             h = dr.normalize(wi + wo)
             cos_h = dr.maximum(mi.Frame3f.cos_theta(h), 0.0)
             lobe = (self.exponent + 8.0) / (8.0 * dr.pi) * dr.power(cos_h, self.exponent)
-            return self.albedo * dr.inv_pi + self.specular * lobe
+            return albedo * dr.inv_pi + self.specular * lobe
 
         def _pdf(self, wi, wo):
             h = dr.normalize(wi + wo)
@@ -87,7 +110,7 @@ def register_bsdf(mi) -> None:
 
         def eval(self, ctx, si, wo, active=True):
             ok = active & self._above(si.wi, wo)
-            value = self._value(si.wi, wo) * mi.Frame3f.cos_theta(wo)
+            value = self._value(si.wi, wo, self._albedo(si, ok)) * mi.Frame3f.cos_theta(wo)
             return dr.select(ok, value, 0.0)
 
         def pdf(self, ctx, si, wo, active=True):
@@ -116,7 +139,8 @@ def register_bsdf(mi) -> None:
                                         mi.UInt32(+mi.BSDFFlags.DiffuseReflection))
             bs.sampled_component = mi.UInt32(0)
             ok = active & self._above(wi, wo) & (bs.pdf > 0.0)
-            weight = self._value(wi, wo) * mi.Frame3f.cos_theta(wo) / dr.maximum(bs.pdf, 1e-12)
+            value = self._value(wi, wo, self._albedo(si, ok))
+            weight = value * mi.Frame3f.cos_theta(wo) / dr.maximum(bs.pdf, 1e-12)
             return bs, dr.select(ok, weight, 0.0)
 
         def traverse(self, callback):
@@ -132,28 +156,60 @@ def _rgb(value) -> dict:
     return {"type": "rgb", "value": [float(c) for c in value]}
 
 
-def bsdf_dict(material: Material) -> dict:
-    """Mitsuba BSDF for a scene material (register_bsdf must have run)."""
+def texture_settings(texture: Texture) -> dict:
+    """The bitmap plugin's settings for a texture (besides its pixels): raw (the pixels
+    are linear already), filter_type (MITSUBA_FILTER), wrap_mode (the same names) and
+    accel off (CUDA's hardware filtering interpolates with 8-bit fixed-point weights:
+    the reference filters in float32 on every variant)."""
+    return {"raw": True, "filter_type": MITSUBA_FILTER[texture.filter], "wrap_mode": texture.wrap, "accel": False}
+
+
+def texture_dict(mi, texture: Texture) -> dict:
+    """Mitsuba `bitmap` texture of a scene texture: its very float32 pixels (row 0 the
+    top, as mi.Bitmap takes them)."""
+    image = np.array(texture.image, np.float32, order="C")  # a writable copy: mi.Bitmap refuses read-only arrays
+    return {"type": "bitmap", "bitmap": mi.Bitmap(image), **texture_settings(texture)}
+
+
+def mitsuba_texcoords(uvs) -> np.ndarray:
+    """(N, 2) float32 Mitsuba texture coordinates (u, 1 − v) of penumbra's (u, v)."""
+    uvs = np.asarray(uvs, np.float64)
+    return np.ascontiguousarray(np.column_stack([uvs[:, 0], 1.0 - uvs[:, 1]]), np.float32)
+
+
+def bsdf_dict(material: Material, texture: dict | None = None) -> dict:
+    """Mitsuba BSDF for a scene material (register_bsdf must have run). A textured
+    material's reflectance (Blinn-Phong's albedo) is `texture`, the Mitsuba texture of
+    material.texture (texture_dict, or a file-based bitmap for an XML file)."""
     if material.is_mirror:
         if max(material.albedo) > 0 or max(material.specular) > 0:
             raise ValueError(f"material '{material.name}': a mirror with diffuse or specular "
                              "terms has no Mitsuba counterpart here")
         return {"type": "conductor", "material": "none", "specular_reflectance": _rgb(material.mirror)}
+    if material.texture is not None and texture is None:
+        raise ValueError(f"material '{material.name}': a textured material needs its Mitsuba texture")
     if max(material.specular) > 0:
-        return {"type": BSDF_NAME, "albedo": [float(c) for c in material.albedo],
+        albedo = [float(c) for c in material.albedo] if material.texture is None else texture
+        return {"type": BSDF_NAME, "albedo": albedo,
                 "specular": [float(c) for c in material.specular], "exponent": float(material.exponent)}
-    return {"type": "diffuse", "reflectance": _rgb(material.albedo)}
+    return {"type": "diffuse", "reflectance": _rgb(material.albedo) if material.texture is None else texture}
 
 
-def _mesh(mi, name: str, positions, triangles, normals, bsdf: dict):
-    """A Mitsuba mesh from world-space arrays (float32 on Mitsuba's side)."""
+def _mesh(mi, name: str, positions, triangles, normals, bsdf, uvs=None):
+    """A Mitsuba mesh from world-space arrays (float32 on Mitsuba's side); `bsdf` a dict
+    or a loaded BSDF; uvs (N, 2) penumbra texture coordinates, or None for a mesh without
+    (mitsuba_texcoords)."""
     props = mi.Properties()
-    props["bsdf"] = mi.load_dict(bsdf)
-    mesh = mi.Mesh(name, len(positions), len(triangles), props=props, has_vertex_normals=True)
+    props["bsdf"] = bsdf if isinstance(bsdf, mi.BSDF) else mi.load_dict(bsdf)
+    mesh = mi.Mesh(name, len(positions), len(triangles), props=props, has_vertex_normals=True,
+                   has_vertex_texcoords=uvs is not None)
     params = mi.traverse(mesh)
+    buffers = [("vertex_positions", positions, np.float32), ("faces", triangles, np.uint32),
+               ("vertex_normals", normals, np.float32)]
+    if uvs is not None:
+        buffers.append(("vertex_texcoords", mitsuba_texcoords(uvs), np.float32))
     # The buffers' own types: JIT arrays in llvm/cuda variants, dynamic arrays in scalar ones.
-    for key, values, dtype in (("vertex_positions", positions, np.float32), ("faces", triangles, np.uint32),
-                               ("vertex_normals", normals, np.float32)):
+    for key, values, dtype in buffers:
         params[key] = type(params[key])(np.ascontiguousarray(values, dtype).ravel())
     params.update()
     return mesh
@@ -232,9 +288,19 @@ def to_mitsuba(mi, scene: Scene, work_dir: Path, max_depth: int | None = None, s
          "integrator": {"type": "path", "max_depth": int(max_depth or integrator_depth(scene)),
                         "hide_emitters": False},
          "sensor": sensor_dict(mi, scene, spp, seed)}
+    textured: dict = {}  # material name → its loaded BSDF: one texture in memory however many objects use it
     for i, obj in enumerate(scene.objects):
         m = obj.mesh
-        d[f"obj{i}"] = _mesh(mi, f"obj{i}", m.positions, m.triangles, m.normals, bsdf_dict(scene.material_of(obj)))
+        material = scene.material_of(obj)
+        if material.texture is None:
+            d[f"obj{i}"] = _mesh(mi, f"obj{i}", m.positions, m.triangles, m.normals, bsdf_dict(material))
+            continue
+        if m.uvs is None:
+            raise ValueError(f"object '{obj.name}': material '{material.name}' has a texture, "
+                             "but the mesh has no texture coordinates")
+        if material.name not in textured:
+            textured[material.name] = mi.load_dict(bsdf_dict(material, texture_dict(mi, material.texture)))
+        d[f"obj{i}"] = _mesh(mi, f"obj{i}", m.positions, m.triangles, m.normals, textured[material.name], m.uvs)
     for i, light in enumerate(scene.lights):
         d[f"light{i}"] = light_dict(mi, light)
     if scene.environment is not None:

@@ -84,18 +84,37 @@ def mirror_reference_recursion() -> int:
 def scene_payload(scene: Scene) -> dict:
     """The canonical content of a scene (what both renderers draw), for cache keys:
     camera, lights, materials, every object's world-space arrays and the environment
-    pixels. Names and file paths are left out: only what changes the image counts."""
+    pixels. Names and file paths are left out: only what changes the image counts.
+    A textured material adds its texture's pixels, filter and wrap mode, and an object
+    with one its texture coordinates; without textures the payload is what it was
+    before textures existed (no "texture" or "uvs" keys), so old cache entries match."""
+    materials = scene.materials
+
+    def textured(o) -> bool:
+        return materials[o.material].texture is not None
+
     return {
         "camera": dataclasses.asdict(scene.camera),
         "lights": [{"type": type(light).__name__, **dataclasses.asdict(light)} for light in scene.lights],
-        "materials": {name: dataclasses.asdict(m) for name, m in sorted(scene.materials.items())},
+        "materials": {name: _material_payload(m) for name, m in sorted(materials.items())},
         "objects": [
             {"material": o.material, "positions": o.mesh.positions, "triangles": o.mesh.triangles,
-             "normals": o.mesh.normals}
+             "normals": o.mesh.normals, **({"uvs": o.mesh.uvs} if textured(o) else {})}
             for o in scene.objects
         ],
         "environment": None if scene.environment is None else scene.environment.image,
     }
+
+
+def _material_payload(material) -> dict:
+    """A material's fields; its texture (when it has one) as pixels, filter and wrap
+    (its kind, parameters and path are how it was made, not what it is)."""
+    out = dataclasses.asdict(dataclasses.replace(material, texture=None))  # no deep copy of the pixels
+    del out["texture"]
+    texture = material.texture
+    if texture is not None:
+        out["texture"] = {"image": texture.image, "filter": texture.filter, "wrap": texture.wrap}
+    return out
 
 
 @dataclass(frozen=True, eq=False)

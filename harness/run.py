@@ -58,6 +58,7 @@ SWEEPS = (
 #: ties to the lowest edge_error). The untuned bias-0 map is in grazing_light's sweeps.
 TUNED = {
     ("box_on_plane", "shadow_map"): {"normal_offset": 0.25, "bias": 0.00115},
+    ("checker_floor", "shadow_map"): {"bias": 0.00154},
     ("eye_in_shadow", "shadow_map"): {"bias": 0.00237},
     ("false_shadow", "shadow_map"): {"bias": 0.000562},
     ("grazing_light", "shadow_map"): {"slope_bias": 1.83, "bias": 0.00365},

@@ -15,6 +15,7 @@ from scenes.model import Camera, RectLight, Scene, SphereLight
 
 from . import transforms
 from .lights import position
+from .textures import TextureSet, texture_set
 
 
 @dataclass(frozen=True, eq=False)
@@ -24,7 +25,9 @@ class SceneGeometry:
     positions (N, 3) float64, normals (N, 3) float64 unit, triangles (M, 3) int32,
     face_normals (M, 3) float64, tri_object (M,) int32, vertex_object (N,) int32;
     per object o (scene objects, then emitters): albedo, specular, mirror, emission
-    (O, 3) float64 and exponent (O,) float64."""
+    (O, 3) float64 and exponent (O,) float64. Albedo textures: uvs (N, 2) float64 (zero
+    on objects without a texture), tri_texture (M,) int64 index into `textures` (−1:
+    none), textures the packed mip pyramids (rasterizer.textures.TextureSet)."""
 
     positions: np.ndarray
     normals: np.ndarray
@@ -38,6 +41,14 @@ class SceneGeometry:
     mirror: np.ndarray
     emission: np.ndarray
     n_objects: int
+    uvs: np.ndarray
+    tri_texture: np.ndarray
+    textures: TextureSet
+
+    @property
+    def textured(self) -> bool:
+        """Whether any triangle has an albedo texture."""
+        return bool(len(self.textures.first) > 1)
 
     def object_triangles(self, ids) -> np.ndarray:
         """(m, 3) triangles of the objects in `ids`."""
@@ -64,22 +75,31 @@ def scene_geometry(scene: Scene) -> SceneGeometry:
     n_ids = len(scene.objects) + len(scene.lights)
     albedo, spec, mirror, emission = (np.zeros((n_ids, 3)) for _ in range(4))
     expo = np.ones(n_ids)
-    parts = []  # (id, positions, normals, triangles)
+    texture_of = np.full(n_ids, -1, np.int64)
+    textures: list = []  # distinct Texture objects, in first-use order
+    parts = []  # (id, positions, normals, triangles, uvs)
     for o_id, obj in enumerate(scene.objects):
         mat = scene.material_of(obj)
         albedo[o_id], spec[o_id], mirror[o_id], expo[o_id] = mat.albedo, mat.specular, mat.mirror, mat.exponent
-        parts.append((o_id, obj.mesh.positions, obj.mesh.normals, obj.mesh.triangles))
+        uvs = np.zeros((len(obj.mesh.positions), 2))
+        if mat.texture is not None and obj.mesh.uvs is not None:
+            if not any(t is mat.texture for t in textures):
+                textures.append(mat.texture)
+            texture_of[o_id] = next(k for k, t in enumerate(textures) if t is mat.texture)
+            uvs = obj.mesh.uvs
+        parts.append((o_id, obj.mesh.positions, obj.mesh.normals, obj.mesh.triangles, uvs))
     for index, light in enumerate(scene.lights):
         em = _emitter_mesh(light)
         if em is not None:
             emission[len(scene.objects) + index] = light.radiance
-            parts.append((len(scene.objects) + index, *em))
+            parts.append((len(scene.objects) + index, *em, np.zeros((len(em[0]), 2))))
 
     # Concatenate with offset vertex indices.
     sizes = np.array([len(p[1]) for p in parts], np.int64)
     offsets = np.concatenate([[0], np.cumsum(sizes)])[:-1]
     positions = np.concatenate([p[1] for p in parts]) if parts else np.zeros((0, 3))
     normals = np.concatenate([p[2] for p in parts]) if parts else np.zeros((0, 3))
+    uvs = np.concatenate([p[4] for p in parts]) if parts else np.zeros((0, 2))
     triangles = (
         np.concatenate([np.asarray(p[3], np.int64) + o for p, o in zip(parts, offsets)]) if parts else np.zeros((0, 3))
     ).astype(np.int32)
@@ -101,6 +121,9 @@ def scene_geometry(scene: Scene) -> SceneGeometry:
         mirror=mirror,
         emission=emission,
         n_objects=len(scene.objects),
+        uvs=np.ascontiguousarray(uvs, np.float64),
+        tri_texture=np.ascontiguousarray(texture_of[tri_object]),
+        textures=texture_set(textures),
     )
 
 

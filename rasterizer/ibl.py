@@ -232,16 +232,17 @@ def specular_exponents(specular: np.ndarray, exponent: np.ndarray) -> np.ndarray
     return np.unique(exponent[specular.max(axis=1) > 0])
 
 
-def radiance(probe: Probe, pos, nrm, eye, mat, albedo, specular, exponent, work=None) -> np.ndarray:
+def radiance(probe: Probe, pos, nrm, eye, mat, albedo, specular, exponent, work=None, rows=None) -> np.ndarray:
     """(K, 3) float32 image-based radiance towards the eye: diffuse + Blinn-Phong.
 
     pos, nrm: (K, 3) float64 world position and unit shading normal; eye: (3,) world;
     mat: (K,) int row of each point in the material tables albedo, specular (O, 3)
-    and exponent (O,); work: a frame.Work counting the prefiltered-map lookups."""
+    and exponent (O,); rows (K,): its row in albedo instead (textured fragments:
+    passes.Albedo); work: a frame.Work counting the prefiltered-map lookups."""
     view = np.asarray(eye, np.float64) - pos
     view /= np.maximum(np.linalg.norm(view, axis=1, keepdims=True), 1e-300)
     mu = np.einsum("kc,kc->k", nrm, view)
-    out = albedo[mat] / math.pi * np.maximum(irradiance(probe.irradiance, nrm), 0.0)
+    out = albedo[mat if rows is None else rows] / math.pi * np.maximum(irradiance(probe.irradiance, nrm), 0.0)
     glossy = (specular[mat].max(axis=1) > 0) & (mu > 0)
     for e, env, table in zip(probe.exponents, probe.maps, probe.albedo):
         sel = glossy & (exponent[mat] == e)

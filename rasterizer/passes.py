@@ -30,6 +30,7 @@ from .interpolate import Fragments
 from .pipeline import VisBuffer, draw
 from .shading import Emitters, build_emitters, combine, direct_radiance, surface_terms
 from .state import Cull, PipelineState
+from .texture_sampling import sample_albedo
 from .textures import sample_equirect
 
 SHADING_MODES = ("flat", "gouraud", "phong")
@@ -65,7 +66,8 @@ class Surface:
     position, normal (K, 3) float64 world (normal: unit shading normal); object (K,) int32;
     ambient (K, 3) float32 unshadowed radiance: scene.ambient × albedo + the
     environment's image-based lighting; emission (K, 3) float32; direct (K, L, 3) float32
-    unshadowed radiance per scene light; all computed with the selected shading mode."""
+    unshadowed radiance per scene light; all computed with the selected shading mode;
+    albedo: the fragments' diffuse albedo (textured or not)."""
 
     frags: Fragments
     position: np.ndarray
@@ -74,6 +76,44 @@ class Surface:
     ambient: np.ndarray
     emission: np.ndarray
     direct: np.ndarray
+    albedo: "Albedo"
+
+
+@dataclass(frozen=True, eq=False)
+class Albedo:
+    """The diffuse albedo of K fragments: row (K,) int32 into table (R, 3) float64.
+    Untextured (textured None): table is the geometry's material table and row the
+    fragments' material rows. With textures: the K fragments' texels follow the O
+    material rows (table (O + K, 3)), textured (K,) bool says which fragments use theirs."""
+
+    table: np.ndarray
+    row: np.ndarray
+    textured: Optional[np.ndarray] = None
+
+    @property
+    def values(self) -> np.ndarray:
+        """(K, 3) float64 albedo per fragment."""
+        return self.table[self.row]
+
+
+def fragment_albedo(v: "View", frags: Fragments, obj: np.ndarray, clip: Optional[np.ndarray] = None,
+                    work=None) -> Albedo:
+    """The albedo of fragments of v.geo's triangles with material rows obj (K,): their
+    textures sampled (rasterizer.textures.sample_albedo) where their objects have one.
+    clip (4, 4): clip-from-world of the draw that made the fragments (default the
+    camera's), which the level of detail needs; work: counts one texture tap per
+    textured fragment."""
+    g = v.geo
+    if not g.textured:
+        return Albedo(g.albedo, obj)
+    texel, taps = sample_albedo(g.textures, g.tri_texture, frags.pixels, frags.tri, frags.bary, frags.shape,
+                                g.triangles, g.uvs, g.positions, v.view_proj if clip is None else clip)
+    if not taps.any():
+        return Albedo(g.albedo, obj)
+    if work is not None:
+        work.add(texture_taps=int(taps.sum()))
+    rows = np.where(taps, len(g.albedo) + np.arange(len(frags)), obj).astype(np.int32)
+    return Albedo(np.concatenate([g.albedo, texel]), rows, taps)
 
 
 def prepare(scene: Scene, log: PassLog, area_samples: int = 16, memo: Optional[PassMemo] = None) -> View:
@@ -134,52 +174,80 @@ def camera_pass(v: View, log: PassLog) -> tuple[Framebuffer, VisBuffer]:
     return Framebuffer(fb.color.copy(), fb.depth.copy(), fb.stencil.copy()), vis
 
 
-def _per_mode(v: View, frags: Fragments, pos, nrm, obj, shading: str, evaluate) -> np.ndarray:
-    """(K, ...) values of evaluate(positions, unit normals, material rows) → (N, ...),
-    per fragment (Phong), per vertex and interpolated (Gouraud) or per face (flat)."""
+def _per_mode(v: View, frags: Fragments, pos, nrm, obj, shading: str, evaluate,
+              albedo: Optional[Albedo] = None) -> np.ndarray:
+    """(K, ...) float32 values of evaluate(positions, unit normals, material rows, albedo
+    rows, albedo table, specular table) → (N, ...), per fragment (Phong), per vertex and
+    interpolated (Gouraud) or per face (flat).
+
+    Textured fragments (albedo.textured) in Gouraud and flat shading: OpenGL's texture
+    modulation with a separate specular colour (glLightModel's SEPARATE_SPECULAR_COLOR):
+    the texel multiplies the diffuse term evaluated for albedo 1, the specular term is
+    added unmodulated (OpenGL 4.6 compatibility profile, §16.1 and §2.14.1)."""
     g = v.geo
     if shading == "phong":
-        return evaluate(pos, nrm, obj)
-    if shading == "gouraud":
-        return frags.interpolate(g.triangles, evaluate(g.positions, g.normals, g.vertex_object))
-    return frags.per_triangle(evaluate(g.positions[g.triangles].mean(axis=1), g.face_normals, g.tri_object))
+        a = albedo if albedo is not None else Albedo(g.albedo, obj)
+        return evaluate(pos, nrm, obj, a.row, a.table, g.specular)
+
+    def per_vertex_or_face(albedo_table, specular):
+        if shading == "gouraud":
+            m = g.vertex_object
+            return frags.interpolate(g.triangles, evaluate(g.positions, g.normals, m, m, albedo_table, specular))
+        m = g.tri_object
+        return frags.per_triangle(evaluate(g.positions[g.triangles].mean(axis=1), g.face_normals, m, m,
+                                           albedo_table, specular))
+
+    if albedo is None or albedo.textured is None:
+        return per_vertex_or_face(g.albedo, g.specular)
+    textured = np.zeros(len(g.albedo), bool)
+    textured[g.tri_object[g.tri_texture >= 0]] = True
+    base = per_vertex_or_face(np.where(textured[:, None], 0.0, g.albedo), g.specular)
+    diffuse = per_vertex_or_face(textured[:, None] * np.ones((1, 3)), np.zeros_like(g.specular))
+    texel = albedo.values.reshape((len(frags),) + (1,) * (base.ndim - 2) + (3,))
+    return (base + texel * diffuse).astype(np.float32)
 
 
-def direct_lighting(v: View, frags: Fragments, pos, nrm, obj, shading: str, eye=None) -> np.ndarray:
+def direct_lighting(v: View, frags: Fragments, pos, nrm, obj, shading: str, eye=None,
+                    albedo: Optional[Albedo] = None) -> np.ndarray:
     """(K, L, 3) direct radiance towards `eye` (default the camera) with flat (per face),
-    Gouraud (per vertex) or Phong (per fragment) evaluation of the same illumination model."""
+    Gouraud (per vertex) or Phong (per fragment) evaluation of the same illumination
+    model; albedo: the fragments' (default their materials')."""
     g, eye = v.geo, v.eye if eye is None else eye
-    return _per_mode(v, frags, pos, nrm, obj, shading, lambda p, n, m: direct_radiance(
-        p, n, eye, m, g.albedo, g.specular, g.exponent, v.emitters))
+    return _per_mode(v, frags, pos, nrm, obj, shading, lambda p, n, m, rows, table, spec: direct_radiance(
+        p, n, eye, m, table, spec, g.exponent, v.emitters, rows=rows), albedo)
 
 
-def _ibl(v: View, frags: Fragments, pos, nrm, obj, shading: str, eye, work=None) -> np.ndarray:
+def _ibl(v: View, frags: Fragments, pos, nrm, obj, shading: str, eye, work=None,
+         albedo: Optional[Albedo] = None) -> np.ndarray:
     """(K, 3) float32 image-based radiance towards `eye` in the shading mode (zeros
     without an environment)."""
     if v.probe is None:
         return np.zeros((len(pos), 3), np.float32)
     g = v.geo
-    return _per_mode(v, frags, pos, nrm, obj, shading, lambda p, n, m: ibl.radiance(
-        v.probe, p, n, eye, m, g.albedo, g.specular, g.exponent, work))
+    return _per_mode(v, frags, pos, nrm, obj, shading, lambda p, n, m, rows, table, spec: ibl.radiance(
+        v.probe, p, n, eye, m, table, spec, g.exponent, work, rows=rows), albedo)
 
 
-def shade_terms(v: View, frags: Fragments, pos, nrm, obj, shading: str, eye: np.ndarray, work=None):
+def shade_terms(v: View, frags: Fragments, pos, nrm, obj, shading: str, eye: np.ndarray, work=None,
+                clip: Optional[np.ndarray] = None):
     """The unshadowed terms towards `eye` (3,) (the camera, or a mirror's virtual eye) of
     fragments at pos, nrm (K, 3) with material rows obj (K,): ambient (K, 3) (scene
-    ambient × albedo + image-based lighting), emission (K, 3) and direct (K, L, 3) float32.
+    ambient × albedo + image-based lighting), emission (K, 3) and direct (K, L, 3) float32,
+    and their Albedo (textures sampled: fragment_albedo, with the draw's clip (4, 4)).
     One fused pass (shading.surface_terms) evaluates them, with the direct light per
     fragment for Phong shading; Gouraud and flat shading fill it per vertex or face.
-    work: a frame.Work counting the K fragments shaded and the environment lookups."""
+    work: a frame.Work counting the K fragments shaded and the texture lookups."""
     g = v.geo
     if work is not None:
         work.add(fragments_shaded=len(frags))
-    ibl_rad = None if v.probe is None else _ibl(v, frags, pos, nrm, obj, shading, eye, work)
+    albedo = fragment_albedo(v, frags, obj, clip, work)
+    ibl_rad = None if v.probe is None else _ibl(v, frags, pos, nrm, obj, shading, eye, work, albedo)
     ambient, emission, direct = surface_terms(
-        frags.tri, pos, nrm, eye, obj, g.face_normals, v.scene.ambient, g.albedo, g.specular, g.exponent,
-        g.emission, v.emitters, ibl_rad, with_direct=shading == "phong")
+        frags.tri, pos, nrm, eye, obj, g.face_normals, v.scene.ambient, albedo.table, g.specular, g.exponent,
+        g.emission, v.emitters, ibl_rad, with_direct=shading == "phong", rows=albedo.row)
     if shading != "phong":
-        direct = direct_lighting(v, frags, pos, nrm, obj, shading, eye)
-    return ambient, emission, direct
+        direct = direct_lighting(v, frags, pos, nrm, obj, shading, eye, albedo)
+    return ambient, emission, direct, albedo
 
 
 def surface(v: View, vis: VisBuffer, shading: str, log: PassLog) -> Surface:

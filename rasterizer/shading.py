@@ -98,11 +98,13 @@ def build_emitters(lights, area_samples: int = 16) -> Emitters:
 
 
 @nb.njit(cache=True, inline="always")
-def _direct_at(p, pos, nrm, eye, mat, albedo, spec, expo, e_light, e_kind, e_pos, e_power, e_axis, e_cone, out):
+def _direct_at(p, pos, nrm, eye, mat, rows, albedo, spec, expo, e_light, e_kind, e_pos, e_power, e_axis, e_cone,
+               out):
     """Add fragment p's direct radiance per light towards the eye to out[p] (L, 3).
 
     pos, nrm: (K, 3) world position and unit shading normal; eye: (3,) camera origin;
-    mat: (K,) material row of each point in albedo, spec (O, 3) and expo (O,)."""
+    mat: (K,) material row of each point in spec (O, 3) and expo (O,); rows (K,): its
+    row in albedo (R, 3) (the material row, or a texel row: passes.Albedo)."""
     inv_pi = 1.0 / math.pi
     px, py, pz = pos[p, 0], pos[p, 1], pos[p, 2]
     nx, ny, nz = nrm[p, 0], nrm[p, 1], nrm[p, 2]
@@ -110,6 +112,7 @@ def _direct_at(p, pos, nrm, eye, mat, albedo, spec, expo, e_light, e_kind, e_pos
     if nx * vx + ny * vy + nz * vz <= 0.0:
         return  # seen from below the shading surface: one-sided BSDF
     m = np.uint64(mat[p])
+    a = np.uint64(rows[p])
     norm_spec = (expo[m] + 8.0) / (8.0 * math.pi)
     has_spec = spec[m, 0] > 0.0 or spec[m, 1] > 0.0 or spec[m, 2] > 0.0
     if has_spec:  # the unit view vector is only needed for the half vector
@@ -152,21 +155,21 @@ def _direct_at(p, pos, nrm, eye, mat, albedo, spec, expo, e_light, e_kind, e_pos
             lobe = norm_spec * cos_h ** expo[m]
         li = np.uint64(e_light[e])
         for c in range(3):
-            f = albedo[m, c] * inv_pi + spec[m, c] * lobe
+            f = albedo[a, c] * inv_pi + spec[m, c] * lobe
             out[p, li, c] += np.float32(f * e_power[e, c] * scale * cos_i)
 
 
 @nb.njit(cache=True, parallel=True)
-def _direct(pos, nrm, eye, mat, albedo, spec, expo, e_light, e_kind, e_pos, e_power, e_axis, e_cone, out):
+def _direct(pos, nrm, eye, mat, rows, albedo, spec, expo, e_light, e_kind, e_pos, e_power, e_axis, e_cone, out):
     """Per-light direct radiance towards the eye (`_direct_at` for every fragment);
     out: (K, L, 3) float32, zeroed by the caller."""
     for p in nb.prange(pos.shape[0]):
-        _direct_at(np.uint64(p), pos, nrm, eye, mat, albedo, spec, expo,
+        _direct_at(np.uint64(p), pos, nrm, eye, mat, rows, albedo, spec, expo,
                    e_light, e_kind, e_pos, e_power, e_axis, e_cone, out)
 
 
 @nb.njit(cache=True, parallel=True)
-def _terms(tri, pos, nrm, eye, mat, face_normals, ambient_light, albedo, spec, expo, emission, ibl, with_direct,
+def _terms(tri, pos, nrm, eye, mat, rows, face_normals, ambient_light, albedo, spec, expo, emission, ibl, with_direct,
            e_light, e_kind, e_pos, e_power, e_axis, e_cone, ambient, emitted, direct):
     """The unshadowed terms of K fragments in one pass: ambient (K, 3) float32 =
     ambient_light (3,) × albedo + ibl (K, 3) (or nothing when ibl has no rows), emitted
@@ -177,17 +180,18 @@ def _terms(tri, pos, nrm, eye, mat, face_normals, ambient_light, albedo, spec, e
     for p in nb.prange(pos.shape[0]):
         p = np.uint64(p)
         m = np.uint64(mat[p])
+        r = np.uint64(rows[p])
         t = np.uint64(tri[p])
         for c in range(3):
-            a = ambient_light[c] * albedo[m, c]
+            a = ambient_light[c] * albedo[r, c]
             ambient[p, c] = np.float32(a + ibl[p, c]) if has_ibl else np.float32(a)
         dx, dy, dz = eye[0] - pos[p, 0], eye[1] - pos[p, 1], eye[2] - pos[p, 2]
         facing = face_normals[t, 0] * dx + face_normals[t, 1] * dy + face_normals[t, 2] * dz > 0.0
         for c in range(3):
             emitted[p, c] = np.float32(emission[m, c]) if facing else np.float32(0.0)
         if with_direct:
-            _direct_at(p, pos, nrm, eye, mat, albedo, spec, expo, e_light, e_kind, e_pos, e_power, e_axis, e_cone,
-                       direct)
+            _direct_at(p, pos, nrm, eye, mat, rows, albedo, spec, expo, e_light, e_kind, e_pos, e_power, e_axis,
+                       e_cone, direct)
 
 
 def _tables(albedo, spec, expo):
@@ -197,7 +201,7 @@ def _tables(albedo, spec, expo):
 
 
 def surface_terms(tri, pos, nrm, eye, mat, face_normals, ambient_light, albedo, spec, expo, emission,
-                  emitters: "Emitters", ibl=None, with_direct: bool = True):
+                  emitters: "Emitters", ibl=None, with_direct: bool = True, rows=None):
     """The unshadowed terms of K fragments towards `eye` (3,), in one pass (`_terms`):
     ambient (K, 3) float32 (ambient_light (3,) × albedo, + ibl (K, 3) image-based
     radiance if given), emission (K, 3) float32 (zero where the fragment's face turns
@@ -206,16 +210,19 @@ def surface_terms(tri, pos, nrm, eye, mat, face_normals, ambient_light, albedo, 
 
     tri (K,) triangle of each fragment; pos, nrm (K, 3) world position and unit shading
     normal; mat (K,) material row; face_normals (M, 3); albedo, spec, emission (O, 3)
-    and expo (O,) the material tables."""
+    and expo (O,) the material tables; rows (K,): each fragment's row in albedo instead
+    of its material row (textured fragments: passes.Albedo; albedo then (R, 3))."""
     k = pos.shape[0]
     ambient, emitted = np.empty((k, 3), np.float32), np.empty((k, 3), np.float32)
     direct = np.zeros((k, emitters.n_lights, 3), np.float32)
     albedo, spec, expo = _tables(albedo, spec, expo)
     ibl = np.zeros((0, 3), np.float32) if ibl is None else np.ascontiguousarray(ibl, np.float32)
     if k:
+        mat = np.ascontiguousarray(mat, np.int32)
         _terms(np.ascontiguousarray(tri, np.int32), np.ascontiguousarray(pos, np.float64),
                np.ascontiguousarray(nrm, np.float64), np.asarray(eye, np.float64),
-               np.ascontiguousarray(mat, np.int32), np.ascontiguousarray(face_normals, np.float64),
+               mat, mat if rows is None else np.ascontiguousarray(rows, np.int32),
+               np.ascontiguousarray(face_normals, np.float64),
                np.asarray(ambient_light, np.float64).reshape(3), albedo, spec, expo,
                np.ascontiguousarray(emission, np.float64).reshape(-1, 3), ibl,
                bool(with_direct) and emitters.kind.shape[0] > 0,
@@ -224,16 +231,18 @@ def surface_terms(tri, pos, nrm, eye, mat, face_normals, ambient_light, albedo, 
     return ambient, emitted, direct
 
 
-def direct_radiance(pos, nrm, eye, mat, albedo, spec, expo, emitters: Emitters) -> np.ndarray:
+def direct_radiance(pos, nrm, eye, mat, albedo, spec, expo, emitters: Emitters, rows=None) -> np.ndarray:
     """(K, L, 3) float32 direct radiance from each scene light (unshadowed).
 
     pos, nrm: (K, 3) world-space position and unit normal; mat: (K,) int row of each
-    point in the material tables albedo, spec (O, 3) and expo (O,)."""
+    point in the material tables albedo, spec (O, 3) and expo (O,); rows (K,): its row
+    in albedo instead (textured fragments: passes.Albedo; albedo then (R, 3))."""
     out = np.zeros((pos.shape[0], emitters.n_lights, 3), np.float32)
     if pos.shape[0] and emitters.kind.shape[0]:
+        mat = np.ascontiguousarray(mat, np.int32)
         _direct(
             np.ascontiguousarray(pos), np.ascontiguousarray(nrm),
-            np.asarray(eye, np.float64), np.ascontiguousarray(mat, np.int32),
+            np.asarray(eye, np.float64), mat, mat if rows is None else np.ascontiguousarray(rows, np.int32),
             np.ascontiguousarray(albedo, np.float64).reshape(-1, 3),
             np.ascontiguousarray(spec, np.float64).reshape(-1, 3),
             np.ascontiguousarray(expo, np.float64).reshape(-1),

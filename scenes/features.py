@@ -19,6 +19,7 @@ Conventions:
   its plane than some vertex of an occluder — planar projection then casts a false
   (anti-)shadow from the vertices above the light.
 - grazing_light: a directional light hits a planar receiver at >= 75° from its normal.
+- albedo_texture: an object with texture coordinates has a textured material.
 """
 from __future__ import annotations
 
@@ -49,6 +50,8 @@ def infer_features(scene: Scene) -> tuple[str, ...]:
         "eye_in_shadow": _eye_in_shadow(scene),
         "false_shadow": _false_shadow(scene, receivers, planar),
         "grazing_light": _grazing(scene, receivers, planar),
+        "albedo_texture": any(scene.material_of(o).texture is not None and o.mesh.uvs is not None
+                              for o in scene.objects),
     }
     return tuple(f for f in FEATURES if found[f])
 

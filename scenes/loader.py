@@ -23,7 +23,13 @@ stated)::
     height = 256                 # required, int in [1, 8192]
 
     [materials.NAME]             # at least one; NAME is what objects refer to
-    albedo = [0.8, 0.8, 0.8]     # required, each in [0, 1]
+    albedo = [0.8, 0.8, 0.8]     # required unless texture, each in [0, 1]
+    texture = { type = "file", file = "wood.png" }   # optional albedo texture instead
+                                 #   of albedo (scenes.textures): type file | checker
+                                 #   (size, squares, color_a, color_b), filter
+                                 #   trilinear | bilinear | nearest, wrap repeat |
+                                 #   clamp | mirror; objects using it need texture
+                                 #   coordinates (plane, box, mesh files with UVs)
     specular = [0, 0, 0]         # optional, >= 0
     exponent = 1                 # optional, Blinn-Phong exponent, > 0
     mirror = [0, 0, 0]           # optional, mirror reflectance, each in [0, 1]
@@ -82,8 +88,9 @@ from .environment import parse_environment
 from .features import infer_features
 from .model import (
     FEATURES, Camera, DirectionalLight, Material, Object, PointLight,
-    RectLight, Scene, SphereLight, SpotLight,
+    RectLight, Scene, SphereLight, SpotLight, Texture,
 )
+from .textures import parse_texture, read_texture, texture_mean
 
 #: Where the built-in scenes live.
 LIBRARY_DIR = Path(__file__).resolve().parent / "library"
@@ -235,7 +242,7 @@ def _scene(data: dict, path: Path, overrides: Mapping[str, Optional[int]]) -> Sc
     if path.resolve().parent == LIBRARY_DIR and top["name"] != path.stem:
         raise v.Invalid("name", f"must equal the file name {path.stem!r} for a library scene, got {top['name']!r}")
     camera = _camera(top["camera"], overrides)
-    materials = {name: _material(name, t) for name, t in top["materials"].items()}
+    materials = {name: _material(name, t, path.parent) for name, t in top["materials"].items()}
     lights = tuple(_light(t, f"lights[{i}]") for i, t in enumerate(top["lights"]))
     objects = _objects(top["objects"], materials, path.parent)
     environment = parse_environment(top["environment"], path.parent) if top["environment"] is not None else None
@@ -314,15 +321,31 @@ def _parallel(a, b) -> bool:
 # --- materials -------------------------------------------------------------------
 
 _MATERIAL = MappingProxyType({
-    "albedo": (v.vector(3, 0.0, 1.0), v.REQUIRED),
+    "albedo": (v.vector(3, 0.0, 1.0), None),
+    "texture": (v.table, None),
     "specular": (v.vector(3, 0.0), (0.0, 0.0, 0.0)),
     "exponent": (v.real(0.0, lo_open=True), 1.0),
     "mirror": (v.vector(3, 0.0, 1.0), (0.0, 0.0, 0.0)),
 })
 
 
-def _material(name: str, table: Any) -> Material:
-    return Material(name=name, **v.parse(table, _MATERIAL, f"materials.{name}"))
+def _material(name: str, table: Any, base_dir: Path, texture: Optional[Texture] = None) -> Material:
+    """A [materials.NAME] table (or a .mtl entry as one, with its map_Kd `texture`): an
+    albedo or a texture (whose mean becomes the albedo), never both."""
+    where = f"materials.{name}"
+    p = v.parse(table, _MATERIAL, where)
+    if p["texture"] is not None:
+        texture = parse_texture(p["texture"], f"{where}.texture", base_dir)
+    if texture is not None and p["albedo"] is not None and table.get("texture") is not None:
+        raise v.Invalid(f"{where}.albedo", "give an albedo or a texture, not both (a texture is the albedo)")
+    if texture is None and p["albedo"] is None:
+        raise v.Invalid(f"{where}.albedo", "missing required key (or give a texture)")
+    if texture is not None:
+        if max(p["mirror"]) > 0:
+            raise v.Invalid(f"{where}.texture", "a mirror has no albedo to texture")
+        p["albedo"] = texture_mean(texture)
+    p["texture"] = texture
+    return Material(name=name, **p)
 
 
 # --- lights ----------------------------------------------------------------------
@@ -443,18 +466,39 @@ def _object_or_parts(table: Any, where: str, materials: dict, base_dir: Path) ->
         name = f"{obj.name}/{part.name}"
         if part.kd is None:  # faces with no .mtl material: the object's own
             out.append(dataclasses.replace(obj, name=name, mesh=shapes.transform_mesh(part.mesh, obj.transform)))
+            _check_uvs(out[-1], materials[obj.material], where)
             continue
         try:
+            texture = None if part.map_kd is None else _mtl_texture(part.map_kd, obj.params["file"])
             materials[name] = _material(name, {"albedo": list(part.kd), "specular": list(part.ks),
                                                **({"exponent": part.ns} if part.ns is not None and max(part.ks) > 0
-                                                  else {})})
+                                                  else {})}, base_dir, texture)
         except v.Invalid as exc:
             raise v.Invalid(f"{where}.file", f"{obj.params['file']}: material '{part.name}': {exc.key}: "
                                              f"{exc.problem}") from None
         mesh = shapes.flatten(part.mesh) if obj.params.get("flat") else part.mesh
         out.append(dataclasses.replace(obj, name=name, material=name,
                                        mesh=shapes.transform_mesh(mesh, obj.transform)))
+        _check_uvs(out[-1], materials[name], where)
     return out
+
+
+def _mtl_texture(path: str, mesh_file: str) -> Texture:
+    """A .mtl map_Kd as a texture (trilinear, repeating, as OBJ viewers draw it)."""
+    try:
+        image = read_texture(path)
+    except ValueError as exc:
+        raise v.Invalid("map_Kd", str(exc)) from None
+    image.setflags(write=False)
+    return Texture(kind="file", image=image, params={"file": os.path.relpath(path)}, path=path)
+
+
+def _check_uvs(obj: Object, material: Material, where: str) -> None:
+    """A textured material needs texture coordinates on every object that uses it."""
+    if material.texture is not None and obj.mesh.uvs is None:
+        raise v.Invalid(f"{where}.material", f"material {material.name!r} has a texture, but shape {obj.shape!r}"
+                                             f"{' (this file)' if obj.shape == 'mesh' else ''} has no texture "
+                                             "coordinates (planes, boxes and mesh files with UVs have them)")
 
 
 def _object(table: Any, where: str, materials: Mapping[str, Material], base_dir: Path) -> Object:
@@ -472,7 +516,10 @@ def _object(table: Any, where: str, materials: Mapping[str, Material], base_dir:
         raise exc.within(where) from None
     transform = shapes.compose_transform(p["translate"], p["rotate"], p["scale"])
     transform.setflags(write=False)
-    return Object(
+    obj = Object(
         name=p["name"], shape=kind, params=params, transform=transform, material=p["material"],
         mesh=shapes.transform_mesh(local, transform), role=p["role"],
     )
+    if not (kind == "mesh" and params.get("mtl")):
+        _check_uvs(obj, materials[p["material"]], where)
+    return obj

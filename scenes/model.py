@@ -32,6 +32,7 @@ FEATURES = (
     "eye_in_shadow",
     "false_shadow",
     "grazing_light",
+    "albedo_texture",
 )
 
 
@@ -117,12 +118,45 @@ class SphereLight:
 Light = Union[PointLight, SpotLight, DirectionalLight, RectLight, SphereLight]
 
 
+#: Texture filters (the rasterizer's minification filter; Texture's docstring).
+TEXTURE_FILTERS = ("trilinear", "bilinear", "nearest")
+#: Texture wrap modes (Mitsuba's bitmap `wrap_mode`).
+TEXTURE_WRAPS = ("repeat", "clamp", "mirror")
+
+
+@dataclass(frozen=True, eq=False)
+class Texture:
+    """A bitmap albedo texture.
+
+    image: (H, W, 3) float32 linear Rec.709 RGB in [0, 1], row 0 the top of the picture
+    (8-bit files are sRGB-decoded on loading, as Mitsuba decodes them).
+    Texture coordinates follow OBJ / OpenGL: (u, v) = (0, 0) is the bottom-left corner
+    of the picture and (1, 1) the top-right; texel (i, j) has its centre at
+    u = (j + ½)/W, v = 1 − (i + ½)/H. (Mitsuba's bitmap puts v = 0 at the top: the
+    conversion to Mitsuba writes 1 − v, as Mitsuba's own OBJ loader does.)
+    filter: the rasterizer's filter — "trilinear" (a mip-mapped pyramid, OpenGL's
+    LINEAR_MIPMAP_LINEAR), "bilinear" (LINEAR, level 0 only) or "nearest" (NEAREST).
+    The reference reconstructs the texture with Mitsuba's bilinear filter (nearest for
+    "nearest") at its sample points.
+    wrap: "repeat", "clamp" (to the edge texels) or "mirror" (mirrored repeat).
+    kind: "file" (path) or "checker"; params: the scene file's keys."""
+
+    kind: str
+    image: np.ndarray
+    filter: str = "trilinear"
+    wrap: str = "repeat"
+    params: Mapping[str, object] = field(default_factory=dict)
+    path: Optional[str] = None
+
+
 @dataclass(frozen=True)
 class Material:
     """Diffuse + normalized Blinn-Phong + mirror.
 
     BRDF (both renderers): f = albedo/π + specular·(exponent + 8)/(8π)·max(0, n·h)^exponent;
     a mirror reflects `mirror` times the radiance from the perfect reflection direction.
+    texture: an albedo texture, which replaces `albedo` where the object has texture
+    coordinates (`albedo` is then the texture's mean, for what needs one number).
     """
 
     name: str
@@ -130,6 +164,7 @@ class Material:
     specular: Vec3 = (0.0, 0.0, 0.0)
     exponent: float = 1.0
     mirror: Vec3 = (0.0, 0.0, 0.0)
+    texture: Optional[Texture] = None
 
     @property
     def is_mirror(self) -> bool:
@@ -147,6 +182,8 @@ class Mesh:
     positions: (N, 3) float64, in the space stated by the owner (world for Object.mesh).
     triangles: (M, 3) int32, counter-clockwise seen from the front (outside).
     normals:   (N, 3) float64 unit per-vertex (smooth) normals.
+    uvs:       (N, 2) float64 per-vertex texture coordinates (Texture's convention), or
+               None for a mesh without them.
     Flat normals come from `face_normals()`. Sharp-edged shapes (box, stairs) are built
     with unshared vertices per face, so their vertex normals are already flat.
     """
@@ -154,6 +191,7 @@ class Mesh:
     positions: np.ndarray
     triangles: np.ndarray
     normals: np.ndarray
+    uvs: Optional[np.ndarray] = None
 
     @property
     def n_triangles(self) -> int:

@@ -7,7 +7,10 @@ are read-only. Shapes and their parameters (the names used in scene TOML files):
 ========== ============================================================================
 plane      ``size = [sx, sz]``, ``subdivisions = 1``: an sx × sz quad in the xz-plane,
            centred at the origin, normal +y, split into n × n quads (2·n² triangles).
+           Texture coordinates: u = 0 → 1 along +x, v = 0 → 1 along −z (seen from
+           above with −z up, the picture upright).
 box        ``size = [x, y, z]``: centred at the origin; 4 unshared vertices per face.
+           Texture coordinates: each face maps the whole picture.
 sphere     ``radius``, ``rings = 16``, ``segments = 32``: UV sphere, axis +y; triangle
            fans at the poles (no degenerate triangles); smooth; closed.
 icosphere  ``radius``, ``subdivisions = 2``: subdivided icosahedron; smooth; closed.
@@ -25,10 +28,12 @@ mesh       ``file`` (OBJ, PLY or another format trimesh reads, relative to the s
            file), ``smooth = true``, ``mtl = false``: zero-area triangles dropped;
            smooth: the file's vertex normals where it has them, else area-weighted
            ones; false: flat. mtl: the loader splits an OBJ by its .mtl materials
-           (`load_mtl_parts`).
+           (`load_mtl_parts`). Texture coordinates: the file's (OBJ `vt`, PLY u/v),
+           unless a multi-material file is joined into one mesh (use ``mtl``).
 ========== ============================================================================
 
 Every shape also takes ``flat = false``; true gives unshared vertices with face normals.
+The other shapes have no texture coordinates (a textured material on them is an error).
 Counts are capped (1024, icosphere subdivisions 7) so that a typo cannot ask for a
 billion triangles.
 """
@@ -138,7 +143,7 @@ def transform_mesh(mesh: Mesh, matrix: np.ndarray) -> Mesh:
     positions = mesh.positions @ linear.T + m[:3, 3]
     normals = _normalize(mesh.normals @ np.linalg.inv(linear))
     triangles = mesh.triangles[:, [0, 2, 1]] if np.linalg.det(linear) < 0 else mesh.triangles
-    return _mesh(positions, triangles, normals)
+    return _mesh(positions, triangles, normals, mesh.uvs)
 
 
 def compose_transform(
@@ -159,11 +164,13 @@ def compose_transform(
 
 
 def flatten(mesh: Mesh) -> Mesh:
-    """`mesh` with unshared vertices (3 per triangle) carrying the face normals."""
+    """`mesh` with unshared vertices (3 per triangle) carrying the face normals (and
+    their texture coordinates)."""
     positions = mesh.positions[mesh.triangles].reshape(-1, 3)
     triangles = np.arange(positions.shape[0], dtype=np.int32).reshape(-1, 3)
     normals = np.repeat(mesh.face_normals(), 3, axis=0)
-    return _mesh(positions, triangles, normals)
+    uvs = None if mesh.uvs is None else mesh.uvs[mesh.triangles].reshape(-1, 2)
+    return _mesh(positions, triangles, normals, uvs)
 
 
 def smooth_normals(positions: np.ndarray, triangles: np.ndarray) -> np.ndarray:
@@ -189,36 +196,38 @@ def load_mesh_file(path: Union[str, os.PathLike], smooth: bool = True) -> Mesh:
         raise v.Invalid("file", f"no such mesh file: {os.fspath(path)}")
     _check_text(path)
     plain = _plain_obj(path)
-    normals = None
+    normals = uvs = None
     if plain is not None:
         positions, triangles = plain
     else:
-        positions, triangles, normals = _trimesh_arrays(path)
-    mesh = mesh_from_arrays(positions, triangles, os.fspath(path), normals)
+        positions, triangles, normals, uvs = _trimesh_arrays(path)
+    mesh = mesh_from_arrays(positions, triangles, os.fspath(path), normals, uvs)
     return mesh if smooth else flatten(mesh)
 
 
-def mesh_from_arrays(positions, triangles, name: str, normals=None) -> Mesh:
+def mesh_from_arrays(positions, triangles, name: str, normals=None, uvs=None) -> Mesh:
     """A Mesh from loaded arrays (positions (N, 3), triangles (M, 3), optional vertex
-    normals (N, 3)): checked and cleaned (`_clean`), the given normals normalized
-    (`_file_normals`), area-weighted ones where none are given. `name` names the source
-    in errors (`Invalid`, key "file")."""
-    positions, triangles, normals = _clean(np.asarray(positions, np.float64), np.asarray(triangles, np.int64),
-                                               name, None if normals is None else np.asarray(normals, np.float64))
+    normals (N, 3) and texture coordinates (N, 2)): checked and cleaned (`_clean`), the
+    given normals normalized (`_file_normals`), area-weighted ones where none are given.
+    `name` names the source in errors (`Invalid`, key "file")."""
+    optional = [None if a is None else np.asarray(a, np.float64) for a in (normals, uvs)]
+    positions, triangles, normals, uvs = _clean(np.asarray(positions, np.float64), np.asarray(triangles, np.int64),
+                                                name, *optional)
     computed = smooth_normals(positions, triangles)
-    return _mesh(positions, triangles, computed if normals is None else _file_normals(normals, computed))
+    return _mesh(positions, triangles, computed if normals is None else _file_normals(normals, computed), uvs)
 
 
 @dataclass(frozen=True)
 class MtlPart:
     """The triangles of one OBJ material (`usemtl`) and that material's .mtl values:
     kd, ks (RGB, as written; kd None: no .mtl entry for these faces), ns (the exponent;
-    None where not given)."""
+    None where not given), map_kd (the albedo texture's path, resolved; None: none)."""
     name: str
     mesh: Mesh
     kd: tuple
     ks: tuple
     ns: Optional[float]
+    map_kd: Optional[str] = None
 
 
 def load_mtl_parts(path: Union[str, os.PathLike], smooth: bool = True) -> list[MtlPart]:
@@ -234,41 +243,80 @@ def load_mtl_parts(path: Union[str, os.PathLike], smooth: bool = True) -> list[M
     loaded = _trimesh_load(path)
     parts = loaded.geometry.items() if isinstance(loaded, trimesh.Scene) else [("", loaded)]
     with_normals = _has_normals(path)
+    maps = _mtl_maps(path)
     out = []
     for key, geometry in parts:
         material = getattr(geometry.visual, "material", None)
         values = getattr(material, "kwargs", None) or {}
         mesh = mesh_from_arrays(geometry.vertices, np.asarray(geometry.faces).reshape(-1, 3), name,
-                                geometry.vertex_normals if with_normals else None)
+                                geometry.vertex_normals if with_normals else None, _uvs(geometry))
         ns = values.get("ns")
-        out.append(MtlPart(str(getattr(material, "name", key) or key or "default"), mesh if smooth else flatten(mesh),
+        mat_name = str(getattr(material, "name", key) or key or "default")
+        out.append(MtlPart(mat_name, mesh if smooth else flatten(mesh),
                            None if "kd" not in values else tuple(float(c) for c in np.ravel(values["kd"])[:3]),
                            tuple(float(c) for c in np.ravel(values.get("ks", (0.0, 0.0, 0.0)))[:3]),
-                           None if ns is None else float(np.ravel(ns)[0])))
+                           None if ns is None else float(np.ravel(ns)[0]), maps.get(mat_name)))
     return out
 
 
-def _trimesh_arrays(path) -> tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
-    """(positions, triangles, the file's vertex normals or None) via trimesh. Loaded
-    without `force="mesh"`, which drops a file's normals; a file of several meshes is
-    joined into one (and its normals, if any, recomputed)."""
+def _uvs(geometry) -> Optional[np.ndarray]:
+    """A trimesh geometry's per-vertex texture coordinates (N, 2), or None."""
+    uv = getattr(geometry.visual, "uv", None) if getattr(geometry.visual, "kind", None) == "texture" else None
+    if uv is None or np.shape(uv) != (len(geometry.vertices), 2):
+        return None
+    return np.asarray(uv, np.float64)
+
+
+def _mtl_maps(obj_path) -> dict[str, str]:
+    """{material name: its map_Kd file, resolved against the .mtl's folder} of the .mtl
+    files an OBJ names (`mtllib`); options before the file name (-bm, -s …) are skipped:
+    the name is the last field."""
+    folder = os.path.dirname(os.fspath(obj_path))
+    maps: dict[str, str] = {}
+    try:
+        with open(obj_path, encoding="utf-8") as f:
+            libs = [line.split(None, 1)[1].strip() for line in f if line.startswith("mtllib ")]
+        for lib in libs:
+            lib_path = os.path.join(folder, lib)
+            if not os.path.isfile(lib_path):
+                continue
+            current = None
+            with open(lib_path, encoding="utf-8", errors="replace") as f:
+                for line in f:
+                    fields = line.split()
+                    if fields[:1] == ["newmtl"] and len(fields) > 1:
+                        current = " ".join(fields[1:])
+                    elif fields[:1] and fields[0].lower() == "map_kd" and len(fields) > 1 and current is not None:
+                        maps[current] = os.path.join(os.path.dirname(lib_path), fields[-1])
+    except OSError:
+        return {}
+    return maps
+
+
+def _trimesh_arrays(path):
+    """(positions, triangles, the file's vertex normals or None, its texture coordinates
+    or None) via trimesh. Loaded without `force="mesh"`, which drops a file's normals; a
+    file of several meshes is joined into one (its normals, if any, recomputed; its
+    texture coordinates dropped: trimesh repacks them into an atlas of its own)."""
     import trimesh  # lazy: only other mesh files need it
 
     loaded = _trimesh_load(path)
     joined = not isinstance(loaded, trimesh.Trimesh)
     if joined:
         loaded = _trimesh_load(path, force="mesh")
-    normals = None
+    normals = uvs = None
     try:
         if not joined and _has_normals(path):
             normals = np.asarray(loaded.vertex_normals, np.float64)
+        if not joined:
+            uvs = _uvs(loaded)
         positions = np.asarray(loaded.vertices, dtype=np.float64)
         triangles = np.asarray(loaded.faces, dtype=np.int64).reshape(-1, 3)
     except Exception as exc:  # trimesh computes some of these lazily, and raises anything
         raise v.Invalid("file", f"cannot read mesh {os.fspath(path)}: {type(exc).__name__}: {exc}") from None
     if normals is not None and normals.shape != positions.shape:
         normals = None
-    return positions, triangles, normals
+    return positions, triangles, normals, uvs
 
 
 def _trimesh_load(path, **options):
@@ -352,9 +400,11 @@ def _check_text(path: Union[str, os.PathLike]) -> None:
         raise v.Invalid("file", f"cannot read mesh {os.fspath(path)}: {exc.strerror or exc}") from None
 
 
-def _clean(positions: np.ndarray, triangles: np.ndarray, name: str, normals: Optional[np.ndarray] = None):
+def _clean(positions: np.ndarray, triangles: np.ndarray, name: str, normals: Optional[np.ndarray] = None,
+           uvs: Optional[np.ndarray] = None):
     """Check a loaded mesh; drop zero-area triangles and unreferenced vertices (and their
-    normals, when given). Returns (positions, triangles, normals or None)."""
+    normals and texture coordinates, when given). Returns (positions, triangles, normals
+    or None, uvs or None)."""
     if positions.ndim != 2 or positions.shape[1] != 3 or not np.isfinite(positions).all():
         raise v.Invalid("file", f"mesh {name} has missing or non-finite vertex positions")
     if len(positions) and np.abs(positions).max() > v.MAX_MAGNITUDE:
@@ -366,8 +416,11 @@ def _clean(positions: np.ndarray, triangles: np.ndarray, name: str, normals: Opt
     triangles = triangles[area > 0]
     if len(triangles) == 0:
         raise v.Invalid("file", f"mesh {name} has no triangles of non-zero area")
+    if uvs is not None and (uvs.shape != (len(positions), 2) or not np.isfinite(uvs).all()):
+        raise v.Invalid("file", f"mesh {name} has missing or non-finite texture coordinates")
     used, inverse = np.unique(triangles, return_inverse=True)
-    return positions[used], inverse.reshape(-1, 3), None if normals is None else normals[used]
+    return (positions[used], inverse.reshape(-1, 3), None if normals is None else normals[used],
+            None if uvs is None else uvs[used])
 
 
 # --- builders --------------------------------------------------------------------
@@ -383,7 +436,8 @@ def plane(size: Sequence[float], subdivisions: int = 1) -> Mesh:
     # columns step +x, rows step +z: (+x) × (+z) = −y, so flip to face +y
     triangles = _grid(n + 1, n + 1, wrap_cols=False, wrap_rows=False)[:, [0, 2, 1]]
     normals = np.tile([0.0, 1.0, 0.0], (len(positions), 1))
-    return _mesh(positions, triangles, normals)
+    uvs = np.column_stack([positions[:, 0] / size[0] + 0.5, 0.5 - positions[:, 2] / size[1]])
+    return _mesh(positions, triangles, normals, uvs)
 
 
 def box(size: Sequence[float]) -> Mesh:
@@ -398,7 +452,7 @@ def box(size: Sequence[float]) -> Mesh:
             quad[:, a] = np.array([-1, 1, 1, -1]) * h[a]
             quad[:, b] = np.array([-1, -1, 1, 1]) * h[b] * sign  # sign flips the winding
             faces.append(quad)
-    return _faceted(faces)
+    return _faceted(faces, np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]))
 
 
 def sphere(radius: float, rings: int = 16, segments: int = 32) -> Mesh:
@@ -542,9 +596,10 @@ def _grid(rows: int, cols: int, *, wrap_cols: bool, wrap_rows: bool) -> np.ndarr
     return np.vstack([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
 
 
-def _faceted(polygons: list) -> Mesh:
+def _faceted(polygons: list, quad_uvs: Optional[np.ndarray] = None) -> Mesh:
     """Mesh of planar polygons, each (K, 3) counter-clockwise seen from the front and
-    star-shaped from vertex 0, fan-triangulated from vertex 0, with unshared vertices per polygon."""
+    star-shaped from vertex 0, fan-triangulated from vertex 0, with unshared vertices per
+    polygon; quad_uvs (4, 2): the texture coordinates of every polygon (all quads)."""
     positions, triangles, normals, base = [], [], [], 0
     for poly in polygons:
         poly = np.asarray(poly, dtype=np.float64)
@@ -555,7 +610,8 @@ def _faceted(polygons: list) -> Mesh:
         triangles.append(fan + base)
         normals.append(np.tile(n, (k, 1)))
         base += k
-    return _mesh(np.vstack(positions), np.vstack(triangles), np.vstack(normals))
+    uvs = None if quad_uvs is None else np.tile(quad_uvs, (len(polygons), 1))
+    return _mesh(np.vstack(positions), np.vstack(triangles), np.vstack(normals), uvs)
 
 
 def _rot(angle: float, axis: int) -> np.ndarray:
@@ -581,13 +637,16 @@ def resolve_file(file: str, base_dir: Union[str, os.PathLike, None]) -> str:
     return os.path.join(os.fspath(base_dir), file) if base_dir is not None else file
 
 
-def _mesh(positions: np.ndarray, triangles: np.ndarray, normals: np.ndarray) -> Mesh:
+def _mesh(positions: np.ndarray, triangles: np.ndarray, normals: np.ndarray,
+          uvs: Optional[np.ndarray] = None) -> Mesh:
     """A Mesh with contiguous, read-only arrays of the contract's dtypes."""
     arrays = (
         np.ascontiguousarray(positions, dtype=np.float64),
         np.ascontiguousarray(triangles, dtype=np.int32),
         np.ascontiguousarray(normals, dtype=np.float64),
+        None if uvs is None else np.ascontiguousarray(uvs, dtype=np.float64),
     )
     for a in arrays:
-        a.setflags(write=False)
+        if a is not None:
+            a.setflags(write=False)
     return Mesh(*arrays)

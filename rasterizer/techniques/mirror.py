@@ -168,7 +168,7 @@ class _Recursion:
         tri_ids = np.flatnonzero(g.tri_object != o_id)
         frags.tri = tri_ids[frags.tri].astype(np.int32)
         pos, nrm, obj = fragment_attributes(v, frags, self.shading)
-        terms = shade_terms(v, frags, pos, nrm, obj, self.shading, child_eye, self.log.work)
+        terms = shade_terms(v, frags, pos, nrm, obj, self.shading, child_eye, self.log.work, clip=v.view_proj @ child)
         return ReflectedWorld(k, name, child, self.fb.depth, Surface(frags, pos, nrm, obj, *terms))
 
     def _accumulate(self, vis, s: Surface, shadow, w: np.ndarray, region: np.ndarray, child: np.ndarray):

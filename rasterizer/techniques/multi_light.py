@@ -258,7 +258,7 @@ def _samples(c: CameraPass, inner, index: int, light, params: dict, shading: str
         t1 = time.perf_counter()
         em = _emitters(pos[start:stop], nrm[start:stop], power[start:stop])
         direct = direct_lighting(dataclasses.replace(c.view, emitters=em), s.frags, s.position, s.normal, s.object,
-                                 shading)
+                                 shading, albedo=s.albedo)
         c.log.work.add(fragments_shaded=k * (stop - start))  # one additive pass per point light, as in GL
         _accumulate(vis, direct, p, pos[start:stop], nrm[start:stop], isinstance(light, SphereLight),
                     radiance, weighted, total)

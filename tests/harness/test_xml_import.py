@@ -140,3 +140,193 @@ def test_the_command_line_reads_xml_scenes_and_says_what_it_approximated(penumbr
     empty = tmp_path / "empty.xml"
     empty.write_text('<scene version="3.0.0"/>')
     assert_user_error(penumbra("scenes", empty), str(empty), "no sensor")
+
+
+# -- bitmap textures -------------------------------------------------------------------
+
+#: penumbra's 8-bit sRGB decoding against Mitsuba's (tests/harness/test_mitsuba_textures.py).
+SRGB_RTOL = 3e-6
+
+TEXTURED = """<scene version="3.0.0">
+  <sensor type="perspective">
+    <float name="fov" value="50"/>
+    <transform name="to_world"><lookat origin="0.0137, 2.2, 3.3" target="0.0137, 0.3, 0" up="0, 1, 0"/></transform>
+    <film type="hdrfilm"><integer name="width" value="{w}"/><integer name="height" value="{h}"/></film>
+  </sensor>
+  <bsdf type="diffuse" id="checks">
+    <texture type="bitmap" name="reflectance">
+      <string name="filename" value="{png}"/>
+      <transform name="to_uv"><scale x="2" y="2"/></transform>
+    </texture>
+  </bsdf>
+  <bsdf type="diffuse" id="crate">
+    <texture type="bitmap" name="reflectance">
+      <string name="filename" value="{png}"/><string name="filter_type" value="nearest"/>
+    </texture>
+  </bsdf>
+  <!-- the floor: a rectangle turned to face +y, textured twice over (to_uv) -->
+  <shape type="rectangle" id="floor"><transform name="to_world"><scale x="3" y="3"/><rotate x="1" angle="-90"/></transform><ref id="checks"/></shape>
+  <shape type="cube" id="box"><transform name="to_world"><scale value="0.4"/><rotate y="1" angle="25"/><translate x="0.2" y="0.4" z="-0.3"/></transform><ref id="crate"/></shape>
+  <shape type="rectangle" id="lamp">
+    <transform name="to_world"><scale x="0.5" y="0.4"/><rotate x="1" angle="90"/><translate x="-0.5" y="2.5" z="0.4"/></transform>
+    <emitter type="area"><rgb name="radiance" value="12, 11, 9"/></emitter>
+  </shape>
+</scene>
+"""
+
+
+def _checker_png(path, size=32, squares=4):
+    """An 8-bit RGB checkerboard PNG (two colours, one of them in the curve's linear
+    part) with a gradient, so that no two texels of a row or column agree by accident."""
+    from PIL import Image
+
+    cell = (np.arange(size) * squares) // size
+    odd = (cell[:, None] + cell[None, :]) % 2 == 1
+    rgb = np.where(odd[..., None], np.array([200, 180, 40]), np.array([30, 60, 8]))
+    rgb = rgb + np.arange(size)[None, :, None] // 4 + 2 * (np.arange(size)[:, None, None] // 8)
+    Image.fromarray(rgb.astype(np.uint8)).save(path)
+    return path
+
+
+@pytest.fixture
+def textured(tmp_path):
+    _checker_png(tmp_path / "checks.png")
+    path = tmp_path / "textured.xml"
+    path.write_text(TEXTURED.format(w=48, h=48, png="checks.png"))
+    return path
+
+
+def _mitsuba_texels(mi, filename, raw=False):
+    """Mitsuba's own evaluation of a bitmap file at its texel centres (nearest): (H, W, 3)."""
+    import drjit as dr
+
+    texture = mi.load_dict({"type": "bitmap", "filename": str(filename), "filter_type": "nearest", "raw": raw})
+    h, w = np.asarray(mi.traverse(texture)["data"]).shape[:2]
+    i, j = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
+    si = dr.zeros(mi.SurfaceInteraction3f, h * w)
+    si.uv = mi.Point2f(((j.ravel() + 0.5) / w).astype(np.float32), ((i.ravel() + 0.5) / h).astype(np.float32))
+    return np.asarray(texture.eval(si), np.float32).reshape(3, -1).T.reshape(h, w, 3)
+
+
+def test_a_bitmap_reflectance_is_imported_as_a_texture(textured):
+    """The floor's and the box's bitmaps: the pixels Mitsuba evaluates (penumbra's own
+    decoding of the PNG to Mitsuba's precision), the filter and wrap each one has, the
+    file; the rectangle's texture coordinates with to_uv baked in and v flipped (its
+    corner (−1, −1) is Mitsuba's uv (0, 0): penumbra's (0, 1), scaled by to_uv's 2)."""
+    from harness.cli_common import activate_mitsuba
+    from scenes.textures import read_texture, texture_mean
+
+    mi, _ = activate_mitsuba()
+    scene = load(textured)
+    floor, box = scene.objects
+    checks, crate = scene.material_of(floor), scene.material_of(box)
+    png = str(textured.parent / "checks.png")
+    for material, filt in ((checks, "bilinear"), (crate, "nearest")):
+        t = material.texture
+        assert (t.kind, t.filter, t.wrap, t.path, t.params) == ("file", filt, "repeat", png, {"file": "checks.png"})
+        assert t.image.shape == (32, 32, 3) and t.image.dtype == np.float32 and not t.image.flags.writeable
+        assert np.allclose(t.image, read_texture(png), rtol=SRGB_RTOL, atol=0)
+        assert np.allclose(t.image, _mitsuba_texels(mi, png), rtol=1e-7, atol=0)
+        assert material.albedo == pytest.approx(texture_mean(t))
+    corners = np.array([[0, 1], [2, 1], [2, -1], [0, -1]], float)  # Mitsuba (0,0) (1,0) (1,1) (0,1) × 2, v flipped
+    assert floor.mesh.uvs is not None and np.allclose(floor.mesh.uvs, corners)
+    assert box.mesh.uvs is not None and box.mesh.uvs.shape == (24, 2)
+
+
+@pytest.mark.parametrize("filt, wrap", [("nearest", "clamp"), ("bilinear", "mirror"), ("nearest", "repeat"),
+                                        ("bilinear", "clamp")])
+def test_an_obj_with_texture_coordinates_keeps_them_and_the_bitmaps_settings(tmp_path, filt, wrap):
+    """A linear (raw) EXR bitmap on an OBJ with vt: the EXR's float32 pixels exactly,
+    its filter and wrap mode as the XML says, and the file's vt as written (Mitsuba's
+    OBJ loader flips v, the import flips it back) — beyond [0, 1] too."""
+    from scenes.files import write_exr
+
+    image = np.random.default_rng(3).uniform(0.0, 1.0, (5, 7, 3)).astype(np.float32)
+    write_exr(tmp_path / "t.exr", image)
+    vt = np.array([[-0.3, 0.1], [1.7, 0.2], [1.4, 2.25], [0.05, 0.9]])
+    (tmp_path / "quad.obj").write_text(
+        "v -1 0 1\nv 1 0 1\nv 1 0 -1\nv -1 0 -1\n" + "".join(f"vt {float(a)!r} {float(b)!r}\n" for a, b in vt)
+        + "f 1/1 2/2 3/3\nf 1/1 3/3 4/4\n")
+    xml = CORNELL.format(w=16, h=16).split("  <bsdf")[0] + f"""
+  <shape type="obj" id="quad"><string name="filename" value="quad.obj"/>
+    <bsdf type="diffuse"><texture type="bitmap" name="reflectance"><string name="filename" value="t.exr"/>
+      <boolean name="raw" value="true"/><string name="filter_type" value="{filt}"/>
+      <string name="wrap_mode" value="{wrap}"/></texture></bsdf></shape>
+  <emitter type="point"><point name="position" value="0, 3, 0"/><rgb name="intensity" value="5, 5, 5"/></emitter>
+</scene>"""
+    (tmp_path / "quad.xml").write_text(xml)
+    scene = load(tmp_path / "quad.xml")
+    (quad,) = scene.objects
+    t = scene.material_of(quad).texture
+    assert (t.filter, t.wrap) == (filt, wrap) and np.array_equal(t.image, image)
+    p = quad.mesh.positions
+    order = [int(np.argmin(np.abs(p - q).sum(axis=1))) for q in ([-1, 0, 1], [1, 0, 1], [1, 0, -1], [-1, 0, -1])]
+    assert np.allclose(quad.mesh.uvs[order], vt, atol=1e-6)
+
+
+def test_a_textured_shape_without_texture_coordinates_and_other_textures(tmp_path, textured):
+    """A bitmap on a sphere (penumbra's icosphere has no texture coordinates) is one line,
+    or with --approximate the texture's mean albedo; a checkerboard texture stays
+    unsupported."""
+    sphere = textured.read_text().replace('<shape type="cube" id="box">', '<shape type="sphere" id="box">')
+    path = tmp_path / "sphere.xml"
+    path.write_text(sphere)
+    with pytest.raises(SceneError, match="no texture coordinates") as err:
+        load(path)
+    assert "shape 'box'" in str(err.value) and "--approximate" in str(err.value)
+    scene = load(path, approximate=True)
+    ball = scene.objects[1]
+    assert ball.material == "crate.mean" and scene.material_of(ball).texture is None and ball.mesh.uvs is None
+    assert scene.material_of(ball).albedo == pytest.approx(scene.materials["crate"].albedo)
+    assert "mean albedo" in scene.purpose
+    checker = textured.read_text().replace(
+        '<texture type="bitmap" name="reflectance">\n      <string name="filename" value="checks.png"/>\n      '
+        '<transform name="to_uv"><scale x="2" y="2"/></transform>\n    </texture>',
+        '<texture type="checkerboard" name="reflectance"/>')
+    assert checker != textured.read_text()
+    path.write_text(checker)
+    with pytest.raises(SceneError, match="checkerboard|color0"):
+        load(path)
+
+
+def test_the_reference_of_an_imported_textured_scene_agrees_with_mitsuba_rendering_the_xml(textured, tmp_path):
+    """The issue's acceptance, for a bitmap-textured floor and box under an area light:
+    penumbra's reference of the imported scene (its textures re-made from the imported
+    pixels) and Mitsuba's own render of the XML file through the same pixel-centre rays
+    and estimator agree to within 2× the two renders' noise floors (relMSE)."""
+    from harness.cache import ReferenceCache
+    from harness.cli_common import activate_mitsuba
+    from harness.metrics import noise_floor, relmse
+    from harness.reference import ReferenceSettings, reference
+    from harness.transport import centre_render
+    from rasterizer.geometry import camera_rays
+
+    mi, _ = activate_mitsuba()
+    scene = load(textured)
+    ref = reference(mi, scene, ReferenceSettings(spp=128, seeds=4), ReferenceCache(tmp_path / "cache"))
+    theirs = mi.load_file(str(textured))
+    cam = scene.camera
+    rays = camera_rays(cam).reshape(-1, 3)
+    runs = np.stack([centre_render(mi, theirs, rays, cam.origin, 32, 100 + k, 2).reshape(cam.height, cam.width, 3)
+                     for k in range(4)])
+    mean, var = runs.mean(axis=0), runs.var(axis=0, ddof=1) / len(runs)
+    floors = ref.meta["noise_floor"] + noise_floor(mean, var)
+    error = relmse(ref.mean, mean).value
+    print(f"textured acceptance: relMSE {error:.3g}, noise floors {ref.meta['noise_floor']:.3g} + "
+          f"{noise_floor(mean, var):.3g} (2x: {2 * floors:.3g})")
+    assert mean.max() > 0.1 and np.isfinite(error)
+    assert error <= 2.0 * floors, (error, floors)
+
+
+def test_every_technique_runs_on_the_imported_textured_scene(textured):
+    from harness.plan import applies
+    from rasterizer import registry, render
+
+    scene = load(textured, width=24, height=24)
+    ran = 0
+    for name in sorted(registry()):
+        if applies(name, scene.features) is None:
+            frame = render(scene, name, {})
+            assert np.isfinite(frame.color).all() and frame.color.max() > 0, name
+            ran += 1
+    assert ran >= 6
