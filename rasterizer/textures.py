@@ -80,13 +80,26 @@ def mip_levels(image: np.ndarray, mipmapped: bool = True) -> list[np.ndarray]:
     1 × 1 (only level 0 without `mipmapped`)."""
     levels = [np.ascontiguousarray(image, np.float32)]
     while mipmapped and max(levels[-1].shape[:2]) > 1:
-        h, w = levels[-1].shape[:2]
-        nh, nw = max(1, h // 2), max(1, w // 2)
-        img = levels[-1].astype(np.float64)
-        img = np.einsum("ih,hwc->iwc", _box_weights(h, nh), img)
-        img = np.einsum("jw,iwc->ijc", _box_weights(w, nw), img)
-        levels.append(np.ascontiguousarray(img, np.float32))
+        levels.append(_halve(levels[-1]))
     return levels
+
+
+def _halve(image: np.ndarray) -> np.ndarray:
+    """The next mip level of (h, w, 3) float32 `image`, accumulated in float64: 2 × 2
+    means where a side is even, the overlap weights of `_box_weights` (a matrix
+    product per axis) where it is odd."""
+    h, w = image.shape[:2]
+    nh, nw = max(1, h // 2), max(1, w // 2)
+    img = image.astype(np.float64)
+    if h % 2 == 0:
+        img = 0.5 * (img[0::2] + img[1::2])
+    else:
+        img = np.tensordot(_box_weights(h, nh), img, axes=(1, 0))
+    if w % 2 == 0:
+        img = 0.5 * (img[:, 0::2] + img[:, 1::2])
+    else:
+        img = np.moveaxis(np.tensordot(_box_weights(w, nw), img, axes=(1, 1)), 0, 1)
+    return np.ascontiguousarray(img, np.float32)
 
 
 def texture_set(textures) -> TextureSet:

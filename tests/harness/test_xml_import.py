@@ -70,40 +70,12 @@ def test_the_reference_of_the_imported_box_agrees_with_mitsuba_rendering_the_xml
     """penumbra's reference of the imported scene and Mitsuba's own render of the XML
     file (its BSDFs and emitter, the same pixel-centre rays and estimator): relMSE within
     2× the two renders' noise floors together."""
-    from harness.cache import ReferenceCache
-    from harness.cli_common import activate_mitsuba
-    from harness.metrics import noise_floor, relmse
-    from harness.reference import ReferenceSettings, reference
-    from harness.transport import centre_render
-    from rasterizer.geometry import camera_rays
-
-    mi, _ = activate_mitsuba()
-    scene = load(cornell)
-    ref = reference(mi, scene, ReferenceSettings(spp=128, seeds=4), ReferenceCache(tmp_path / "cache"))
-    theirs = mi.load_file(str(cornell))
-    cam = scene.camera
-    rays = camera_rays(cam).reshape(-1, 3)
-    runs = np.stack([centre_render(mi, theirs, rays, cam.origin, 32, 100 + k, 2).reshape(cam.height, cam.width, 3)
-                     for k in range(4)])
-    mean, var = runs.mean(axis=0), runs.var(axis=0, ddof=1) / len(runs)
-    floors = ref.meta["noise_floor"] + noise_floor(mean, var)
-    error = relmse(ref.mean, mean).value
-    assert mean.max() > 0.1 and np.isfinite(error)
+    error, floors = _against_mitsuba_rendering_the_xml(cornell, tmp_path)
     assert error <= 2.0 * floors, (error, floors)
 
 
 def test_every_technique_runs_on_the_imported_box(cornell):
-    from harness.plan import applies
-    from rasterizer import registry, render
-
-    scene = load(cornell, width=24, height=24)
-    ran = 0
-    for name in sorted(registry()):
-        if applies(name, scene.features) is None:
-            frame = render(scene, name, {})
-            assert np.isfinite(frame.color).all() and frame.color.max() > 0, name
-            ran += 1
-    assert ran >= 6
+    assert _every_applicable_technique_runs(cornell) >= 6
 
 
 def test_what_cannot_be_drawn_is_one_line_or_with_approximate_a_listed_substitution(tmp_path):
@@ -294,6 +266,19 @@ def test_the_reference_of_an_imported_textured_scene_agrees_with_mitsuba_renderi
     penumbra's reference of the imported scene (its textures re-made from the imported
     pixels) and Mitsuba's own render of the XML file through the same pixel-centre rays
     and estimator agree to within 2× the two renders' noise floors (relMSE)."""
+    error, floors = _against_mitsuba_rendering_the_xml(textured, tmp_path)
+    print(f"textured acceptance: relMSE {error:.3g}, noise floors together {floors:.3g}")
+    assert error <= 2.0 * floors, (error, floors)
+
+
+def test_every_technique_runs_on_the_imported_textured_scene(textured):
+    assert _every_applicable_technique_runs(textured) >= 6
+
+
+def _against_mitsuba_rendering_the_xml(path, tmp_path):
+    """(relMSE, noise floors together) of penumbra's reference of the imported scene
+    against Mitsuba's own render of the XML file (its BSDFs, textures and emitters) through
+    the same pixel-centre rays and estimator, 4 seeds of 32 spp on Mitsuba's side."""
     from harness.cache import ReferenceCache
     from harness.cli_common import activate_mitsuba
     from harness.metrics import noise_floor, relmse
@@ -302,31 +287,29 @@ def test_the_reference_of_an_imported_textured_scene_agrees_with_mitsuba_renderi
     from rasterizer.geometry import camera_rays
 
     mi, _ = activate_mitsuba()
-    scene = load(textured)
+    scene = load(path)
     ref = reference(mi, scene, ReferenceSettings(spp=128, seeds=4), ReferenceCache(tmp_path / "cache"))
-    theirs = mi.load_file(str(textured))
+    theirs = mi.load_file(str(path))
     cam = scene.camera
     rays = camera_rays(cam).reshape(-1, 3)
     runs = np.stack([centre_render(mi, theirs, rays, cam.origin, 32, 100 + k, 2).reshape(cam.height, cam.width, 3)
                      for k in range(4)])
     mean, var = runs.mean(axis=0), runs.var(axis=0, ddof=1) / len(runs)
-    floors = ref.meta["noise_floor"] + noise_floor(mean, var)
+    assert mean.max() > 0.1
     error = relmse(ref.mean, mean).value
-    print(f"textured acceptance: relMSE {error:.3g}, noise floors {ref.meta['noise_floor']:.3g} + "
-          f"{noise_floor(mean, var):.3g} (2x: {2 * floors:.3g})")
-    assert mean.max() > 0.1 and np.isfinite(error)
-    assert error <= 2.0 * floors, (error, floors)
+    assert np.isfinite(error)
+    return error, ref.meta["noise_floor"] + noise_floor(mean, var)
 
 
-def test_every_technique_runs_on_the_imported_textured_scene(textured):
+def _every_applicable_technique_runs(path):
     from harness.plan import applies
     from rasterizer import registry, render
 
-    scene = load(textured, width=24, height=24)
+    scene = load(path, width=24, height=24)
     ran = 0
     for name in sorted(registry()):
         if applies(name, scene.features) is None:
             frame = render(scene, name, {})
             assert np.isfinite(frame.color).all() and frame.color.max() > 0, name
             ran += 1
-    assert ran >= 6
+    return ran
