@@ -15,7 +15,6 @@ from scenes.model import Camera, RectLight, Scene, SphereLight
 
 from . import transforms
 from .lights import position
-from .textures import TextureSet, texture_set
 
 
 @dataclass(frozen=True, eq=False)
@@ -27,7 +26,8 @@ class SceneGeometry:
     per object o (scene objects, then emitters): albedo, specular, mirror, emission
     (O, 3) float64 and exponent (O,) float64. Albedo textures: uvs (N, 2) float64 (zero
     on objects without a texture), tri_texture (M,) int64 index into `textures` (−1:
-    none), textures the packed mip pyramids (rasterizer.textures.TextureSet)."""
+    none), textures the scene's distinct scenes.model.Texture objects (their mip
+    pyramids are the "textures" pass's: rasterizer.textures.texture_set)."""
 
     positions: np.ndarray
     normals: np.ndarray
@@ -43,12 +43,12 @@ class SceneGeometry:
     n_objects: int
     uvs: np.ndarray
     tri_texture: np.ndarray
-    textures: TextureSet
+    textures: tuple
 
     @property
     def textured(self) -> bool:
         """Whether any triangle has an albedo texture."""
-        return bool(len(self.textures.first) > 1)
+        return bool(self.textures)
 
     def object_triangles(self, ids) -> np.ndarray:
         """(m, 3) triangles of the objects in `ids`."""
@@ -123,7 +123,7 @@ def scene_geometry(scene: Scene) -> SceneGeometry:
         n_objects=len(scene.objects),
         uvs=np.ascontiguousarray(uvs, np.float64),
         tri_texture=np.ascontiguousarray(texture_of[tri_object]),
-        textures=texture_set(textures),
+        textures=tuple(textures),
     )
 
 

@@ -31,7 +31,7 @@ from .pipeline import VisBuffer, draw
 from .shading import Emitters, build_emitters, combine, direct_radiance, surface_terms
 from .state import Cull, PipelineState
 from .texture_sampling import sample_albedo
-from .textures import sample_equirect
+from .textures import TextureSet, sample_equirect, texture_set
 
 SHADING_MODES = ("flat", "gouraud", "phong")
 
@@ -40,7 +40,8 @@ SHADING_MODES = ("flat", "gouraud", "phong")
 class View:
     """The scene prepared for rendering from its camera. memo: the pass results shared
     with other renders of the same scene (a sweep), or None; probe: the environment's
-    image-based lighting (None without an environment)."""
+    image-based lighting (None without an environment); textures: the albedo textures
+    with their mip pyramids (None without)."""
 
     scene: Scene
     geo: SceneGeometry
@@ -49,6 +50,7 @@ class View:
     emitters: Emitters
     memo: Optional[PassMemo] = None
     probe: Optional[ibl.Probe] = None
+    textures: Optional[TextureSet] = None
 
     @property
     def view_proj(self) -> np.ndarray:
@@ -104,9 +106,9 @@ def fragment_albedo(v: "View", frags: Fragments, obj: np.ndarray, clip: Optional
     camera's), which the level of detail needs; work: counts one texture tap per
     textured fragment."""
     g = v.geo
-    if not g.textured:
+    if v.textures is None:
         return Albedo(g.albedo, obj)
-    texel, taps = sample_albedo(g.textures, g.tri_texture, frags.pixels, frags.tri, frags.bary, frags.shape,
+    texel, taps = sample_albedo(v.textures, g.tri_texture, frags.pixels, frags.tri, frags.bary, frags.shape,
                                 g.triangles, g.uvs, g.positions, v.view_proj if clip is None else clip)
     if not taps.any():
         return Albedo(g.albedo, obj)
@@ -119,7 +121,8 @@ def fragment_albedo(v: "View", frags: Fragments, obj: np.ndarray, clip: Optional
 def prepare(scene: Scene, log: PassLog, area_samples: int = 16, memo: Optional[PassMemo] = None) -> View:
     """Camera matrices, the scene's world-space geometry, its emitters and (pass "ibl")
     its environment's lighting probe. With a memo (which must belong to this scene) the
-    passes below reuse what an earlier render of the scene computed from the same inputs."""
+    passes below reuse what an earlier render of the scene computed from the same inputs.
+    Pass "textures" uploads the albedo textures (their mip pyramids)."""
     if memo is not None and memo.scene is not scene:
         raise ValueError("the pass memo belongs to another scene")
 
@@ -132,7 +135,21 @@ def prepare(scene: Scene, log: PassLog, area_samples: int = 16, memo: Optional[P
             v = build()
     else:
         v = dataclasses.replace(memo.pass_result(log, "setup", (area_samples,), build), memo=memo)
-    return dataclasses.replace(v, probe=_probe(v, log))
+    v = dataclasses.replace(v, probe=_probe(v, log))
+    return dataclasses.replace(v, textures=_upload_textures(v, log))
+
+
+def _upload_textures(v: View, log: PassLog) -> Optional[TextureSet]:
+    """The scene's albedo textures packed with their mip pyramids (what glTexImage2D
+    and glGenerateMipmap do), once per scene with a memo; None without textures."""
+    if not v.geo.textured:
+        log.skip("textures", "scene has no albedo texture")
+        return None
+    build = lambda: texture_set(v.geo.textures)  # noqa: E731
+    if v.memo is not None:
+        return v.memo.pass_result(log, "textures", (), build)
+    with log.run("textures"):
+        return build()
 
 
 def _probe(v: View, log: PassLog) -> Optional[ibl.Probe]:
@@ -153,7 +170,7 @@ def _probe(v: View, log: PassLog) -> Optional[ibl.Probe]:
 
 def _view_key(v: View) -> tuple:
     """What a camera-side pass depends on besides the scene: the matrices, emitters and probe."""
-    return (v.view.tobytes(), v.proj.tobytes(), v.emitters.n_lights, id(v.emitters), id(v.probe))
+    return (v.view.tobytes(), v.proj.tobytes(), v.emitters.n_lights, id(v.emitters), id(v.probe), id(v.textures))
 
 
 def camera_pass(v: View, log: PassLog) -> tuple[Framebuffer, VisBuffer]:

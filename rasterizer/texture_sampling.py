@@ -14,6 +14,8 @@ from .textures import TextureSet
 @nb.njit(cache=True, inline="always")
 def _wrap(i, n, wrap):
     """Texel index i (any integer) mapped into [0, n) by wrap code (WRAP_CODES)."""
+    if 0 <= i < n:
+        return i  # inside: every mode agrees (and no integer division is paid)
     if wrap == 0:
         return i % n
     if wrap == 1:

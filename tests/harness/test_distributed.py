@@ -119,11 +119,15 @@ def test_each_reference_is_rendered_once_across_the_cluster(cluster, cache, monk
 
 
 def _kill_a_busy_worker(client, timeout: float = 20.0) -> str:
-    """SIGKILL the process of a worker that is running a task; returns its address."""
+    """SIGKILL the process of a worker that is running a task; returns its address. The
+    worker with the most tasks assigned is chosen: one that has a single task may finish
+    it between this look and the kill, and then nothing is taken back from it."""
     pids = client.run(os.getpid)
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        busy = [w for w, keys in client.processing().items() if keys and w in pids]
+        processing = client.processing()
+        busy = sorted((w for w, keys in processing.items() if keys and w in pids),
+                      key=lambda w: -len(processing[w]))
         if busy:
             os.kill(pids[busy[0]], signal.SIGKILL)
             return busy[0]

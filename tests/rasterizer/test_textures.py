@@ -239,3 +239,22 @@ def test_textures_reach_mirrors_and_every_technique():
         frame = render(scene, name, {}, "phong")
         assert np.isfinite(frame.color).all()
         assert frame.color[frame.object_id == 0].std() > 0.02, name
+
+
+def test_texture_upload_is_its_own_pass_skipped_without_textures_and_reused_with_a_memo():
+    from rasterizer import PassMemo
+
+    scene = _floor_scene("trilinear", 32)
+    plain = dataclasses.replace(scene, materials={"floor": Material("floor", (0.45,) * 3)})
+    def entry(frame):
+        return [p for p in frame.passes if p["name"] == "textures"]
+    assert entry(render(plain, "forward")) == [
+        {"name": "textures", "status": "skipped", "reason": "scene has no albedo texture"}]
+    ran = render(scene, "forward")
+    assert [p["status"] for p in entry(ran)] == ["ran"] and "textures" in ran.time_s
+    memo = PassMemo(scene)
+    first = render(scene, "forward", {}, "phong", memo)
+    again = render(scene, "shadow_volume", {}, "phong", memo)
+    assert [p["status"] for p in entry(again)] == ["reused"]
+    lit = first.object_id == 0
+    np.testing.assert_array_equal(first.color[lit], ran.color[lit])
