@@ -46,6 +46,7 @@ SWEEPS = (
     ("grazing_light", "shadow_map", {"slope_bias": 1.0}, "bias", (0.0, 1e-3, 3e-3, 1e-2, 3e-2)),
     ("grazing_light", "shadow_map", {}, "normal_offset", (0.0, 0.5, 1.0, 2.0, 4.0)),
     ("box_on_plane", "shadow_map", {"normal_offset": 0.25, "bias": 0.00115}, "pcf", (1, 3, 5, 7)),
+    ("box_on_plane", "shadow_map", {"normal_offset": 0.25, "bias": 0.00115, "receiver_plane": True}, "pcf", (3, 5, 7)),
     ("area_light", "multi_light", {}, "samples", (1, 4, 16, 64, 256)),
     ("env_mirrors", "cubemap", {}, "resolution", (32, 64, 128, 256, 512)),
     ("env_mirrors", "spheremap", {}, "resolution", (32, 64, 128, 256, 512)),

@@ -10,6 +10,19 @@ Bias (all 0 by default, so acne can be measured):
   that point (ortho: extent/resolution; perspective: 2·d·tan(fov/2)/resolution at eye
   depth d; cube: 2·|ma|/resolution), before it is projected (Holbert, "Normal Offset
   Shadows", GDC 2010; "Saying Goodbye to Shadow Acne", GDC 2011).
+- `receiver_plane`: each off-centre PCF sample compares the depth of the *receiver's
+  plane* instead of the centre's depth (receiver-plane depth bias, Isidoro, "Shadow
+  Mapping: GPU-based Tips and Techniques", GDC 2006). Isidoro extrapolates the depth
+  linearly along its screen-space derivatives to the sample; here the plane through
+  the (offset) receiver point with its geometric normal is intersected exactly with the
+  light's ray through the centre of the texel the sample reads — where the map stored
+  its depth — and that point's depth compared (ortho and perspective maps: the two
+  clip-space equations of the texel centre and the plane's, a 3 × 3 solve; cube maps:
+  the texel centre's direction in the face the sample falls in, so a kernel crossing a
+  seam is corrected there too). The centre sample keeps the fragment's own depth (pcf 1
+  is unchanged); a plane seen edge-on from the light keeps the centre's depth. Without
+  it a wide kernel compares texels far from the centre with the centre's depth and
+  self-shadows a tilted receiver however small the centre's error.
 The comparison is GL's LEQUAL compare mode: lit where z_receiver − bias ≤ z_stored; the
 reference depth is clamped to [0, 1] (as GL does for fixed-point depth textures);
 samples outside the map are lit (CLAMP_TO_BORDER with border depth 1).
@@ -44,7 +57,7 @@ from .shadowmaps import DEPTH_FORMATS, KIND_CUBE, KIND_NAMES, KIND_ORTHO, KIND_P
 from .schema import TechniqueError
 
 #: The lookup parameters of a shadow-map technique (what `lookup` takes besides the map).
-LOOKUP_KEYS = ("bias", "normal_offset", "pcf", "pcf_poisson", "quantize_receiver")
+LOOKUP_KEYS = ("bias", "normal_offset", "pcf", "pcf_poisson", "quantize_receiver", "receiver_plane")
 
 #: 16-sample Poisson disc (the point set of opengl-tutorial.org, tutorial 16, which lies in
 #: [−1, 1]², radius up to 1.23), moved so its centroid is 0: the set as published is off
@@ -87,15 +100,37 @@ def _cube_sample(wx, wy, wz, px, py, pz, depth, vp, scale, r):
     return _q((cz / cw + 1.0) * 0.5, scale), np.float64(depth[f, np.uint64(row), np.uint64(col)])
 
 
+@nb.njit(cache=True, inline="always")
+def _plane_point(vp, xn, yn, px, py, pz, nx, ny, nz):
+    """The world point of the plane through p with normal n that the (ortho or
+    perspective) map vp (4, 4) shows at NDC (xn, yn): the solution of
+    (row0 − xn·row3)·X̃ = 0, (row1 − yn·row3)·X̃ = 0, n·X = n·p (Cramer's rule).
+    ok False where the plane is edge-on to that ray (or the point is behind the light)."""
+    a00, a01, a02 = vp[0, 0] - xn * vp[3, 0], vp[0, 1] - xn * vp[3, 1], vp[0, 2] - xn * vp[3, 2]
+    a10, a11, a12 = vp[1, 0] - yn * vp[3, 0], vp[1, 1] - yn * vp[3, 1], vp[1, 2] - yn * vp[3, 2]
+    b0, b1 = -(vp[0, 3] - xn * vp[3, 3]), -(vp[1, 3] - yn * vp[3, 3])
+    b2 = nx * px + ny * py + nz * pz
+    det = a00 * (a11 * nz - a12 * ny) - a01 * (a10 * nz - a12 * nx) + a02 * (a10 * ny - a11 * nx)
+    scale = (abs(a00) + abs(a01) + abs(a02)) * (abs(a10) + abs(a11) + abs(a12))
+    if not abs(det) > 1e-12 * scale:
+        return False, px, py, pz
+    x = (b0 * (a11 * nz - a12 * ny) - a01 * (b1 * nz - a12 * b2) + a02 * (b1 * ny - a11 * b2)) / det
+    y = (a00 * (b1 * nz - a12 * b2) - b0 * (a10 * nz - a12 * nx) + a02 * (a10 * b2 - b1 * nx)) / det
+    z = (a00 * (a11 * b2 - b1 * ny) - a01 * (a10 * b2 - b1 * nx) + b0 * (a10 * ny - a11 * nx)) / det
+    w = vp[3, 0] * x + vp[3, 1] * y + vp[3, 2] * z + vp[3, 3]
+    return w > 0.0, x, y, z
+
+
 @nb.njit(cache=True, parallel=True)
-def _lookup(pos, nrm, kind, vp, depth, origin, texel_scale, biases, normal_offset, offsets, scale, out):
+def _lookup(pos, nrm, kind, vp, depth, origin, texel_scale, biases, normal_offset, offsets, scale, plane, out):
     """Shadow factors of each fragment for each bias.
 
     pos (K, 3) float64 world positions; nrm (K, 3) float64 unit geometric normals facing
     the light (zero: no normal offset); vp (F, 4, 4); depth (F, R, R) float32; origin
     (3,) light position; biases (B,) float64; offsets (S, 2) float64 PCF sample offsets
-    in texels (column, row); out (K, B) float32 ← mean over the S samples of
-    [z_receiver − bias ≤ z_stored]. Projection and fetch are shared by the biases."""
+    in texels (column, row); plane: compare each sample's receiver-plane depth (module
+    notes); out (K, B) float32 ← mean over the S samples of [z_receiver − bias ≤
+    z_stored]. Projection and fetch are shared by the biases."""
     r = depth.shape[1]
     n_s = offsets.shape[0]
     n_b = biases.shape[0]
@@ -135,7 +170,21 @@ def _lookup(pos, nrm, kind, vp, depth, origin, texel_scale, biases, normal_offse
                 a = sc + offsets[i, 0] * step
                 c = tc - offsets[i, 1] * step
                 wx, wy, wz = face_point(f, ma, a, c)
-                zr, zs = _cube_sample(wx, wy, wz, px, py, pz, depth, vp, scale, r)
+                qx, qy, qz = px, py, pz
+                if plane and (offsets[i, 0] != 0.0 or offsets[i, 1] != 0.0):
+                    # the receiver plane's point towards the centre of the texel w reads
+                    f2, s2, t2 = direction_st(wx, wy, wz)
+                    cs = (min(max(math.floor(s2 * r), 0), r - 1) + 0.5) / r
+                    ct = 1.0 - (min(max(math.floor((1.0 - t2) * r), 0), r - 1) + 0.5) / r
+                    cx_, cy_, cz_ = face_point(f2, 1.0, 2.0 * cs - 1.0, 2.0 * ct - 1.0)
+                    nx, ny, nz = nrm[ku, 0], nrm[ku, 1], nrm[ku, 2]
+                    nw = nx * cx_ + ny * cy_ + nz * cz_
+                    if nw != 0.0:
+                        t = (nx * vx + ny * vy + nz * vz) / nw
+                        if t > 0.0:
+                            wx, wy, wz = cx_, cy_, cz_
+                            qx, qy, qz = ox + t * wx, oy + t * wy, oz + t * wz
+                zr, zs = _cube_sample(wx, wy, wz, qx, qy, qz, depth, vp, scale, r)
                 for b in range(n_b):
                     if zr - biases[b] <= zs:
                         out[ku, b] += 1.0
@@ -153,14 +202,24 @@ def _lookup(pos, nrm, kind, vp, depth, origin, texel_scale, biases, normal_offse
             yw = (1.0 - cy / cw) * 0.5 * r
             zr = _q((cz / cw + 1.0) * 0.5, scale)
             for i in range(n_s):
-                col = int(math.floor(xw + offsets[i, 0]))
-                row = int(math.floor(yw + offsets[i, 1]))
+                sx, sy = xw + offsets[i, 0], yw + offsets[i, 1]
+                col = int(math.floor(sx))
+                row = int(math.floor(sy))
+                zi = zr
+                if plane and (offsets[i, 0] != 0.0 or offsets[i, 1] != 0.0):
+                    # the receiver plane's point at the centre of the texel read
+                    ok, qx, qy, qz = _plane_point(vp[0], 2.0 * (col + 0.5) / r - 1.0, 1.0 - 2.0 * (row + 0.5) / r,
+                                                  px, py, pz, nrm[ku, 0], nrm[ku, 1], nrm[ku, 2])
+                    if ok:
+                        qz_clip = vp[0, 2, 0] * qx + vp[0, 2, 1] * qy + vp[0, 2, 2] * qz + vp[0, 2, 3]
+                        qw_clip = vp[0, 3, 0] * qx + vp[0, 3, 1] * qy + vp[0, 3, 2] * qz + vp[0, 3, 3]
+                        zi = _q((qz_clip / qw_clip + 1.0) * 0.5, scale)
                 if col < 0 or col >= r or row < 0 or row >= r:
                     zs = 1.0  # border: depth 1 (CLAMP_TO_BORDER)
                 else:
                     zs = np.float64(depth[0, np.uint64(row), np.uint64(col)])
                 for b in range(n_b):
-                    if zr - biases[b] <= zs:
+                    if zi - biases[b] <= zs:
                         out[ku, b] += 1.0
         for b in range(n_b):
             out[ku, b] = np.float32(out[ku, b] * inv_s)
@@ -183,13 +242,15 @@ def pcf_offsets(pcf: int, poisson: bool = False) -> np.ndarray:
 
 def lookup(sm: ShadowMap, position: np.ndarray, normal: np.ndarray | None = None, bias=0.0,
            normal_offset: float = 0.0, pcf: int = 1, pcf_poisson: bool = False,
-           quantize_receiver: bool = False, work=None) -> np.ndarray:
+           quantize_receiver: bool = False, work=None, receiver_plane: bool = False) -> np.ndarray:
     """Shadow factors (1 = lit) of world points `position` (K, 3): (K,) float32 for a
     scalar `bias`, (B, K) float32 for a 1-D array of B biases (one pass: the projection
     and texel fetches are shared, only the compares repeat).
 
     normal: (K, 3) unit geometric normals, used (flipped towards the light) for the
-    normal offset; bias in window-depth units; normal_offset in texels; pcf odd ≥ 1;
+    normal offset and the receiver plane; bias in window-depth units; normal_offset in
+    texels; pcf odd ≥ 1; receiver_plane: each sample compares the receiver plane's depth
+    there (module notes; needs `normal`);
     quantize_receiver: round the receiver's depth to the map's format too (else it stays
     float32, as GL's D_ref does); work: a frame.Work that counts the texture taps (one
     per PCF sample and point, docs/work.md; the B compares of one tap count once)."""
@@ -197,7 +258,9 @@ def lookup(sm: ShadowMap, position: np.ndarray, normal: np.ndarray | None = None
     biases = np.atleast_1d(np.asarray(bias, np.float64))
     if biases.ndim != 1 or not np.all(np.isfinite(biases)):
         raise TechniqueError("bias must be a finite number or a 1-D array of them")
-    if normal is None or normal_offset == 0.0:
+    if receiver_plane and normal is None:
+        raise TechniqueError("receiver_plane needs the receivers' normals")
+    if normal is None or (normal_offset == 0.0 and not receiver_plane):
         nrm = np.zeros_like(pos)
         normal_offset = 0.0
     else:
@@ -218,7 +281,7 @@ def lookup(sm: ShadowMap, position: np.ndarray, normal: np.ndarray | None = None
         work.add(texture_taps=len(pos) * len(offsets))
     if len(pos):
         _lookup(pos, nrm, sm.kind, sm.view_proj, sm.depth, sm.origin, sm.texel_scale, biases,
-                float(normal_offset), offsets, scale, out)
+                float(normal_offset), offsets, scale, bool(receiver_plane) and len(offsets) > 1, out)
     if np.ndim(bias) == 0:
         return out[:, 0].copy()
     return np.ascontiguousarray(out.T)
@@ -236,7 +299,8 @@ def kernel_text(params: dict) -> str:
 def lookup_reason(sm: ShadowMap, params: dict, bias_text: str) -> str:
     """The pass reason of a lookup in `sm` with the lookup parameters of `params`
     (LOOKUP_KEYS and depth_format); bias_text: how the bias is shown."""
-    return (f"light {sm.light}: {KIND_NAMES[sm.kind]} map, {kernel_text(params)}, bias {bias_text}, "
-            f"normal_offset {params['normal_offset']:g} texels"
+    return (f"light {sm.light}: {KIND_NAMES[sm.kind]} map, {kernel_text(params)}"
+            f"{' at receiver-plane depths' if params.get('receiver_plane') and params['pcf'] > 1 else ''}, "
+            f"bias {bias_text}, normal_offset {params['normal_offset']:g} texels"
             + ("" if params["quantize_receiver"] or params["depth_format"] == "float32"
                else ", receiver depth not quantized"))

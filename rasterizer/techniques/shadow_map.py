@@ -81,7 +81,7 @@ def _lookups(maps: list[ShadowMap], s: Surface, nrm: np.ndarray, params: dict, l
         with log.run("shadow_lookup"):
             shadow[:, sm.light] = lookup(sm, s.position, nrm, params["bias"], params["normal_offset"],
                                          params["pcf"], params["pcf_poisson"], params["quantize_receiver"],
-                                         work=log.work)
+                                         work=log.work, receiver_plane=params["receiver_plane"])
         log.note(lookup_reason(sm, params, f"{params['bias']:g}"))
     return shadow
 
@@ -181,7 +181,8 @@ def sweep(scene: Scene, variations, shading: str = "phong", base: dict | None = 
             before = log.work.snapshot()
             with log.run("shadow_lookup"):
                 factors = lookup(sm, s.position, nrm, biases, first["normal_offset"], first["pcf"],
-                                 first["pcf_poisson"], first["quantize_receiver"], work=log.work)
+                                 first["pcf_poisson"], first["quantize_receiver"], work=log.work,
+                                 receiver_plane=first["receiver_plane"])
             for i in members[1:]:  # each set's record counts the taps a render of its own makes
                 logs[i].work.add_delta(before, log.work.snapshot())
             text = f"{first['bias']:g}" if len(members) == 1 else f"{len(members)} values in one batched lookup"
@@ -205,6 +206,8 @@ TECHNIQUE = shadow_technique("shadow_map", "Shadow mapping: light-space depth ma
                            minimum=0.0, maximum=1000.0),
     "pcf": Param(1, "percentage-closer filter kernel size (odd; 1 = one plain compare)", minimum=1, maximum=31),
     "pcf_poisson": Param(False, "16 Poisson-disc PCF samples of radius pcf/2 texels instead of the grid"),
+    "receiver_plane": Param(False, "receiver-plane depth bias (Isidoro 2006): each PCF sample compares the "
+                            "receiver plane's depth at that sample, not the centre's"),
     "depth_format": Param("float32", "stored (and compared) depth precision", choices=tuple(DEPTH_FORMATS)),
     "quantize_receiver": Param(False, "also round the receiver's depth to depth_format (default false: "
                                "it stays float, as GL's D_ref does)"),

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 import tomllib
 from pathlib import Path
 
@@ -96,9 +97,13 @@ def test_a_half_percent_regression_of_an_exact_technique_fails(good, metric):
 def test_twice_the_error_of_an_approximate_technique_fails(good, scene, technique, metric):
     _, result = good
     records = copy.deepcopy(result["records"])
-    hit = [r for r in records if (r["scene"], r["technique"]) == (scene, technique) and r["metrics"].get(metric)]
+    ours = [r for r in records if (r["scene"], r["technique"]) == (scene, technique) and r["metrics"].get(metric)]
+    # doubled, a value adds itself: more than the gate's handful of pixels (PIXELS) where
+    # value × counted pixels exceeds it (a PCF kernel at receiver-plane depths leaves
+    # ~1e-6 acne_mae, a fraction of one pixel: doubling it is no regression the gate sees)
+    hit = [r for r in ours if r["metrics"][metric] * r["counts"].get(metric, math.inf) > PIXELS]
     assert hit
-    for r in hit:
+    for r in ours:
         r["metrics"][metric] *= 2
     verdicts = evaluate(records, _shipped_thresholds_for_part())
     assert exit_code(verdicts) == 1

@@ -423,3 +423,58 @@ def test_unorm16_shows_more_acne_than_float32_at_the_same_bias(truth):
     assert np.all(u16[i:] >= f32[i:]), found  # from the tuned bias on (below it both are full of acne)
     np.testing.assert_allclose(u24, f32, atol=2e-4)
     assert np.all(u16q <= f32 + 1e-12), found
+
+
+# ----------------------------------------------------------------------------- receiver plane
+
+
+def _tilted_floor(light, n=96):
+    """A 30 × 30 floor tilted 35° about x, nothing above it: every fragment is lit."""
+    cam = Camera((0.0, 9.0, 9.0), (0.0, 0.0, 0.0), (0, 1, 0), 70.0, 0.1, 100.0, n, n)
+    m = shapes.compose_transform((0, 0, 0), (35, 0, 0), (1, 1, 1))
+    floor = Object("floor", "mesh", {}, m, "m", shapes.transform_mesh(shapes.plane((30.0, 30.0), 4), m))
+    return Scene("tilted", "test", (), cam, (light,), {"m": Material("m")}, (floor,))
+
+
+LIGHTS = {
+    "spot": SpotLight((2.0, 12.0, 6.0), tuple(-np.array([2.0, 12.0, 6.0]) / np.linalg.norm([2.0, 12.0, 6.0])),
+                      (80.0, 80.0, 80.0), 60.0, 50.0),
+    "point": PointLight((2.0, 12.0, 6.0), (80.0, 80.0, 80.0)),
+    "directional": None,
+}
+
+
+@pytest.mark.parametrize("kind", ["spot", "point", "directional"])
+def test_receiver_plane_depth_keeps_a_wide_pcf_kernel_off_a_lit_tilted_floor(kind):
+    """A 9 × 9 kernel on a tilted floor compares texels up to 4 texels away with the
+    centre's depth: the far half of the kernel lies deeper and self-shadows the floor
+    (acne) at a bias that a single compare needs. At the receiver plane's depth per
+    sample the same bias leaves the floor lit (spot: perspective map, point: cube map
+    with its seams, directional: ortho map)."""
+    from scenes.model import DirectionalLight
+
+    light = LIGHTS[kind] or DirectionalLight((-0.2, -1.0, -0.4), (3.0, 3.0, 3.0))
+    scene = _tilted_floor(light)
+    base = {"resolution": 256, "bias": 2e-5 if kind != "directional" else 1e-4, "pcf": 9}
+    single = render(scene, "shadow_map", {**base, "pcf": 1})
+    flat = render(scene, "shadow_map", base)
+    plane = render(scene, "shadow_map", {**base, "receiver_plane": True})
+    lit = (flat.object_id == 0) & (single.shadow[0] == 1.0)  # where one compare at this bias is lit
+    assert lit.sum() > 2000
+    assert flat.shadow[0][lit].mean() < 0.97  # the wide kernel's acne
+    # lit everywhere, across the cube map's seams too
+    assert plane.shadow[0][lit].min() >= 0.99 and plane.shadow[0][lit].mean() > 0.999
+
+
+def test_receiver_plane_keeps_real_shadows_and_the_centre_sample():
+    """It moves only the receiver depth of off-centre samples: an umbra stays dark,
+    and pcf 1 is unchanged bit for bit."""
+    scene = sized("box_on_plane", 192)
+    tuned = {"normal_offset": 0.25, "bias": 0.00115}  # the default suite's: no acne at pcf 1
+    one = render(scene, "shadow_map", tuned)
+    one_plane = render(scene, "shadow_map", {**tuned, "receiver_plane": True})
+    np.testing.assert_array_equal(one.shadow, one_plane.shadow)
+    wide = render(scene, "shadow_map", {**tuned, "pcf": 5, "receiver_plane": True})
+    umbra = (one.object_id == 0) & (one.shadow[0] == 0.0)
+    core = umbra & np.roll(umbra, 4, 0) & np.roll(umbra, -4, 0) & np.roll(umbra, 4, 1) & np.roll(umbra, -4, 1)
+    assert core.sum() > 100 and wide.shadow[0][core].max() == 0.0
