@@ -396,6 +396,64 @@ class ForwardPeer(_Context):
         return rgba.reshape(self.height, self.width, 4)[::-1, :, :3]
 
 
+_QUAD_VS = """
+#version 330
+in vec2 in_pos;
+void main() { gl_Position = vec4(in_pos, 0.0, 1.0); }
+"""
+
+_SHADOW_FS = """
+#version 330
+uniform sampler2DShadow shadow_map;
+uniform sampler2D coords;   // per output texel: (s, t, D_ref)
+out vec4 frag;
+void main() {
+    vec3 c = texelFetch(coords, ivec2(gl_FragCoord.xy), 0).xyz;
+    frag = vec4(texture(shadow_map, c), 0.0, 0.0, 1.0);
+}
+"""
+
+
+def shadow_compare(depth: np.ndarray, coords: np.ndarray, linear: bool = True) -> np.ndarray:
+    """OpenGL's depth-compare lookup through llvmpipe: depth (R, C) float32 window depths
+    (row 0 the map's first row, as penumbra stores it: texture coordinate t = row / R),
+    coords (K, 3) (s, t, D_ref) → (K,) float32 `texture(sampler2DShadow, …)` with compare
+    func LEQUAL and LINEAR (or NEAREST) filtering, CLAMP_TO_EDGE. Keep the samples
+    inside the map: penumbra's border is depth 1, GL's edge clamp repeats the edge."""
+    import moderngl
+
+    coords = np.ascontiguousarray(coords, np.float32).reshape(-1, 3)
+    k = len(coords)
+    width = min(k, 1024) or 1
+    height = -(-k // width) or 1
+    grid = np.zeros((height * width, 3), np.float32)
+    grid[:k] = coords
+    ctx = _context()
+    try:
+        tex = ctx.depth_texture(depth.shape[::-1], np.ascontiguousarray(depth, np.float32).tobytes())
+        tex.compare_func = "<="
+        f = moderngl.LINEAR if linear else moderngl.NEAREST
+        tex.filter = (f, f)
+        tex.repeat_x = tex.repeat_y = False
+        src = ctx.texture((width, height), 3, grid.tobytes(), dtype="f4")
+        src.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        out = ctx.texture((width, height), 4, dtype="f4")
+        fbo = ctx.framebuffer(color_attachments=[out])
+        prog = ctx.program(vertex_shader=_QUAD_VS, fragment_shader=_SHADOW_FS)
+        prog["shadow_map"].value, prog["coords"].value = 0, 1
+        tex.use(0)
+        src.use(1)
+        quad = ctx.buffer(np.array([-1, -1, 1, -1, -1, 1, 1, 1], np.float32).tobytes())
+        vao = ctx.vertex_array(prog, [(quad, "2f", "in_pos")])
+        fbo.use()
+        ctx.viewport = (0, 0, width, height)
+        vao.render(moderngl.TRIANGLE_STRIP)
+        got = np.frombuffer(fbo.read(components=4, dtype="f4"), np.float32).reshape(height * width, 4)
+        return got[:k, 0].copy()
+    finally:
+        ctx.release()
+
+
 def _seconds(fn, settle: float = 0.0) -> float:
     """Seconds fn() takes, after busy-waiting `settle` seconds (module doc)."""
     start = time.perf_counter() + settle
@@ -467,4 +525,5 @@ def compare_forward(res: int = 512, repeats: int = 10, scene_name: str = "box_on
             "peer_ratio": pen / ms, "repeats": repeats}
 
 
-__all__ = ["INSTALL_HINT", "ForwardPeer", "RasterPeer", "available", "compare_forward", "compare_raster"]
+__all__ = ["INSTALL_HINT", "ForwardPeer", "RasterPeer", "available", "compare_forward", "compare_raster",
+           "shadow_compare"]

@@ -28,8 +28,16 @@ reference depth is clamped to [0, 1] (as GL does for fixed-point depth textures)
 samples outside the map are lit (CLAMP_TO_BORDER with border depth 1).
 
 Filtering: percentage-closer filtering (Reeves, Salesin & Cook 1987): `pcf` × `pcf`
-nearest texels around the lookup, each compared, then averaged (`pcf` = 1: one plain
-compare); `pcf_poisson` takes 16 Poisson-disc samples of radius pcf/2 texels instead
+samples around the lookup, each compared, then averaged (`pcf` = 1: one plain
+compare). `pcf_filter` says how a sample reads the map: `nearest`, the texel it falls
+in; `bilinear`, a depth-compare sampler with LINEAR filtering as `sampler2DShadow`
+reads one (OpenGL 4.6 §8.23.1: each of the 2 × 2 texels around the sample, at
+s − ½, t − ½ in texels, is compared first, and the results are weighted bilinearly;
+outside the map a texel is the border, depth 1; in a cube map the texels beyond a
+face's edge are those of the neighbouring face, as with TEXTURE_CUBE_MAP_SEAMLESS).
+With `receiver_plane`, a bilinear sample compares the receiver plane's depth at the
+centre of each of its four texels (the centre sample's too: its texels are not at the
+fragment); `pcf_poisson` takes 16 Poisson-disc samples of radius pcf/2 texels instead
 (the disc of opengl-tutorial.org, tutorial 16). In a cube map every PCF sample is a direction
 displaced within the primary face; its face is chosen again by its own major axis
 (rasterizer.cubefaces) and the receiver's depth *in that face* is compared there, so a
@@ -57,7 +65,10 @@ from .shadowmaps import DEPTH_FORMATS, KIND_CUBE, KIND_NAMES, KIND_ORTHO, KIND_P
 from .schema import TechniqueError
 
 #: The lookup parameters of a shadow-map technique (what `lookup` takes besides the map).
-LOOKUP_KEYS = ("bias", "normal_offset", "pcf", "pcf_poisson", "quantize_receiver", "receiver_plane")
+LOOKUP_KEYS = ("bias", "normal_offset", "pcf", "pcf_poisson", "pcf_filter", "quantize_receiver", "receiver_plane")
+
+#: How each PCF sample reads the map: one texel, or OpenGL's LINEAR depth compare.
+PCF_FILTERS = ("nearest", "bilinear")
 
 #: 16-sample Poisson disc (the point set of opengl-tutorial.org, tutorial 16, which lies in
 #: [−1, 1]², radius up to 1.23), moved so its centroid is 0: the set as published is off
@@ -121,16 +132,68 @@ def _plane_point(vp, xn, yn, px, py, pz, nx, ny, nz):
     return w > 0.0, x, y, z
 
 
+@nb.njit(cache=True, inline="always")
+def _flat_texel(depth, r, col, row):
+    """Stored depth of texel (col, row) of a single-face map; the border (1) outside."""
+    if col < 0 or col >= r or row < 0 or row >= r:
+        return 1.0
+    return np.float64(depth[0, np.uint64(row), np.uint64(col)])
+
+
+@nb.njit(cache=True, inline="always")
+def _flat_plane_depth(vp, r, col, row, zr, px, py, pz, nx, ny, nz, scale):
+    """The receiver plane's window depth at the centre of texel (col, row) (zr where
+    the plane is edge-on there)."""
+    ok, qx, qy, qz = _plane_point(vp[0], 2.0 * (col + 0.5) / r - 1.0, 1.0 - 2.0 * (row + 0.5) / r,
+                                  px, py, pz, nx, ny, nz)
+    if not ok:
+        return zr
+    qz_clip = vp[0, 2, 0] * qx + vp[0, 2, 1] * qy + vp[0, 2, 2] * qz + vp[0, 2, 3]
+    qw_clip = vp[0, 3, 0] * qx + vp[0, 3, 1] * qy + vp[0, 3, 2] * qz + vp[0, 3, 3]
+    return _q((qz_clip / qw_clip + 1.0) * 0.5, scale)
+
+
+@nb.njit(cache=True, inline="always")
+def _cube_texel(f, col, row, r, px, py, pz, ox, oy, oz, nx, ny, nz, plane, depth, vp, scale):
+    """(receiver depth, stored depth) of texel (col, row) of face f — indices beyond the
+    face's edge reach into the neighbouring face through the texel centre's direction —
+    for the receiver point p, or with `plane` the receiver plane's point towards that
+    texel centre (_cube_sample)."""
+    wx, wy, wz = face_point(f, 1.0, 2.0 * (col + 0.5) / r - 1.0, 1.0 - 2.0 * (row + 0.5) / r)
+    if col < 0 or col >= r or row < 0 or row >= r:  # in the next face: the centre of the texel it falls in
+        f2, s2, t2 = direction_st(wx, wy, wz)
+        c2 = min(max(math.floor(s2 * r), 0), r - 1)
+        r2 = min(max(math.floor((1.0 - t2) * r), 0), r - 1)
+        wx, wy, wz = face_point(f2, 1.0, 2.0 * (c2 + 0.5) / r - 1.0, 1.0 - 2.0 * (r2 + 0.5) / r)
+    qx, qy, qz = px, py, pz
+    if plane:
+        nw = nx * wx + ny * wy + nz * wz
+        if nw != 0.0:
+            t = (nx * (px - ox) + ny * (py - oy) + nz * (pz - oz)) / nw
+            if t > 0.0:
+                qx, qy, qz = ox + t * wx, oy + t * wy, oz + t * wz
+    return _cube_sample(wx, wy, wz, qx, qy, qz, depth, vp, scale, r)
+
+
+@nb.njit(cache=True, inline="always")
+def _add_compares(out, ku, biases, zr, zs, weight):
+    for b in range(biases.shape[0]):
+        if zr - biases[b] <= zs:
+            out[ku, b] += weight
+
+
 @nb.njit(cache=True, parallel=True)
-def _lookup(pos, nrm, kind, vp, depth, origin, texel_scale, biases, normal_offset, offsets, scale, plane, out):
+def _lookup(pos, nrm, kind, vp, depth, origin, texel_scale, biases, normal_offset, offsets, scale, plane,
+            bilinear, out):
     """Shadow factors of each fragment for each bias.
 
     pos (K, 3) float64 world positions; nrm (K, 3) float64 unit geometric normals facing
     the light (zero: no normal offset); vp (F, 4, 4); depth (F, R, R) float32; origin
     (3,) light position; biases (B,) float64; offsets (S, 2) float64 PCF sample offsets
     in texels (column, row); plane: compare each sample's receiver-plane depth (module
-    notes); out (K, B) float32 ← mean over the S samples of [z_receiver − bias ≤
-    z_stored]. Projection and fetch are shared by the biases."""
+    notes); bilinear: each sample is a LINEAR depth compare of 2 × 2 texels; out (K, B)
+    float32 ← mean over the S samples of [z_receiver − bias ≤ z_stored] (bilinear: its
+    weighted four). Projection and fetch are shared by the biases."""
     r = depth.shape[1]
     n_s = offsets.shape[0]
     n_b = biases.shape[0]
@@ -170,24 +233,29 @@ def _lookup(pos, nrm, kind, vp, depth, origin, texel_scale, biases, normal_offse
                 a = sc + offsets[i, 0] * step
                 c = tc - offsets[i, 1] * step
                 wx, wy, wz = face_point(f, ma, a, c)
-                qx, qy, qz = px, py, pz
+                if bilinear:  # the 2 × 2 texels around the sample in its face, compared, weighted
+                    f2, s2, t2 = direction_st(wx, wy, wz)
+                    xs, ys = s2 * r - 0.5, (1.0 - t2) * r - 0.5
+                    j0, i0 = math.floor(xs), math.floor(ys)
+                    fx, fy = xs - j0, ys - i0
+                    for di in range(2):
+                        for dj in range(2):
+                            wgt = (fx if dj else 1.0 - fx) * (fy if di else 1.0 - fy)
+                            if wgt > 0.0:
+                                zr, zs = _cube_texel(f2, int(j0) + dj, int(i0) + di, r, px, py, pz, ox, oy, oz,
+                                                     nrm[ku, 0], nrm[ku, 1], nrm[ku, 2], plane, depth, vp, scale)
+                                _add_compares(out, ku, biases, zr, zs, wgt)
+                    continue
                 if plane and (offsets[i, 0] != 0.0 or offsets[i, 1] != 0.0):
                     # the receiver plane's point towards the centre of the texel w reads
                     f2, s2, t2 = direction_st(wx, wy, wz)
-                    cs = (min(max(math.floor(s2 * r), 0), r - 1) + 0.5) / r
-                    ct = 1.0 - (min(max(math.floor((1.0 - t2) * r), 0), r - 1) + 0.5) / r
-                    cx_, cy_, cz_ = face_point(f2, 1.0, 2.0 * cs - 1.0, 2.0 * ct - 1.0)
-                    nx, ny, nz = nrm[ku, 0], nrm[ku, 1], nrm[ku, 2]
-                    nw = nx * cx_ + ny * cy_ + nz * cz_
-                    if nw != 0.0:
-                        t = (nx * vx + ny * vy + nz * vz) / nw
-                        if t > 0.0:
-                            wx, wy, wz = cx_, cy_, cz_
-                            qx, qy, qz = ox + t * wx, oy + t * wy, oz + t * wz
-                zr, zs = _cube_sample(wx, wy, wz, qx, qy, qz, depth, vp, scale, r)
-                for b in range(n_b):
-                    if zr - biases[b] <= zs:
-                        out[ku, b] += 1.0
+                    col = min(max(int(math.floor(s2 * r)), 0), r - 1)
+                    row = min(max(int(math.floor((1.0 - t2) * r)), 0), r - 1)
+                    zr, zs = _cube_texel(f2, col, row, r, px, py, pz, ox, oy, oz, nrm[ku, 0], nrm[ku, 1],
+                                         nrm[ku, 2], True, depth, vp, scale)
+                else:
+                    zr, zs = _cube_sample(wx, wy, wz, px, py, pz, depth, vp, scale, r)
+                _add_compares(out, ku, biases, zr, zs, 1.0)
         else:
             cx = vp[0, 0, 0] * px + vp[0, 0, 1] * py + vp[0, 0, 2] * pz + vp[0, 0, 3]
             cy = vp[0, 1, 0] * px + vp[0, 1, 1] * py + vp[0, 1, 2] * pz + vp[0, 1, 3]
@@ -203,24 +271,26 @@ def _lookup(pos, nrm, kind, vp, depth, origin, texel_scale, biases, normal_offse
             zr = _q((cz / cw + 1.0) * 0.5, scale)
             for i in range(n_s):
                 sx, sy = xw + offsets[i, 0], yw + offsets[i, 1]
+                if bilinear:  # LINEAR compare: the 2 × 2 texels around (sx − ½, sy − ½)
+                    j0, i0 = math.floor(sx - 0.5), math.floor(sy - 0.5)
+                    fx, fy = sx - 0.5 - j0, sy - 0.5 - i0
+                    for di in range(2):
+                        for dj in range(2):
+                            wgt = (fx if dj else 1.0 - fx) * (fy if di else 1.0 - fy)
+                            if wgt > 0.0:
+                                col, row = int(j0) + dj, int(i0) + di
+                                zi = _flat_plane_depth(vp, r, col, row, zr, px, py, pz, nrm[ku, 0], nrm[ku, 1],
+                                                       nrm[ku, 2], scale) if plane else zr
+                                _add_compares(out, ku, biases, zi, _flat_texel(depth, r, col, row), wgt)
+                    continue
                 col = int(math.floor(sx))
                 row = int(math.floor(sy))
                 zi = zr
                 if plane and (offsets[i, 0] != 0.0 or offsets[i, 1] != 0.0):
-                    # the receiver plane's point at the centre of the texel read
-                    ok, qx, qy, qz = _plane_point(vp[0], 2.0 * (col + 0.5) / r - 1.0, 1.0 - 2.0 * (row + 0.5) / r,
-                                                  px, py, pz, nrm[ku, 0], nrm[ku, 1], nrm[ku, 2])
-                    if ok:
-                        qz_clip = vp[0, 2, 0] * qx + vp[0, 2, 1] * qy + vp[0, 2, 2] * qz + vp[0, 2, 3]
-                        qw_clip = vp[0, 3, 0] * qx + vp[0, 3, 1] * qy + vp[0, 3, 2] * qz + vp[0, 3, 3]
-                        zi = _q((qz_clip / qw_clip + 1.0) * 0.5, scale)
-                if col < 0 or col >= r or row < 0 or row >= r:
-                    zs = 1.0  # border: depth 1 (CLAMP_TO_BORDER)
-                else:
-                    zs = np.float64(depth[0, np.uint64(row), np.uint64(col)])
-                for b in range(n_b):
-                    if zi - biases[b] <= zs:
-                        out[ku, b] += 1.0
+                    # the receiver plane's depth at the centre of the texel read
+                    zi = _flat_plane_depth(vp, r, col, row, zr, px, py, pz, nrm[ku, 0], nrm[ku, 1], nrm[ku, 2], scale)
+                # outside the map: the border, depth 1 (CLAMP_TO_BORDER)
+                _add_compares(out, ku, biases, zi, _flat_texel(depth, r, col, row), 1.0)
         for b in range(n_b):
             out[ku, b] = np.float32(out[ku, b] * inv_s)
 
@@ -242,7 +312,8 @@ def pcf_offsets(pcf: int, poisson: bool = False) -> np.ndarray:
 
 def lookup(sm: ShadowMap, position: np.ndarray, normal: np.ndarray | None = None, bias=0.0,
            normal_offset: float = 0.0, pcf: int = 1, pcf_poisson: bool = False,
-           quantize_receiver: bool = False, work=None, receiver_plane: bool = False) -> np.ndarray:
+           quantize_receiver: bool = False, work=None, receiver_plane: bool = False,
+           pcf_filter: str = "nearest") -> np.ndarray:
     """Shadow factors (1 = lit) of world points `position` (K, 3): (K,) float32 for a
     scalar `bias`, (B, K) float32 for a 1-D array of B biases (one pass: the projection
     and texel fetches are shared, only the compares repeat).
@@ -250,7 +321,8 @@ def lookup(sm: ShadowMap, position: np.ndarray, normal: np.ndarray | None = None
     normal: (K, 3) unit geometric normals, used (flipped towards the light) for the
     normal offset and the receiver plane; bias in window-depth units; normal_offset in
     texels; pcf odd ≥ 1; receiver_plane: each sample compares the receiver plane's depth
-    there (module notes; needs `normal`);
+    there (module notes; needs `normal`); pcf_filter: "nearest" or "bilinear" (each
+    sample a LINEAR depth compare of 2 × 2 texels, one tap);
     quantize_receiver: round the receiver's depth to the map's format too (else it stays
     float32, as GL's D_ref does); work: a frame.Work that counts the texture taps (one
     per PCF sample and point, docs/work.md; the B compares of one tap count once)."""
@@ -258,6 +330,9 @@ def lookup(sm: ShadowMap, position: np.ndarray, normal: np.ndarray | None = None
     biases = np.atleast_1d(np.asarray(bias, np.float64))
     if biases.ndim != 1 or not np.all(np.isfinite(biases)):
         raise TechniqueError("bias must be a finite number or a 1-D array of them")
+    if pcf_filter not in PCF_FILTERS:
+        raise TechniqueError(f"pcf_filter must be one of {', '.join(PCF_FILTERS)}, got {pcf_filter!r}")
+    bilinear = pcf_filter == "bilinear"
     if receiver_plane and normal is None:
         raise TechniqueError("receiver_plane needs the receivers' normals")
     if normal is None or (normal_offset == 0.0 and not receiver_plane):
@@ -281,7 +356,8 @@ def lookup(sm: ShadowMap, position: np.ndarray, normal: np.ndarray | None = None
         work.add(texture_taps=len(pos) * len(offsets))
     if len(pos):
         _lookup(pos, nrm, sm.kind, sm.view_proj, sm.depth, sm.origin, sm.texel_scale, biases,
-                float(normal_offset), offsets, scale, bool(receiver_plane) and len(offsets) > 1, out)
+                float(normal_offset), offsets, scale, bool(receiver_plane) and (len(offsets) > 1 or bilinear),
+                bilinear, out)
     if np.ndim(bias) == 0:
         return out[:, 0].copy()
     return np.ascontiguousarray(out.T)
@@ -289,11 +365,13 @@ def lookup(sm: ShadowMap, position: np.ndarray, normal: np.ndarray | None = None
 
 def kernel_text(params: dict) -> str:
     """The filter of a parameter set (pcf, pcf_poisson), for pass reasons."""
+    linear = params.get("pcf_filter") == "bilinear"
     if params["pcf"] == 1:
-        return "one compare"
+        return "one bilinear (2×2) compare" if linear else "one compare"
+    each = ", bilinear compares" if linear else ""
     if params["pcf_poisson"]:
-        return f"16-sample Poisson PCF, radius {params['pcf'] / 2:g} texels"
-    return f"{params['pcf']}×{params['pcf']} PCF"
+        return f"16-sample Poisson PCF, radius {params['pcf'] / 2:g} texels{each}"
+    return f"{params['pcf']}×{params['pcf']} PCF{each}"
 
 
 def lookup_reason(sm: ShadowMap, params: dict, bias_text: str) -> str:

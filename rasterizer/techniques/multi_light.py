@@ -33,7 +33,7 @@ Inner hard shadows (`inner`):
   * shadow_map: per sample a cube depth map at the sample (`shadowmaps.render_depth`
     of a point light there, `resolution` per face, `slope_bias`, `depth_format`,
     `cull`) and the lookup of the camera fragments (`bias`, `normal_offset`, `pcf`,
-    `pcf_poisson`, `receiver_plane`, `quantize_receiver`). Visibility per sample is in
+    `pcf_poisson`, `pcf_filter`, `receiver_plane`, `quantize_receiver`). Visibility per sample is in
     [0, 1] (PCF).
 Parameters of the other inner technique must stay at their defaults (an error
 otherwise: they would be silently ignored).
@@ -72,8 +72,8 @@ PATTERNS = ("jittered", "regular")
 
 #: inner-technique parameters passed through (multi_light's name → the inner's name).
 VOLUME_KEYS = ("mode", "volumes", "extrusion", "casters")
-MAP_KEYS = ("resolution", "bias", "slope_bias", "normal_offset", "pcf", "pcf_poisson", "receiver_plane",
-            "depth_format", "quantize_receiver", "cull")
+MAP_KEYS = ("resolution", "bias", "slope_bias", "normal_offset", "pcf", "pcf_poisson", "pcf_filter",
+            "receiver_plane", "depth_format", "quantize_receiver", "cull")
 
 #: bytes of per-sample direct light held at once ((K, chunk, 3) float32).
 CHUNK_BYTES = 48 * 2**20
@@ -211,7 +211,7 @@ class _MapInner:
         sm = render_depth(v.geo, _with_light(v.scene, index, light), index, p["resolution"], p["slope_bias"],
                           p["depth_format"], p["cull"], receivers=pos, work=work)
         f = lookup(sm, pos, self.nrm, p["bias"], p["normal_offset"], p["pcf"], p["pcf_poisson"],
-                   p["quantize_receiver"], work=work, receiver_plane=p["receiver_plane"])
+                   p["quantize_receiver"], work=work, receiver_plane=p["receiver_plane"], pcf_filter=p["pcf_filter"])
         return f, lookup_reason(sm, p, f"{p['bias']:g}") + f"; {sm.fit}"
 
     def depth(self) -> np.ndarray:

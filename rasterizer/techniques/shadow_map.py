@@ -27,7 +27,7 @@ from scenes.model import Scene
 
 from ..frame import Frame, PassLog, Work
 from ..passes import CameraPass, Surface, View, assemble, background, geometric_normals, lit, open_frame
-from ..shadowlookup import LOOKUP_KEYS, lookup, lookup_reason
+from ..shadowlookup import LOOKUP_KEYS, PCF_FILTERS, lookup, lookup_reason
 from ..shadowmaps import DEPTH_FORMATS, ShadowMap, depth_reason, render_depth
 from ..compose import shadow_technique
 from ..schema import Param, TechniqueError, area_samples
@@ -81,7 +81,8 @@ def _lookups(maps: list[ShadowMap], s: Surface, nrm: np.ndarray, params: dict, l
         with log.run("shadow_lookup"):
             shadow[:, sm.light] = lookup(sm, s.position, nrm, params["bias"], params["normal_offset"],
                                          params["pcf"], params["pcf_poisson"], params["quantize_receiver"],
-                                         work=log.work, receiver_plane=params["receiver_plane"])
+                                         work=log.work, receiver_plane=params["receiver_plane"],
+                                         pcf_filter=params["pcf_filter"])
         log.note(lookup_reason(sm, params, f"{params['bias']:g}"))
     return shadow
 
@@ -182,7 +183,7 @@ def sweep(scene: Scene, variations, shading: str = "phong", base: dict | None = 
             with log.run("shadow_lookup"):
                 factors = lookup(sm, s.position, nrm, biases, first["normal_offset"], first["pcf"],
                                  first["pcf_poisson"], first["quantize_receiver"], work=log.work,
-                                 receiver_plane=first["receiver_plane"])
+                                 receiver_plane=first["receiver_plane"], pcf_filter=first["pcf_filter"])
             for i in members[1:]:  # each set's record counts the taps a render of its own makes
                 logs[i].work.add_delta(before, log.work.snapshot())
             text = f"{first['bias']:g}" if len(members) == 1 else f"{len(members)} values in one batched lookup"
@@ -206,6 +207,9 @@ TECHNIQUE = shadow_technique("shadow_map", "Shadow mapping: light-space depth ma
                            minimum=0.0, maximum=1000.0),
     "pcf": Param(1, "percentage-closer filter kernel size (odd; 1 = one plain compare)", minimum=1, maximum=31),
     "pcf_poisson": Param(False, "16 Poisson-disc PCF samples of radius pcf/2 texels instead of the grid"),
+    "pcf_filter": Param("nearest", "how each PCF sample reads the map: nearest (one texel) or bilinear (a LINEAR "
+                        "depth-compare sampler: 2×2 texels compared, then weighted, as sampler2DShadow)",
+                        choices=PCF_FILTERS),
     "receiver_plane": Param(False, "receiver-plane depth bias (Isidoro 2006): each PCF sample compares the "
                             "receiver plane's depth at that sample, not the centre's"),
     "depth_format": Param("float32", "stored (and compared) depth precision", choices=tuple(DEPTH_FORMATS)),

@@ -289,3 +289,39 @@ def test_available_without_moderngl(monkeypatch):
         peer._probe.cache_clear()
     assert not ok
     assert "moderngl" in why and peer.INSTALL_HINT in why
+
+
+def _stairs_lookup_inputs():
+    """stairs' spot-light depth map and the camera fragments' (s, t, D_ref) in it, the
+    samples inside the map (GL clamps to the edge, penumbra's border is depth 1)."""
+    from rasterizer import shadowmaps
+    from rasterizer.passes import open_frame
+
+    scene = load("stairs")
+    c = open_frame(scene, "phong")
+    pos = c.surface.position
+    sm = shadowmaps.render_depth(c.view.geo, scene, 0, 1024, receivers=pos)
+    r = sm.depth.shape[1]
+    h = np.concatenate([pos, np.ones((len(pos), 1))], axis=1) @ sm.view_proj[0].T
+    xw, yw = (h[:, 0] / h[:, 3] + 1) * 0.5 * r, (1 - h[:, 1] / h[:, 3]) * 0.5 * r
+    z = np.clip((h[:, 2] / h[:, 3] + 1) * 0.5, 0, 1).astype(np.float32)
+    inside = (h[:, 3] > 0) & (xw > 1) & (xw < r - 1) & (yw > 1) & (yw < r - 1)
+    return sm, pos[inside], np.column_stack([xw[inside] / r, yw[inside] / r, z[inside]])
+
+
+@needs_peer
+def test_bilinear_depth_compare_matches_llvmpipes_sampler2dshadow():
+    """pcf_filter = "bilinear" against GL's own LINEAR depth-compare sampler on the same
+    depth map (stairs at bias 0): every fragment within llvmpipe's fixed-point filter
+    weights (1/256), most of them partially lit (a real filter is compared); nearest
+    compares agree but for float ties."""
+    from rasterizer import shadowlookup
+
+    sm, pos, coords = _stairs_lookup_inputs()
+    assert len(pos) > 30000
+    ours = shadowlookup.lookup(sm, pos, pcf_filter="bilinear")
+    theirs = peer.shadow_compare(sm.depth[0], coords)
+    assert np.abs(ours - theirs).max() <= 1 / 256
+    assert np.mean((ours > 0) & (ours < 1)) > 0.5
+    nearest = shadowlookup.lookup(sm, pos)
+    assert (nearest != peer.shadow_compare(sm.depth[0], coords, linear=False)).sum() <= 10

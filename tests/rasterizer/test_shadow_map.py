@@ -478,3 +478,51 @@ def test_receiver_plane_keeps_real_shadows_and_the_centre_sample():
     umbra = (one.object_id == 0) & (one.shadow[0] == 0.0)
     core = umbra & np.roll(umbra, 4, 0) & np.roll(umbra, -4, 0) & np.roll(umbra, 4, 1) & np.roll(umbra, -4, 1)
     assert core.sum() > 100 and wide.shadow[0][core].max() == 0.0
+
+
+# ----------------------------------------------------------------------------- bilinear compares
+
+
+def _step_map(r=4):
+    """An ortho map whose clip space is the world (view_proj = I): left half of the
+    columns at depth 0.2 (an occluder), right half empty (1)."""
+    depth = np.ones((1, r, r), np.float32)
+    depth[0, :, : r // 2] = 0.2
+    return shadowmaps.ShadowMap(0, shadowmaps.KIND_ORTHO, depth, np.eye(4)[None], np.zeros(3), 2.0 / r, r,
+                                "float32", 0.0, "none", "test")
+
+
+def test_bilinear_compare_weights_the_four_compared_texels():
+    """At window depth 0.5 the left texels shadow and the right ones light: across the
+    edge at xw = 2 a LINEAR compare ramps from 0 (xw ≤ 1.5) to 1 (xw ≥ 2.5), the compare
+    of each texel weighted by its bilinear weight; nearest steps at xw = 2."""
+    sm = _step_map()
+    xw = np.linspace(1.0, 3.0, 41)
+    pos = np.column_stack([xw / 2 - 1, np.full_like(xw, 0.1), np.zeros_like(xw)])  # yw = 1.8, zref = 0.5
+    linear = shadowlookup.lookup(sm, pos, pcf_filter="bilinear")
+    nearest = shadowlookup.lookup(sm, pos)
+    np.testing.assert_allclose(linear, np.clip(xw - 1.5, 0.0, 1.0), atol=1e-6)
+    np.testing.assert_array_equal(nearest, (xw >= 2.0).astype(np.float32))
+    # behind everything (zref = 0.1 < 0.2) every texel lights: 1 everywhere
+    np.testing.assert_allclose(shadowlookup.lookup(sm, pos - [0, 0, 0.8], pcf_filter="bilinear"), 1.0, atol=1e-6)
+    # outside the map the border is depth 1: a sample half outside on the right is lit
+    edge = np.array([[1.0 - 0.1, 0.1, 0.0]])  # xw = 3.8: texels 3 and 4 (the border)
+    assert shadowlookup.lookup(sm, edge, pcf_filter="bilinear")[0] == pytest.approx(1.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("kind", ["spot", "point"])
+def test_bilinear_compares_at_receiver_plane_depths_light_a_lit_floor_across_cube_seams(kind):
+    """A bilinear compare reads texels a texel away from the sample: on the tilted floor
+    at a small bias they self-shadow at the centre's depth, and at the receiver plane's
+    depth per texel they do not — across the cube map's seams too (the neighbours of a
+    face's edge texels are the next face's)."""
+    scene = _tilted_floor(LIGHTS[kind])
+    base = {"resolution": 256, "bias": 2e-5, "pcf_filter": "bilinear"}
+    single = render(scene, "shadow_map", {"resolution": 256, "bias": 2e-5})
+    lit = (single.object_id == 0) & (single.shadow[0] == 1.0)
+    flat = render(scene, "shadow_map", base)
+    plane = render(scene, "shadow_map", {**base, "receiver_plane": True})
+    assert flat.shadow[0][lit].mean() < 0.99
+    assert plane.shadow[0][lit].min() >= 0.99 and plane.shadow[0][lit].mean() > 0.999
+    with pytest.raises(TechniqueError, match="pcf_filter"):
+        render(scene, "shadow_map", {"pcf_filter": "cubic"})
