@@ -47,6 +47,8 @@ SWEEPS = (
     ("grazing_light", "shadow_map", {}, "normal_offset", (0.0, 0.5, 1.0, 2.0, 4.0)),
     ("box_on_plane", "shadow_map", {"normal_offset": 0.25, "bias": 0.00115}, "pcf", (1, 3, 5, 7)),
     ("box_on_plane", "shadow_map", {"normal_offset": 0.25, "bias": 0.00115, "receiver_plane": True}, "pcf", (3, 5, 7)),
+    ("box_on_plane", "shadow_map", {"normal_offset": 0.25, "bias": 0.00115, "pcf_filter": "bilinear"}, "pcf",
+     (1, 3, 5, 7)),
     ("area_light", "multi_light", {}, "samples", (1, 4, 16, 64, 256)),
     ("env_mirrors", "cubemap", {}, "resolution", (32, 64, 128, 256, 512)),
     ("env_mirrors", "spheremap", {}, "resolution", (32, 64, 128, 256, 512)),

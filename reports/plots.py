@@ -413,9 +413,18 @@ def set_x_scale(ax, xs) -> str:
 
 
 def _draw_panel(ax, panel: Panel, series: list[Series]) -> bool:
+    """One study panel: a line per series and metric. A metric that is 0 at every point
+    of every series gets no lines (they would stack on the axis and crowd the legend):
+    the title names it once, "0 throughout"."""
     labels = series_labels(series)
-    xs_all, ys_all, missing = [], [], []
+    xs_all, ys_all, missing, zero = [], [], [], []
     for metric_i, metric in enumerate(panel.metrics):
+        values = [metric_value(r, metric) for s in series for r in s.records]
+        if len(panel.metrics) > 1 and any(v is not None for v in values) and all(v in (None, 0) for v in values):
+            zero.append(_label(metric))
+            xs_all += [x for s in series for x, r in zip(s.xs, s.records) if metric_value(r, metric) is not None]
+            ys_all.append(0.0)
+            continue
         drawn = False
         for s, label in zip(series, labels):
             xy = [(x, metric_value(r, metric)) for x, r in zip(s.xs, s.records)]
@@ -441,9 +450,11 @@ def _draw_panel(ax, panel: Panel, series: list[Series]) -> bool:
         ax.set_ylim(bottom=max(lo, -0.04 * hi))
     ax.set_xlabel(panel.xlabel)
     ax.set_ylabel(panel.ylabel)
-    ax.set_title(panel.title + (f"\n(no value: {', '.join(missing)})" if missing else ""))
+    ax.set_title(panel.title + (f"\n(no value: {', '.join(missing)})" if missing else "")
+                 + (f"\n(0 throughout: {', '.join(zero)})" if zero else ""))
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", frameon=False)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="best", frameon=False)
     return True
 
 

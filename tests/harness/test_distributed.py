@@ -146,20 +146,25 @@ def _rescheduled(client) -> int:
 
 def test_a_worker_killed_mid_run_still_gives_complete_equal_results(cluster, local, cache, tmp_path):
     c, client = cluster
-    killed = []
-    before = _rescheduled(client)
+    # A worker seen with a task may still finish it before the kill lands (then nothing
+    # is taken back): each run kills once, up to three runs, until a task was rescheduled.
+    for attempt in range(3):
+        killed = []
+        before = _rescheduled(client)
 
-    def kill_once(done, total, case):
-        if not killed:
-            killed.append(_kill_a_busy_worker(client))
+        def kill_once(done, total, case):
+            if not killed:
+                killed.append(_kill_a_busy_worker(client))
 
-    got = run(SUITE, tmp_path / "out", scheduler=c.scheduler_address, progress=kill_once)
-    assert killed
+        got = run(SUITE, tmp_path / f"out{attempt}", scheduler=c.scheduler_address, progress=kill_once)
+        assert killed
+        _same_records(got, local)  # complete and equal, whether or not the kill hit a task
+        client.wait_for_workers(2, timeout=60)  # the nanny restarts the killed worker
+        assert killed[0] not in client.nthreads()
+        if _rescheduled(client) > before:
+            break
     assert _rescheduled(client) > before  # the killed worker's task ran again elsewhere
-    _same_records(got, local)
     assert len(_entries(cache)) == REFERENCES + ORACLES  # whole entries, none twice (one dir per key)
-    client.wait_for_workers(2, timeout=60)  # the nanny restarts the killed worker
-    assert killed[0] not in client.nthreads()
 
 
 def test_ctrl_c_cancels_the_runs_tasks_on_the_cluster(cluster, cache, tmp_path):

@@ -756,3 +756,15 @@ def test_threshold_results_of_harness_check_mark_the_right_rows(tmp_path):
     leak = [r["metrics"]["leak_rate"] for r in recs]
     assert sum(leak) / len(leak) > 0.001 and agg[-1]["text"] == "fail"
     assert f"{want.count('pass')} pass, 0 warn, {want.count('fail') + 1} fail" in html
+
+
+def test_a_metric_at_zero_in_every_series_is_named_once_not_drawn():
+    """The PCF records' acne_rate and leak_rate are 0 throughout: the panel says so in its
+    title and draws (and lists in the legend) only the metrics that vary."""
+    from reports.plots import plot_study
+
+    pcf = next(s for s in DEFAULT_STUDIES if s.key == "shadow_pcf")
+    svg = plot_study([r for r in _study_records() if r["scene"] == "p"], pcf)
+    assert "(0 throughout: acne_rate, leak_rate)" in svg
+    assert "shadow_map: acne_mae" in svg and "shadow_map: leak_mae" in svg
+    assert "shadow_map: acne_rate" not in svg and "shadow_map: leak_rate" not in svg
