@@ -177,6 +177,7 @@ def _cube_texel(f, col, row, r, px, py, pz, ox, oy, oz, nx, ny, nz, plane, depth
 
 @nb.njit(cache=True, inline="always")
 def _add_compares(out, ku, biases, zr, zs, weight):
+    """out[ku, b] += weight where receiver depth zr − biases[b] ≤ stored depth zs (LEQUAL)."""
     for b in range(biases.shape[0]):
         if zr - biases[b] <= zs:
             out[ku, b] += weight

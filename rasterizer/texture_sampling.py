@@ -127,6 +127,12 @@ def _sample_albedo(pixels, tri, bary, triangles, uvs, clip, width, height, tex_o
             _lookup_level(texels, level, lv0 + d1 + 1, u, v, 1, wrap, f, out[p])
 
 
+def _clip_vertices(positions, clip_from_world) -> np.ndarray:
+    """(N, 4) float64 clip-space vertices of world positions (N, 3) under the draw's matrix."""
+    pos4 = np.concatenate([np.asarray(positions, np.float64), np.ones((len(positions), 1))], axis=1)
+    return np.ascontiguousarray(pos4 @ np.asarray(clip_from_world, np.float64).T)
+
+
 def sample_albedo(textures: TextureSet, tex_of_tri: np.ndarray, pixels: np.ndarray, tri: np.ndarray,
                   bary: np.ndarray, shape: tuple, triangles: np.ndarray, uvs: np.ndarray, positions: np.ndarray,
                   clip_from_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -140,8 +146,7 @@ def sample_albedo(textures: TextureSet, tex_of_tri: np.ndarray, pixels: np.ndarr
     out = np.zeros((k, 3), np.float64)
     taps = np.zeros(k, np.uint8)
     if k:
-        pos4 = np.concatenate([np.asarray(positions, np.float64), np.ones((len(positions), 1))], axis=1)
-        clip = np.ascontiguousarray(pos4 @ np.asarray(clip_from_world, np.float64).T)
+        clip = _clip_vertices(positions, clip_from_world)
         h, w = shape
         _sample_albedo(np.ascontiguousarray(pixels, np.int64), np.ascontiguousarray(tri, np.int32),
                        np.ascontiguousarray(bary, np.float32), np.ascontiguousarray(triangles, np.int32),
@@ -173,8 +178,7 @@ def uv_derivatives(pixels, tri, bary, shape, triangles, uvs, positions, clip_fro
     trilinear filter's level of detail is computed from."""
     out = np.zeros((len(tri), 4))
     if len(tri):
-        pos4 = np.concatenate([np.asarray(positions, np.float64), np.ones((len(positions), 1))], axis=1)
-        clip = np.ascontiguousarray(pos4 @ np.asarray(clip_from_world, np.float64).T)
+        clip = _clip_vertices(positions, clip_from_world)
         _uv_rates(np.ascontiguousarray(pixels, np.int64), np.ascontiguousarray(tri, np.int32),
                   np.ascontiguousarray(bary, np.float32), np.ascontiguousarray(triangles, np.int32),
                   np.ascontiguousarray(uvs, np.float64), clip, int(shape[1]), int(shape[0]), out)
