@@ -111,7 +111,10 @@ def _cube_sample(wx, wy, wz, px, py, pz, depth, vp, scale, r):
     return _q((cz / cw + 1.0) * 0.5, scale), np.float64(depth[f, np.uint64(row), np.uint64(col)])
 
 
-@nb.njit(cache=True, inline="always")
+# The receiver-plane and bilinear helpers below are not numba-inlined: inlined into
+# every branch of _lookup they took its compile from 6 s to 38 s (16 s now), and they
+# run only for those options; the compare and the cube sample on every path stay inlined.
+@nb.njit(cache=True)
 def _plane_point(vp, xn, yn, px, py, pz, nx, ny, nz):
     """The world point of the plane through p with normal n that the (ortho or
     perspective) map vp (4, 4) shows at NDC (xn, yn): the solution of
@@ -140,7 +143,7 @@ def _flat_texel(depth, r, col, row):
     return np.float64(depth[0, np.uint64(row), np.uint64(col)])
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _flat_plane_depth(vp, r, col, row, zr, px, py, pz, nx, ny, nz, scale):
     """The receiver plane's window depth at the centre of texel (col, row) (zr where
     the plane is edge-on there)."""
@@ -153,7 +156,7 @@ def _flat_plane_depth(vp, r, col, row, zr, px, py, pz, nx, ny, nz, scale):
     return _q((qz_clip / qw_clip + 1.0) * 0.5, scale)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _cube_texel(f, col, row, r, px, py, pz, ox, oy, oz, nx, ny, nz, plane, depth, vp, scale):
     """(receiver depth, stored depth) of texel (col, row) of face f — indices beyond the
     face's edge reach into the neighbouring face through the texel centre's direction —

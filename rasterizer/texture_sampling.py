@@ -32,7 +32,9 @@ def _texel_add(texels, lv, level, i, j, wrap, weight, out):
         out[c] += weight * texels[k, c]
 
 
-@nb.njit(cache=True, inline="always")
+# Not inlined (numba's inline="always"): _sample_albedo calls it in four places, and
+# inlined every one took numba a minute to compile (5 s now); LLVM still inlines what pays.
+@nb.njit(cache=True)
 def _lookup_level(texels, level, lv, u, v, filt, wrap, weight, out):
     """Add weight × the (nearest or bilinear) texel value of level lv at (u, v) to out (3,)."""
     w, h = level[lv, 1], level[lv, 2]
