@@ -25,8 +25,8 @@ class SceneGeometry:
     face_normals (M, 3) float64, tri_object (M,) int32, vertex_object (N,) int32;
     per object o (scene objects, then emitters): albedo, specular, mirror, emission
     (O, 3) float64 and exponent (O,) float64. Albedo textures: uvs (N, 2) float64 (zero
-    on objects without a texture), tri_texture (M,) int64 index into `textures` (−1:
-    none), textures the scene's distinct scenes.model.Texture objects (their mip
+    on objects without a texture), object_texture (O,) and tri_texture (M,) int64 index
+    into `textures` per object and per triangle (−1: none), textures the scene's distinct scenes.model.Texture objects (their mip
     pyramids are the "textures" pass's: rasterizer.textures.texture_set)."""
 
     positions: np.ndarray
@@ -42,6 +42,7 @@ class SceneGeometry:
     emission: np.ndarray
     n_objects: int
     uvs: np.ndarray
+    object_texture: np.ndarray
     tri_texture: np.ndarray
     textures: tuple
 
@@ -122,6 +123,7 @@ def scene_geometry(scene: Scene) -> SceneGeometry:
         emission=emission,
         n_objects=len(scene.objects),
         uvs=np.ascontiguousarray(uvs, np.float64),
+        object_texture=texture_of,
         tri_texture=np.ascontiguousarray(texture_of[tri_object]),
         textures=tuple(textures),
     )

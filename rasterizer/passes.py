@@ -216,8 +216,7 @@ def _per_mode(v: View, frags: Fragments, pos, nrm, obj, shading: str, evaluate,
 
     if albedo is None or albedo.textured is None:
         return per_vertex_or_face(g.albedo, g.specular)
-    textured = np.zeros(len(g.albedo), bool)
-    textured[g.tri_object[g.tri_texture >= 0]] = True
+    textured = g.object_texture >= 0
     base = per_vertex_or_face(np.where(textured[:, None], 0.0, g.albedo), g.specular)
     diffuse = per_vertex_or_face(textured[:, None] * np.ones((1, 3)), np.zeros_like(g.specular))
     texel = albedo.values.reshape((len(frags),) + (1,) * (base.ndim - 2) + (3,))

@@ -90,7 +90,7 @@ from .model import (
     FEATURES, Camera, DirectionalLight, Material, Object, PointLight,
     RectLight, Scene, SphereLight, SpotLight, Texture,
 )
-from .textures import parse_texture, read_texture, texture_mean
+from .textures import file_texture, parse_texture, texture_mean
 
 #: Where the built-in scenes live.
 LIBRARY_DIR = Path(__file__).resolve().parent / "library"
@@ -334,10 +334,10 @@ def _material(name: str, table: Any, base_dir: Path, texture: Optional[Texture] 
     albedo or a texture (whose mean becomes the albedo), never both."""
     where = f"materials.{name}"
     p = v.parse(table, _MATERIAL, where)
+    if p["texture"] is not None and p["albedo"] is not None:
+        raise v.Invalid(f"{where}.albedo", "give an albedo or a texture, not both (a texture is the albedo)")
     if p["texture"] is not None:
         texture = parse_texture(p["texture"], f"{where}.texture", base_dir)
-    if texture is not None and p["albedo"] is not None and table.get("texture") is not None:
-        raise v.Invalid(f"{where}.albedo", "give an albedo or a texture, not both (a texture is the albedo)")
     if texture is None and p["albedo"] is None:
         raise v.Invalid(f"{where}.albedo", "missing required key (or give a texture)")
     if texture is not None:
@@ -469,7 +469,7 @@ def _object_or_parts(table: Any, where: str, materials: dict, base_dir: Path) ->
             _check_uvs(out[-1], materials[obj.material], where)
             continue
         try:
-            texture = None if part.map_kd is None else _mtl_texture(part.map_kd, obj.params["file"])
+            texture = None if part.map_kd is None else _mtl_texture(part.map_kd)
             materials[name] = _material(name, {"albedo": list(part.kd), "specular": list(part.ks),
                                                **({"exponent": part.ns} if part.ns is not None and max(part.ks) > 0
                                                   else {})}, base_dir, texture)
@@ -483,14 +483,12 @@ def _object_or_parts(table: Any, where: str, materials: dict, base_dir: Path) ->
     return out
 
 
-def _mtl_texture(path: str, mesh_file: str) -> Texture:
+def _mtl_texture(path: str) -> Texture:
     """A .mtl map_Kd as a texture (trilinear, repeating, as OBJ viewers draw it)."""
     try:
-        image = read_texture(path)
+        return file_texture(path, params={"file": os.path.relpath(path)})
     except ValueError as exc:
         raise v.Invalid("map_Kd", str(exc)) from None
-    image.setflags(write=False)
-    return Texture(kind="file", image=image, params={"file": os.path.relpath(path)}, path=path)
 
 
 def _check_uvs(obj: Object, material: Material, where: str) -> None:

@@ -44,20 +44,27 @@ def parse_texture(table: Any, where: str, base_dir: Path) -> Texture:
     p = v.parse(table, {**_COMMON, **_SPECS[kind]}, where)
     del p["type"]
     filt, wrap = p.pop("filter"), p.pop("wrap")
-    path = None
     if kind == "file":
-        path = os.fspath(Path(base_dir) / p["file"])
         try:
-            image = read_texture(path)
+            return file_texture(os.fspath(Path(base_dir) / p["file"]), filt, wrap, p)
         except ValueError as exc:
             raise v.Invalid(f"{where}.file", str(exc)) from None
-    else:
-        if p["size"] < p["squares"]:
-            raise v.Invalid(f"{where}.size", f"must be at least squares ({p['squares']}): a square needs a texel")
-        image = checker(**p)
+    if p["size"] < p["squares"]:
+        raise v.Invalid(f"{where}.size", f"must be at least squares ({p['squares']}): a square needs a texel")
+    return Texture(kind=kind, image=_frozen(checker(**p)), filter=filt, wrap=wrap, params=dict(p))
+
+
+def file_texture(path: str, filt: str = "trilinear", wrap: str = "repeat", params=None) -> Texture:
+    """The texture of a file (read_texture: raises ValueError naming it), read-only;
+    params: how the scene named it (default {"file": path})."""
+    return Texture(kind="file", image=_frozen(read_texture(path)), filter=filt, wrap=wrap,
+                   params=dict(params if params is not None else {"file": path}), path=path)
+
+
+def _frozen(image: np.ndarray) -> np.ndarray:
     image = np.ascontiguousarray(image, np.float32)
     image.setflags(write=False)
-    return Texture(kind=kind, image=image, filter=filt, wrap=wrap, params=dict(p), path=path)
+    return image
 
 
 def checker(size: int = 256, squares: int = 8, color_a=(0.8, 0.8, 0.8), color_b=(0.1, 0.1, 0.1)) -> np.ndarray:
