@@ -5,7 +5,8 @@ Every key is checked (unknown keys, missing required keys, wrong types, NaN/Inf,
 negative limits are errors; ints are accepted where floats are, bools never)::
 
     [[threshold]]
-    scene = "box_on_plane"      # required; "*" (or any fnmatch pattern) matches all
+    scene = "box_on_plane"      # required; a name matches itself, "*" (or any fnmatch
+                                # pattern) matches all
     technique = "shadow_volume" # required; "*" or a pattern, like scene
     metric = "edge_error"       # required; a metric name that appears in the records
     shading = "blinn_phong"     # optional; matches the record's `shading` (pattern)
@@ -92,14 +93,20 @@ class Threshold:
 
     def matches(self, record: dict) -> bool:
         """Scene, technique, shading and params match (the metric is not looked at)."""
-        if not fnmatch.fnmatchcase(record["scene"], self.scene):
+        if not _name_matches(record["scene"], self.scene):
             return False
-        if not fnmatch.fnmatchcase(record["technique"], self.technique):
+        if not _name_matches(record["technique"], self.technique):
             return False
         if self.shading is not None and not fnmatch.fnmatchcase(str(record.get("shading") or ""), self.shading):
             return False
         have = record.get("params") or {}
         return all(k in have and _param_equal(have[k], want) for k, want in self.params.items())
+
+
+def _name_matches(name: str, pattern: str) -> bool:
+    """A name equal to the entry's, or matching it as an fnmatch pattern (a scene
+    variant's name, "area_light[lights.panel.u.0=2]", holds brackets: it matches itself)."""
+    return name == pattern or fnmatch.fnmatchcase(name, pattern)
 
 
 def _param_equal(have: Any, want: Any) -> bool:

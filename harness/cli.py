@@ -19,7 +19,7 @@ from .cli_bench import cmd_bench
 from .cli_convert import cmd_convert
 from .cli_common import (ArgParser, UserError, activate_mitsuba, check_size, ground_truth_settings, load_scene,
                          check_image_out, ground_truth_progress, out_dir, parse_params, print_result, reference_cache,
-                         technique_error, warn_degenerate)
+                         scene_param_values, technique_error, warn_degenerate)
 from .cli_run import cmd_run, cmd_sweep
 from .cli_scenes import cmd_scenes
 from .cli_tune import add_parser as add_tune_parser
@@ -130,6 +130,11 @@ def cmd_compare(args) -> int:
     with ground_truth_progress(args):
         record, frame, ref, orc = compare(mi, scene, scene.name, args.technique, params, args.shading, settings,
                                           reference_cache(), maps=maps)
+    if args.scene_param:  # as a run's record of the variant: its file's scene and what was set
+        from .plan import scene_fields
+
+        record = {"scene": record["scene"], **scene_fields(scene.name, scene_param_values(args)),
+                  **{k: x for k, x in record.items() if k != "scene"}}
     warn_degenerate([record])
     pictures = None
     if out is not None:
@@ -243,6 +248,13 @@ def _technique_args(p) -> None:
     p.add_argument("--shading", default="phong", choices=["flat", "gouraud", "phong"])
     p.add_argument("--approximate", action="store_true",
                    help="a Mitsuba XML scene: substitute what penumbra cannot draw (listed) instead of failing")
+    _scene_param_arg(p)
+
+
+def _scene_param_arg(p) -> None:
+    p.add_argument("--scene-param", action="append", default=[], dest="scene_param", metavar="KEY.PATH=V",
+                   help="a scene value set by its TOML key path, e.g. objects.ball.rings=8 or "
+                        "lights.sun.direction=[0,-1,0] (repeatable; the scene is then named with them)")
 
 
 def _ground_truth_args(p) -> None:
@@ -302,6 +314,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--height", type=int)
     p.add_argument("--spp", type=int, default=64, help="the sensor's sample count (default 64)")
     p.add_argument("--approximate", action="store_true", help="as render's (a Mitsuba XML SCENE)")
+    _scene_param_arg(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_export)
 
@@ -319,6 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("reference", help="the Mitsuba path-traced reference of a scene (cached)")
     p.add_argument("scene", help="library scene name or path to a scene .toml")
+    _scene_param_arg(p)
     _ground_truth_args(p)
     p.set_defaults(func=cmd_reference)
 
@@ -353,7 +367,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="swept parameter: k=a,b,c or k=start:stop:num[:log] (repeatable: the grid is the product)")
     p.add_argument("--set", action="append", default=[], dest="fixed", metavar="K=V",
                    help="fixed technique parameter (repeatable)")
-    p.add_argument("--shading", default="phong", choices=["flat", "gouraud", "phong"])
+    p.add_argument("--scene-param", action="append", default=[], dest="scene_param", metavar="KEY.PATH=VALUES",
+                   help="swept scene value by its TOML key path: objects.ball.rings=8,16,32, "
+                        "lights.key.position.1=2:6:5, lights.sun.direction=[0,-1,0],[1,-1,0]; linked keys "
+                        "'a&b=VALUES' set both to each value (repeatable: in the product; each set is a scene "
+                        "of its own)")
+    p.add_argument("--shading", default="phong", metavar="MODES",
+                   help="flat, gouraud or phong, or a list of them to sweep: flat,gouraud,phong (default phong)")
     p.add_argument("--size", type=int, default=256, help="image width = height (default 256)")
     p.add_argument("--spp", type=int, default=64,
                    help="reference samples per pixel in all, split over the seeds (default 64)")

@@ -56,14 +56,41 @@ def load_scene(name: str, width: Optional[int] = None, height: Optional[int] = N
     from scenes import SceneError, load
 
     approximate = bool(getattr(args, "approximate", False))
+    params = scene_param_values(args)
     try:
-        scene = load(name, width=width, height=height, approximate=approximate)
+        scene = load(name, width=width, height=height, approximate=approximate, params=params)
         if approximate and "approximated: " in scene.purpose:
             for note in scene.purpose.split("approximated: ", 1)[1].split("; "):
                 print(f"note: {name}: approximated: {note}", file=sys.stderr)
         return scene
     except SceneError as exc:
         raise UserError(str(exc)) from None
+
+
+def scene_param_values(args) -> tuple:
+    """--scene-param KEY.PATH=V … (where the command has it) as ((path, value), …): one
+    value each (a number, or a vector [a,b,c]); UserError naming the argument otherwise."""
+    from .suite import SuiteError, parse_scene_values
+
+    out: list = []
+    for pair in getattr(args, "scene_param", None) or ():
+        path, sep, text = pair.partition("=")
+        if not sep or not path:
+            raise UserError(f"--scene-param {pair!r}: expected key.path=value (e.g. objects.ball.rings=8)")
+
+        def where(_key, problem, path=path):
+            raise SuiteError("--scene-param", path, problem)
+        try:
+            values = parse_scene_values(text, where)
+        except SuiteError as exc:
+            raise UserError(str(exc)) from None
+        if len(values) != 1:
+            raise UserError(f"--scene-param {path}: one value here (penumbra sweep --scene-param sweeps several)")
+        if any(path == p for p, _ in out):
+            raise UserError(f"--scene-param {path}: given twice")
+        value = values[0]
+        out.append((path, tuple(value) if isinstance(value, list) else value))
+    return tuple(out)
 
 
 @contextlib.contextmanager

@@ -54,7 +54,7 @@ def _run_progress(args):
     with --json."""
     if args.json:
         return None
-    from .suite import display_name
+    from .suite import case_scene_name
 
     if sys.stderr.isatty():
         from tqdm import tqdm
@@ -65,14 +65,14 @@ def _run_progress(args):
             if "bar" not in bar:
                 bar["bar"] = tqdm(total=total, unit="case", file=sys.stderr)
             b = bar["bar"]
-            b.set_description(f"{display_name(case.scene)} · {case.technique}")
+            b.set_description(f"{case_scene_name(case)} · {case.technique}")
             b.update(done - b.n)
             if done >= total:
                 b.close()
         return progress
 
     def progress(done, total, case):
-        print(f"[{done}/{total}] {display_name(case.scene)} · {case.technique} {case.params or ''}",
+        print(f"[{done}/{total}] {case_scene_name(case)} · {case.technique} {case.params or ''}",
               file=sys.stderr, flush=True)
     return progress
 
@@ -148,14 +148,13 @@ def _execute_suite(args, suite, out: Path) -> dict:
 
 def _list_suite(args, suite) -> int:
     from .plan import plan
-    from .suite import SuiteError
-    from .suite import display_name
+    from .suite import SuiteError, case_scene_name
 
     try:
         units, skips = plan(suite)
     except SuiteError as exc:
         raise UserError(str(exc)) from None
-    rows = [{"scene": display_name(c.scene), "technique": c.technique, "params": c.params, "shading": c.shading}
+    rows = [{"scene": case_scene_name(c), "technique": c.technique, "params": c.params, "shading": c.shading}
             for u in units for _, c in u.cases]
     if args.json:
         print(json.dumps({"suite": suite.name, "size": suite.size, "spp": suite.spp, "seeds": suite.seeds,
@@ -200,7 +199,7 @@ def _sweep_suite(args):
     from rasterizer import TechniqueError, registry
     from rasterizer.techniques import get
 
-    from .suite import Case, Suite, SuiteError, is_scene_file, parse_scalar, parse_values
+    from .suite import Case, Suite, is_scene_file, parse_scalar
 
     if "+" in args.technique:
         try:
@@ -209,22 +208,11 @@ def _sweep_suite(args):
             raise UserError(f"--technique {args.technique}: {exc}") from None
     elif args.technique not in registry():
         raise UserError(f"--technique {args.technique}: unknown (known: {', '.join(sorted(registry()))})")
-    if not args.param:
-        raise UserError("sweep needs at least one --param name=values")
-    axes = []
-    for pair in args.param:
-        name, sep, text = pair.partition("=")
-        if not sep or not name:
-            raise UserError(f"--param {pair!r}: expected name=a,b,c or name=start:stop:num[:log]")
-        if any(name == a[0][0] for a in axes):
-            raise UserError(f"--param {name}: given twice")
-
-        def where(_key, problem, name=name):
-            raise SuiteError("--param", name, problem)
-        try:
-            axes.append([(name, v) for v in parse_values(text, where)])
-        except SuiteError as exc:
-            raise UserError(str(exc)) from None
+    shadings = _shadings(args.shading)
+    if not args.param and not args.scene_param and len(shadings) < 2:
+        raise UserError("sweep needs at least one --param name=values, --scene-param key.path=values or "
+                        "--shading list")
+    axes = _param_axes(args.param)
     fixed = {k: parse_scalar(v) for k, v in parse_params(args.fixed).items()}
     for name, _ in (a[0] for a in axes):
         if name in fixed:
@@ -238,18 +226,90 @@ def _sweep_suite(args):
             raise UserError(f"--param: {exc}") from None
     ref = str(Path(args.scene).resolve()) if is_scene_file(args.scene) else args.scene
     scene = load_scene(ref, 8, 8)
+    variants = _scene_variants(ref, args.scene_param)
     for key, lo, hi in (("size", 8, 4096), ("spp", 1, 1 << 20), ("seeds", 2, 64), ("area_samples", 1, 1 << 16)):
         value = getattr(args, key)
         if not lo <= value <= hi:
             raise UserError(f"--{key.replace('_', '-')} {value}: must be between {lo} and {hi}")
-    cases = tuple(Case(ref, args.technique, p, args.shading) for p in sets)
+    cases = tuple(Case(ref, args.technique, p, sh, sp) for sp in variants for sh in shadings for p in sets)
     return Suite(cases, size=args.size, spp=args.spp, seeds=args.seeds, area_samples=args.area_samples,
                  name=f"sweep {scene.name} · {args.technique}")
+
+
+def _shadings(text: str) -> list[str]:
+    """--shading: one mode or a comma list of them (each once, in the order given)."""
+    from rasterizer.passes import SHADING_MODES
+
+    modes = list(dict.fromkeys(m.strip() for m in text.split(",")))
+    for m in modes:
+        if m not in SHADING_MODES:
+            raise UserError(f"--shading {text}: '{m}' is not one of {', '.join(SHADING_MODES)}")
+    return modes
+
+
+def _param_axes(pairs) -> list[list[tuple]]:
+    """--param name=values … → one axis of (name, value) per name."""
+    from .suite import SuiteError, parse_values
+
+    axes = []
+    for pair in pairs:
+        name, sep, text = pair.partition("=")
+        if not sep or not name:
+            raise UserError(f"--param {pair!r}: expected name=a,b,c or name=start:stop:num[:log]")
+        if any(name == a[0][0] for a in axes):
+            raise UserError(f"--param {name}: given twice")
+
+        def where(_key, problem, name=name):
+            raise SuiteError("--param", name, problem)
+        try:
+            axes.append([(name, v) for v in parse_values(text, where)])
+        except SuiteError as exc:
+            raise UserError(str(exc)) from None
+    return axes
+
+
+def _scene_variants(ref: str, pairs) -> list[tuple]:
+    """--scene-param key.path=values … → the scene parameter sets (their product; [()]
+    without any), each loaded once here so a bad path or value is the loader's one line."""
+    from scenes import SceneError, load
+
+    from .suite import SuiteError, parse_scene_values, scene_axes, scene_sets
+
+    spec: dict = {}
+    for pair in pairs:
+        path, sep, text = pair.partition("=")
+        if not sep or not path:
+            raise UserError(f"--scene-param {pair!r}: expected key.path=a,b,c (e.g. objects.ball.rings=8,16,32)")
+        if path in spec:
+            raise UserError(f"--scene-param {path}: given twice")
+
+        def where(_key, problem, path=path):
+            raise SuiteError("--scene-param", path, problem)
+        try:
+            spec[path] = parse_scene_values(text, where)
+        except SuiteError as exc:
+            raise UserError(str(exc)) from None
+
+    def fail(key, problem):
+        raise SuiteError("--scene-param", key.removeprefix("scene_param."), problem)
+    try:
+        variants = scene_sets(scene_axes(spec, "scene_param", fail)) \
+            if spec else [()]
+    except SuiteError as exc:
+        raise UserError(str(exc)) from None
+    for sp in variants if spec else ():
+        try:
+            load(ref, width=8, height=8, params=sp)
+        except SceneError as exc:
+            raise UserError(str(exc)) from None
+    return variants
 
 
 def _significant(value) -> str:
     """A swept value as the sweep table prints it: floats to 4 significant digits (a
     log sweep's 0.0031622776601683794 reads 0.003162), anything else as it is."""
+    if isinstance(value, list):
+        return "[" + ",".join(_significant(x) for x in value) + "]"
     return f"{value:.4g}" if isinstance(value, float) else str(value)
 
 
@@ -270,25 +330,35 @@ def cmd_sweep(args) -> int:
     points = [(r["time_s"]["total"], r["metrics"].get(error)) for r in records]
     front = set(pareto_front([(t, e if e is not None else float("inf")) for t, e in points]))
     swept = [p.partition("=")[0] for p in args.param]
+    scene_swept = [p.partition("=")[0] for p in args.scene_param]
+    shadings = len({r["shading"] for r in records}) > 1
     if args.json:
         print(json.dumps({"out": str(out), "results": str(out / "results.json"), "report": str(out / "index.html"),
                           "error_metric": error, "pareto": sorted(front),
                           "references": sorted({r["reference"]["key"] for r in records}),
-                          "rows": [{"params": {k: r["params"][k] for k in swept}, "time_s": r["time_s"]["total"],
+                          "rows": [{"params": {k: r["params"][k] for k in swept},
+                                    **({"scene_params": r["scene_params"]} if scene_swept else {}),
+                                    **({"shading": r["shading"]} if shadings else {}), "time_s": r["time_s"]["total"],
                                     "metrics": {m: r["metrics"].get(m) for m in shown}} for r in records]},
                          indent=2, default=str))
         return 0
-    head = "  ".join(f"{k:>12}" for k in swept) + "  " + "  ".join(f"{m:>13}" for m in shown) + "      ms"
+    columns = [(k, lambda r, k=k: r["params"][k]) for k in swept]
+    columns += [(k, lambda r, k=k: r["scene_params"][k]) for k in scene_swept]
+    columns += [("shading", lambda r: r["shading"])] if shadings else []
+    width = max([12] + [len(k) for k in scene_swept])
+    head = "  ".join(f"{k:>{width}}" for k, _ in columns) + "  " + "  ".join(f"{m:>13}" for m in shown) + "      ms"
     print(head)
     for i, r in enumerate(records):
-        cells = "  ".join(f"{_significant(r['params'][k]):>12}" for k in swept)
+        cells = "  ".join(f"{_significant(value(r)):>{width}}" for _, value in columns)
         vals = "  ".join(f"{r['metrics'].get(m):>13.4g}" if r["metrics"].get(m) is not None else f"{'—':>13}"
                          for m in shown)
         print(f"{cells}  {vals}  {r['time_s']['total'] * 1e3:6.1f}{'  ← Pareto (' + error + ' vs time)' if i in front else ''}")
     reused = sum(1 for r in records for p in r["passes"] if p["status"] == "reused")
     refs = sorted({(r["reference"]["key"][:12], r["reference"]["integrator"]["max_depth"], r["reference"]["spp"])
                    for r in records})
+    scenes = {r["scene"] for r in records}
     print("reference: " + "; ".join(f"{k} (path depth {d}, {spp} spp)" for k, d, spp in refs)
-          + ("" if len(refs) == 1 else " — the records do NOT share one reference"))
+          + ("" if len(refs) <= len(scenes) else " — the records of one scene do NOT share one reference")
+          + (f" — one per scene variant ({len(scenes)})" if len(scenes) > 1 else ""))
     print(f"{len(records)} records, {reused} passes reused → {out / 'index.html'}")
     return 0

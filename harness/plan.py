@@ -70,7 +70,9 @@ def applies(technique: str, features) -> str | None:
 class Unit:
     """The cases of one (scene, technique, shading) group: run together in one worker
     with one PassMemo. scene: the loaded Scene (its content travels with the unit);
-    cases: ((index in the suite, Case), …); settings: the reference settings."""
+    cases: ((index in the suite, Case), …); settings: the reference settings;
+    scene_params: the scene parameters its scene was loaded with (((path, value), …),
+    () for the scene as written; the scene's name then says them)."""
 
     scene_name: str
     scene: object
@@ -78,6 +80,7 @@ class Unit:
     shading: str
     cases: tuple
     settings: object
+    scene_params: tuple = ()
 
     @functools.cached_property
     def key(self) -> str:
@@ -101,21 +104,35 @@ def plan(suite: Suite) -> tuple[list[Unit], list[tuple[int, dict]]]:
 
     settings = ReferenceSettings(spp=suite.spp, seeds=suite.seeds, area_samples=suite.area_samples,
                                  seed=suite.reference_seed)
-    scenes: dict = {}
+    scenes: dict = {}  # (scene ref, scene params) -> Scene
     for case in suite.cases:
-        if case.scene not in scenes:
-            scenes[case.scene] = load(case.scene, width=suite.size, height=suite.size)
+        at = (case.scene, case.scene_params)
+        if at not in scenes:
+            scenes[at] = load(case.scene, width=suite.size, height=suite.size, params=case.scene_params)
     check_names(scenes.values())
     groups: dict = {}
     skips = []
     for index, case in enumerate(suite.cases):
-        scene = scenes[case.scene]
-        reason = applies(case.technique, scene.features)
+        at = (case.scene, case.scene_params)
+        reason = applies(case.technique, scenes[at].features)
         if reason:
-            skips.append((index, {"scene": scene.name, "technique": case.technique,
-                                  "params": dict(case.params), "skipped": reason}))
+            skips.append((index, {"scene": scenes[at].name, "technique": case.technique,
+                                  "params": dict(case.params), "skipped": reason,
+                                  **scene_fields(scenes[at].name, case.scene_params)}))
             continue
-        groups.setdefault((case.scene, case.technique, case.shading), []).append((index, case))
-    units = [Unit(scenes[s].name, scenes[s], t, sh, tuple(members), settings)
-             for (s, t, sh), members in groups.items()]
+        groups.setdefault((at, case.technique, case.shading), []).append((index, case))
+    units = [Unit(scenes[at].name, scenes[at], t, sh, tuple(members), settings, at[1])
+             for (at, t, sh), members in groups.items()]
     return units, skips
+
+
+def scene_fields(name: str, scene_params: tuple) -> dict:
+    """What a record of a scene variant (its scene's `name`: "file's name[params]")
+    carries besides that name: {"scene_base": the file's scene name, "scene_params":
+    {path: value}} ({} for a scene as written). Vectors are lists, as in the file."""
+    from scenes.scene_params import variant_name
+
+    if not scene_params:
+        return {}
+    return {"scene_base": name.removesuffix(variant_name("", scene_params)),
+            "scene_params": {k: list(x) if isinstance(x, tuple) else x for k, x in scene_params}}

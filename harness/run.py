@@ -3,8 +3,11 @@
 A suite (harness/suite.py) is a list of cases (scene × technique × parameter set) plus
 reference settings. The built-in default suite (`default_suite`) covers every library
 scene with every technique that applies to it, the shadow map at the bias `penumbra
-tune` chose per scene, and the sweeps the report plots (shadow-map bias kinds and PCF,
-multi_light samples, cube/sphere-map resolution, mirror depth). The planner
+tune` chose per scene, the sweeps the report plots (shadow-map bias kinds and PCF,
+multi_light samples, cube/sphere-map resolution, mirror depth), and the scene studies
+(SCENE_SWEEPS: variants of a scene by its parameters — shading against tessellation,
+acne against the light's angle, penumbrae against the light's size and the occluder's
+height). The planner
 (harness/plan.py) groups the cases into units and records the techniques that do not
 apply as skipped; references are rendered once per scene (the cache) with the depth the
 scene needs.
@@ -65,6 +68,39 @@ SWEEPS = (
     ("two_mirrors", "mirror+shadow_volume", {}, "depth", (1, 2, 3, 4)),
 )
 
+def _sun_at(angle_deg: float) -> list[float]:
+    """grazing_light's sun direction (travel direction) at `angle_deg` from the floor's
+    normal: the file's horizontal part (-0.93, -0.34) kept, its height set (the file's
+    -0.139 is 82°)."""
+    import math
+
+    return [-0.93, round(-math.hypot(0.93, 0.34) / math.tan(math.radians(angle_deg)), 5), -0.34]
+
+
+#: The default suite's scene studies (harness.suite's scene parameters): (scene,
+#: techniques, params per technique's case (several: one series each), shading modes,
+#: scene parameter path, values). Each value is a scene of its own, with its own
+#: reference; a value equal to the file's is the file's scene content (its reference
+#: is shared).
+SCENE_SWEEPS = (
+    # flat, Gouraud and Phong shading against the ball's tessellation
+    ("specular_ball", ("forward",), ({},), ("flat", "gouraud", "phong"),
+     "objects.ball.rings&objects.ball.segments", (6, 8, 12, 24, 48)),
+    # acne against the sun's angle from the floor's normal, each bias kind alone at the
+    # value `penumbra tune grazing_light` chose for it alone (256²)
+    # (and no bias at all: the acne the others remove)
+    ("grazing_light", ("shadow_map",), ({"bias": 0.00365}, {"slope_bias": 1.0}, {"normal_offset": 0.5},
+                                        {"bias": 0.0, "slope_bias": 0.0, "normal_offset": 0.0}),
+     ("phong",), "lights.sun.direction", tuple(_sun_at(a) for a in (30, 60, 75, 82, 86, 88, 89))),
+    # penumbra error against the square area light's side (the file's is 1.5)
+    ("area_light", ("multi_light", "pcss", "plateaus"), ({},), ("phong",),
+     "lights.panel.u.0&lights.panel.v.2", (0.5, 1.0, 1.5, 3.0)),
+    # penumbra error against the one occluder's height above the floor (the file's 0:
+    # resting on it; the light's centre is at 3)
+    ("mesh_sphere_light", ("plateaus", "pcss"), ({},), ("phong",), "objects.bunny.translate.1", (0.0, 0.25, 0.6, 1.0)),
+)
+
+
 #: The shadow map's case in the default suite, per scene with hard lights: the bias that
 #: `penumbra tune SCENE --technique shadow_map` chose at 256² (weights acne = leak = 1;
 #: ties to the lowest edge_error); csm's the same with `--technique csm` (4 cascades).
@@ -107,6 +143,11 @@ def default_suite(quick: bool = False) -> Suite:
     for scene, tech, base, param, values in SWEEPS:
         for value in values[:3] if quick else values:
             cases.append(Case(scene, tech, {**base, param: value}))
+    for scene, techs, param_sets, shadings, path, values in SCENE_SWEEPS:
+        for value in values[:2] if quick else values:
+            value = tuple(value) if isinstance(value, list) else value
+            cases += [Case(scene, tech, params, shading, ((path, value),))
+                      for tech in techs for params in param_sets for shading in shadings]
     if quick:
         return Suite(unique(cases), size=48, spp=8, seeds=2, area_samples=16, name="default (quick)")
     return Suite(unique(cases))

@@ -25,6 +25,13 @@ A suite file is TOML; every key is checked (unknown keys, wrong types, bad value
     bias = [0.0, 0.001, 0.003]    # a list of values, or
     slope_bias = { start = 0.0, stop = 4.0, num = 5 }            # linspace, or
     resolution = { start = 64, stop = 1024, num = 5, log = true }  # geomspace (ints rounded)
+    [case.scene_grid]             # optional: scene parameters to sweep (scenes.scene_params),
+                                  # by key path, in product with the grid; each set is a
+                                  # scene of its own (named "scene[path=value, …]")
+    "objects.ball.rings" = [8, 16, 32]                  # numbers or a range table, or
+    "lights.sun.direction" = [[0, -1, 0], [1, -1, 0]]   # whole vectors, or
+    "lights.panel.u.0&lights.panel.v.2" = [0.5, 1, 2]   # linked keys: one axis, each
+                                  # value set at every key (a square light's side)
 
 Every parameter set is checked against each technique it is given to (unknown names and
 bad values are errors); a technique given scenes it does not apply to is recorded as
@@ -45,7 +52,7 @@ from .tuned import TUNED, check_tunable, has_shadow_map, without_tuned
 
 SUITE_KEYS = {"size": (int, 8, 4096), "spp": (int, 1, 1 << 20), "seeds": (int, 2, 64),
               "area_samples": (int, 1, 1 << 16), "reference_seed": (int, 0, (1 << 15) - 1)}
-CASE_KEYS = {"scenes", "techniques", "shading", "params", "grid", "tuned"}
+CASE_KEYS = {"scenes", "techniques", "shading", "params", "grid", "scene_grid", "tuned"}
 RANGE_KEYS = {"start", "stop", "num", "log"}
 MAX_GRID = 10_000  # parameter sets per case: a typo like num = 1e9 is an error, not a hang
 
@@ -62,12 +69,15 @@ class SuiteError(ValueError):
 
 @dataclass(frozen=True)
 class Case:
-    """One record to make: `scene` is a library name or a scene file path."""
+    """One record to make: `scene` is a library name or a scene file path;
+    `scene_params` the scene parameters set on it, ((key path, value), …) in the order
+    given (scenes.scene_params; () for the scene as written)."""
 
     scene: str
     technique: str
     params: dict = field(default_factory=dict)
     shading: str = "phong"
+    scene_params: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -86,7 +96,8 @@ class Suite:
 
 def case_key(case: Case) -> tuple:
     """A hashable identity of a case (for de-duplication and resuming)."""
-    return (case.scene, case.technique, tuple(sorted((k, repr(v)) for k, v in case.params.items())), case.shading)
+    key = (case.scene, case.technique, tuple(sorted((k, repr(v)) for k, v in case.params.items())), case.shading)
+    return key + ((tuple((k, repr(v)) for k, v in case.scene_params),) if case.scene_params else ())
 
 
 def unique(cases) -> tuple:
@@ -100,7 +111,7 @@ def unique(cases) -> tuple:
             resolved = get(c.technique).resolve(c.params)
         except TechniqueError:
             resolved = c.params  # reported where the case is checked
-        seen.setdefault(case_key(Case(c.scene, c.technique, resolved, c.shading)), c)
+        seen.setdefault(case_key(Case(c.scene, c.technique, resolved, c.shading, c.scene_params)), c)
     return tuple(seen.values())
 
 
@@ -152,6 +163,65 @@ def parse_values(text: str, where) -> list:
         num = parse_scalar(parts[2])
         return expand_range(start, stop, num, len(parts) == 4, lambda k, p: where("", f"'{text}': {k} {p}"))
     return [parse_scalar(p) for p in text.split(",")]
+
+
+def parse_scene_values(text: str, where) -> list:
+    """Command-line values of a scene parameter: parse_values' "a,b,c" or
+    "start:stop:num[:log]", or vectors "[0,4,1],[0,5,1]" (the text read as the items of
+    a TOML array)."""
+    if "[" not in text:
+        return parse_values(text, where)
+    try:
+        return tomllib.loads(f"v = [{text}]")["v"]
+    except tomllib.TOMLDecodeError:
+        where("", f"'{text}': vectors are written [a,b,c],[d,e,f]")
+
+
+def scene_axes(spec: dict, key: str, fail) -> list[list[tuple]]:
+    """The axes of a scene grid ({key path: values}, TOML's dotted keys nested or
+    quoted; "a&b" links two keys into one parameter): one axis per path, each value a
+    ((path, value),) tuple."""
+    from scenes import scene_params
+
+    axes = []
+    for path, values in _flat_paths(spec, key, fail):
+        where = f"{key}.{path}"
+        for link in scene_params.links(path):
+            try:
+                scene_params.split(link)
+            except v.Invalid as exc:
+                fail(where, exc.problem)
+        axis = []
+        for i, value in enumerate(values):
+            try:
+                value = scene_params.check_value(value, where)
+            except v.Invalid as exc:
+                fail(f"{where}[{i}]", exc.problem)
+            axis.append(((path, value),))
+        axes.append(list(dict.fromkeys(axis)))
+    return axes
+
+
+def _flat_paths(spec, key: str, fail, prefix: str = "") -> list[tuple[str, list]]:
+    """(dotted path, values) of a scene grid table: nested tables are path components;
+    a list, or a table with `start`, is an axis's values."""
+    if not isinstance(spec, dict) or not spec:
+        fail(key, "must be a table of \"key.path\" = values")
+    out = []
+    for name, value in spec.items():
+        path = f"{prefix}.{name}" if prefix else name
+        if isinstance(value, dict) and "start" not in value:
+            out += _flat_paths(value, key, fail, path)
+        elif isinstance(value, list) and value and all(isinstance(x, list) for x in value):
+            out.append((path, value))  # vectors
+        else:
+            out.append((path, grid_values(value, f"{key}.{path}", fail)))
+    return out
+
+
+def scene_sets(axes) -> list[tuple]:
+    """The scene parameter sets of `axes` (their product): ((path, value), …) each."""
+    return [tuple(pair for value in combo for pair in value) for combo in itertools.product(*axes)] or [()]
 
 
 def parse_scalar(text: str):
@@ -274,6 +344,14 @@ def _expand_case(entry, key, path: Path, techniques, shading_modes, technique_er
     axes = []
     for name, spec in grid.items():
         axes.append([(name, v) for v in grid_values(spec, f"{key}.grid.{name}", fail)])
+    variants = scene_sets(scene_axes(entry["scene_grid"], f"{key}.scene_grid", fail)) \
+        if "scene_grid" in entry else [()]
+    for ref in scenes if variants != [()] else ():
+        for sp in variants:  # each variant loads now (a bad value is the loader's one line)
+            try:
+                load(ref, width=8, height=8, params=sp)
+            except SceneError as exc:
+                fail(f"{key}.scene_grid", str(exc))
     tuned = entry.get("tuned", [])
     if not isinstance(tuned, list) or not all(isinstance(n, str) for n in tuned):
         fail(f"{key}.tuned", f"must be a list of parameter names, got {tuned!r}")
@@ -284,8 +362,9 @@ def _expand_case(entry, key, path: Path, techniques, shading_modes, technique_er
             fail(f"{key}.tuned", f"'{name}' is both tuned and set in params (= {params[name]!r})")
     params = {**params, **{name: TUNED for name in tuned}}
     sets = [dict(params, **dict(combo)) for combo in itertools.product(*axes)] if axes else [dict(params)]
-    if len(sets) * len(scenes) * len(tech_list) > MAX_GRID:
-        fail(f"{key}.grid", f"{len(sets) * len(scenes) * len(tech_list)} cases: more than {MAX_GRID}")
+    total = len(sets) * len(variants) * len(scenes) * len(tech_list)
+    if total > MAX_GRID:
+        fail(f"{key}.grid", f"{total} cases: more than {MAX_GRID}")
     # "tuned" applies to the techniques with a shadow map; the others run without it (an
     # error only when none of the case's techniques has one, or a name is not tunable)
     with_map = [t for t in tech_list if has_shadow_map(t)]
@@ -306,7 +385,7 @@ def _expand_case(entry, key, path: Path, techniques, shading_modes, technique_er
                 where = f"{key}.grid" if any(k in grid for k in p) else f"{key}.params"
                 fail(where, f"technique '{t}': {exc}")
             out += [(t, p)]
-    return [Case(s, t, p, shading) for s in scenes for t, p in out]
+    return [Case(s, t, p, shading, sp) for s in scenes for sp in variants for t, p in out]
 
 
 
@@ -364,6 +443,15 @@ def display_name(scene_ref: str) -> str:
     return name if isinstance(name, str) and name.strip() else Path(scene_ref).stem
 
 
+def case_scene_name(case: Case) -> str:
+    """The scene name a case's record carries: display_name, with the case's scene
+    parameters in brackets (scenes.scene_params.variant_name) for a variant."""
+    from scenes.scene_params import variant_name
+
+    name = display_name(case.scene)
+    return variant_name(name, case.scene_params) if case.scene_params else name
+
+
 def _content_key(scene) -> str:
     """A hash of what a renderer reads of `scene`, not where its files are: two copies of
     one scene in two folders are the same scene."""
@@ -403,5 +491,6 @@ def check_names(scenes) -> None:
         raise SuiteError(str(scene.path), "name", _clash_problem(scene, other))
 
 
-__all__ = ["Case", "Suite", "SuiteError", "load_suite", "parse_values", "parse_scalar", "grid_values", "case_key", "unique",
-           "fingerprint", "display_name", "check_names", "name_clash"]
+__all__ = ["Case", "Suite", "SuiteError", "load_suite", "parse_values", "parse_scalar", "parse_scene_values",
+           "scene_axes", "scene_sets", "grid_values", "case_key", "unique",
+           "fingerprint", "display_name", "case_scene_name", "check_names", "name_clash"]

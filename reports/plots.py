@@ -10,11 +10,13 @@ import math
 import re
 import textwrap
 from dataclasses import dataclass
+from typing import Any, Callable
 
 import numpy as np
 
 from .pareto import pareto_front
-from .records import BYTES_PER_TEXEL, TIME_MS, cost_label, cost_value, finite_number, metric_value, params_text
+from .records import (BYTES_PER_TEXEL, TIME_MS, cost_label, cost_value, finite_number, metric_value, params_text,
+                      record_params)
 
 _SVG_RC = {"svg.fonttype": "none", "svg.hashsalt": "penumbra", "font.size": 9,
            "axes.titlesize": 10, "axes.labelsize": 9, "legend.fontsize": 8}
@@ -84,7 +86,8 @@ def _place_row(fig, axes, axes_w: float, axes_h: float, suptitle: bool) -> None:
     if suptitle:  # wrapped to the figure's width (a one-panel row would clip a long one at both ends)
         heading = textwrap.fill(fig.get_suptitle(), max(24, int(width * 72 / (0.56 * SUPTITLE_PT))))
     top = 0.15 + 0.2 * lines + (0.35 + 0.22 * heading.count("\n") if suptitle else 0.0)
-    bottom = 0.55
+    below = max((_legend_rows_below(ax) for ax in axes), default=0)
+    bottom = 0.55 + (0.1 + _LEGEND_ROW_IN * below if below else 0.0)
     height = bottom + axes_h + top
     fig.set_size_inches(width, height)
     x = 0.0
@@ -233,15 +236,15 @@ def sweep_groups(records, x_param: str) -> dict[str, list[dict]]:
     (e.g. "cubemap (shading=…)"), each group sorted by the x value."""
     groups: dict[str, list[dict]] = {}
     for r in records:
-        params = r.get("params") or {}
+        params = record_params(r)
         if x_param not in params:
             continue
         rest = params_text(params, skip=(x_param,))
         name = str(r.get("technique", "?")) + (f" ({rest})" if rest else "")
         groups.setdefault(name, []).append(r)
     for rs in groups.values():
-        rs.sort(key=lambda r: (finite_number(r["params"][x_param]) is None,
-                               finite_number(r["params"][x_param]) or 0.0, str(r["params"][x_param])))
+        rs.sort(key=lambda r: (finite_number(record_params(r)[x_param]) is None,
+                               finite_number(record_params(r)[x_param]) or 0.0, str(record_params(r)[x_param])))
     return groups
 
 
@@ -255,7 +258,7 @@ def plot_sweep(records, x_param: str, metrics, title: str | None = None) -> str 
     groups = sweep_groups(records, x_param)
     if not groups or not metrics:
         return None
-    xs_all = [r["params"][x_param] for rs in groups.values() for r in rs]
+    xs_all = [record_params(r)[x_param] for rs in groups.values() for r in rs]
     numeric = all(finite_number(x) is not None for x in xs_all)
     cats: list[str] = []
     if not numeric:
@@ -270,7 +273,7 @@ def plot_sweep(records, x_param: str, metrics, title: str | None = None) -> str 
     for ax, metric in zip(axes, metrics):
         ys_all = []
         for name, rs in groups.items():
-            xy = [(xpos(r["params"][x_param]), metric_value(r, metric)) for r in rs]
+            xy = [(xpos(record_params(r)[x_param]), metric_value(r, metric)) for r in rs]
             xy = [(x, y) for x, y in xy if y is not None]
             if not xy:
                 continue
@@ -326,13 +329,16 @@ class Panel:
     a line per series. x_param may name alternatives, "pcf|blur": a record's x is the
     first of them it has (techniques that call one filter width differently share the
     axis). With `cost` (TIME_MS, BYTES_PER_TEXEL or a work counter) the x is that cost of
-    each record instead, drawn as markers, the series still grouped by x_param."""
+    each record instead, drawn as markers, the series still grouped by x_param. x_param
+    may be a scene parameter's key path (records.record_params); `x_of` maps its value
+    to the x drawn (e.g. a light's direction vector to its angle from the normal)."""
     x_param: str
     metrics: tuple[str, ...]
     title: str
     xlabel: str
     ylabel: str
     cost: str | None = None
+    x_of: Callable[[Any], float] | None = None
 
 
 @dataclass(frozen=True)
@@ -361,18 +367,29 @@ class Series:
     x_param: str
     fixed: dict
     records: tuple
+    x_of: Callable[[Any], float] | None = None
 
     @property
     def xs(self) -> list[float]:
-        return [finite_number(r["params"][self.x_param]) for r in self.records]
+        return [x_number(record_params(r)[self.x_param], self.x_of) for r in self.records]
 
 
-def _x_name(params: dict, x_param: str) -> str | None:
+def x_number(value, x_of=None) -> float | None:
+    """A record's x: `value` (through `x_of`, where given) as a finite number, or None."""
+    if x_of is not None and value is not None:
+        try:
+            value = x_of(value)
+        except (TypeError, ValueError, ZeroDivisionError):
+            return None
+    return finite_number(value)
+
+
+def _x_name(params: dict, x_param: str, x_of=None) -> str | None:
     """The first of x_param's alternatives ("pcf|blur") that params has as a number."""
-    return next((n for n in x_param.split("|") if finite_number(params.get(n)) is not None), None)
+    return next((n for n in x_param.split("|") if x_number(params.get(n), x_of) is not None), None)
 
 
-def study_series(records, techniques, x_param: str, min_points: int = 2) -> list[Series]:
+def study_series(records, techniques, x_param: str, min_points: int = 2, x_of=None) -> list[Series]:
     """The sweeps over `x_param` (or the first of its alternatives "a|b" a record has)
     among records of `techniques`: records are grouped by technique, shading and every
     other param (so a bias sweep at slope_bias=1 and one at slope_bias=0 are two
@@ -380,21 +397,22 @@ def study_series(records, techniques, x_param: str, min_points: int = 2) -> list
     numeric x values. Order: first seen."""
     groups: dict[tuple, list[dict]] = {}
     for r in records:
-        params = r.get("params") or {}
-        name = _x_name(params, x_param)
+        params = record_params(r)
+        name = _x_name(params, x_param, x_of)
         if r.get("technique") not in techniques or name is None:
             continue
         key = (str(r["technique"]), str(r.get("shading") or ""), name, params_text(params, skip=(name,)))
         rs = groups.setdefault(key, [])
-        if all(finite_number(q["params"][name]) != finite_number(params[name]) for q in rs):
+        x = x_number(params[name], x_of)
+        if all(x_number(record_params(q)[name], x_of) != x for q in rs):
             rs.append(r)
     out = []
     for (tech, shading, name, _), rs in groups.items():
         if len(rs) < min_points:
             continue
-        rs.sort(key=lambda r: finite_number(r["params"][name]))
-        fixed = {k: v for k, v in rs[0]["params"].items() if k != name}
-        out.append(Series(tech, shading, name, fixed, tuple(rs)))
+        rs.sort(key=lambda r: x_number(record_params(r)[name], x_of))
+        fixed = {k: v for k, v in record_params(rs[0]).items() if k != name}
+        out.append(Series(tech, shading, name, fixed, tuple(rs), x_of))
     return out
 
 
@@ -482,16 +500,30 @@ def _draw_panel(ax, panel: Panel, series: list[Series]) -> bool:
     ax.set_title(panel.title + (f"\n(no value: {', '.join(missing)})" if missing else "")
                  + (f"\n(0 throughout: {', '.join(zero)})" if zero else ""))
     ax.grid(True, alpha=0.3)
-    if ax.get_legend_handles_labels()[0]:
+    entries = len(ax.get_legend_handles_labels()[0])
+    if entries > _LEGEND_INSIDE:  # many lines: the legend goes under the axes (_place_row makes room)
+        ax.legend(loc="upper left", bbox_to_anchor=(-0.02, -0.2), frameon=False, fontsize=7, borderaxespad=0)
+    elif entries:
         ax.legend(loc="best", frameon=False)
     return True
+
+
+#: The most legend entries a study panel keeps inside its axes; more go below them.
+_LEGEND_INSIDE = 3
+#: Height of a legend entry under the axes (7 pt text), inches.
+_LEGEND_ROW_IN = 0.135
+
+
+def _legend_rows_below(ax) -> int:
+    legend = ax.get_legend()
+    return len(legend.get_texts()) if legend is not None and len(legend.get_texts()) > _LEGEND_INSIDE else 0
 
 
 def study_panels(records, study: Study) -> list[tuple[Panel, list[Series]]]:
     """The panels of `study` that have something to draw, with their series."""
     out = []
     for panel in study.panels:
-        series = study_series(records, study.techniques, panel.x_param, study.min_points)
+        series = study_series(records, study.techniques, panel.x_param, study.min_points, panel.x_of)
         usable = [s for s in series  # enough points of one metric (not one point each of two metrics)
                   if max(len(_panel_points(panel, s, m)) for m in panel.metrics) >= study.min_points]
         if usable and len({s.technique for s in usable}) >= study.min_techniques:
@@ -541,8 +573,34 @@ _FILTERED_NOTE = ("PCF filters the depth compares over a pcf × pcf kernel; vsm,
                   "leak_mae: mean s over reference-shadowed pixels outside the boundary band (light bleeding through "
                   "stacked occluders shows there); acne_mae: mean 1 − s over reference-lit pixels outside it.")
 
+def angle_from_up_deg(direction) -> float:
+    """Degrees between the way back to a directional light (−direction) and +y, a
+    horizontal floor's normal: 0 overhead, 90 at the horizon."""
+    x, y, z = (float(c) for c in direction)
+    return math.degrees(math.acos(max(-1.0, min(1.0, -y / math.sqrt(x * x + y * y + z * z)))))
+
+
+_TESSELLATION = "objects.ball.rings&objects.ball.segments"
+_TESSELLATION_LABEL = "rings = segments of the UV sphere"
+_SHADING_NOTE = ("forward in each shading mode against the path-traced reference, which shades the same triangles "
+                 "with their interpolated vertex normals (the smooth surface's normals at the mesh's points): flat "
+                 "shading lights each triangle once with its face normal, Gouraud lights the vertices and "
+                 "interpolates the colour, Phong interpolates the normal and lights every pixel. relmse_by_object.ball "
+                 "is the relMSE over the ball's pixels (the floor, two triangles, does not change with the ball's "
+                 "tessellation); each tessellation is a scene of its own with its own reference. relMSE weighs an "
+                 "error by 1 / reference², so a facet that flat shading lights across the dark side of the ball "
+                 "weighs heavily. The floor is lit and unshadowed in forward, so the whole image's relMSE also holds "
+                 "the ball's missing shadow.")
+_LIGHT_SIDE = "lights.panel.u.0&lights.panel.v.2"
+_OCCLUDER_HEIGHT = "objects.bunny.translate.1"
+_PENUMBRA_NOTE = ("penumbra_mae: mean |shadow − V| over the oracle's penumbra pixels (0.02 < V < 0.98), V the "
+                  "area light's visible fraction; each point is a scene of its own, with its own reference and "
+                  "oracles. ")
+
 #: The report's studies: shadow-map bias and PCF, soft-shadow samples, env-map resolution,
-#: mirror recursion.
+#: mirror recursion; and the scene studies (scene parameters on x: shading against
+#: tessellation, acne against the light's angle, penumbrae against the light's size and
+#: the occluder's height).
 DEFAULT_STUDIES = (
     Study("shadow_bias", "Shadow-map bias: acne and light leaking", ("shadow_map",),
           tuple(Panel(kind, _HARD, f"vs {kind}", f"{kind} ({unit})", _SHARE_OR_MEAN)
@@ -604,6 +662,42 @@ DEFAULT_STUDIES = (
           "soft_shadow_volume's error is the method's own: silhouettes from the light's centre, and coverage "
           "that adds where occluders overlap on the light (too dark there: see mesh_sphere_light's error maps). "
           "Times are the records' totals in this run.", min_techniques=3, min_points=1),
+    Study("shading", "Shading modes: error vs tessellation (flat, Gouraud, Phong)", ("forward",),
+          (Panel(_TESSELLATION, ("relmse_by_object.ball",), "on the ball", _TESSELLATION_LABEL, "relMSE"),
+           Panel(_TESSELLATION, ("relmse_by_object.ball",), "on the ball vs triangles", "triangles submitted",
+                 "relMSE", cost="triangles"),
+           Panel(_TESSELLATION, ("relmse",), "whole image", _TESSELLATION_LABEL, "relMSE"),
+           Panel(_TESSELLATION, (TIME_MS,), "time", _TESSELLATION_LABEL, "total time (ms)")),
+          _SHADING_NOTE),
+    Study("grazing_angle", "Shadow-map acne vs the light angle from the normal, each bias kind at its tuned value",
+          ("shadow_map",),
+          (Panel("lights.sun.direction", ("acne_mae", "acne_rate"), "acne", "sun's angle from the floor's normal (°)",
+                 _SHARE_OR_MEAN, x_of=angle_from_up_deg),
+           Panel("lights.sun.direction", ("leak_mae", "edge_error"), "leaks and edges",
+                 "sun's angle from the floor's normal (°)", _SHARE_OR_MEAN, x_of=angle_from_up_deg)),
+          _HARD_NOTE + " One bias kind per series, at the value `penumbra tune` chose for it alone on the scene as "
+          "written (82°), kept while the sun moves; and no bias at all, whose acne (about half the lit floor, at "
+          "every angle) is what the others remove. Where a tuned kind leaves acne, it is a few pixels; what the "
+          "kinds differ in is edge_error, the misclassified share of the shadow boundary band: the normal offset "
+          "moves the edges the most."),
+    Study("light_size", "Soft shadows: penumbra error vs the area light size", ("multi_light", "pcss", "plateaus"),
+          (Panel(_LIGHT_SIDE, ("penumbra_mae",), "penumbra_mae", "side of the square light (world units)",
+                 "mean |shadow − V| (0–1)"),
+           Panel(_LIGHT_SIDE, (TIME_MS,), "time", "side of the square light (world units)", "total time (ms)")),
+          _PENUMBRA_NOTE + "The light keeps its radiance, so a larger light is brighter; multi_light samples it "
+          "with 16 point lights. plateaus' outer soft region grows with the light while its umbra stays the hard "
+          "shadow's, so its error grows with the light's size.", min_techniques=2),
+    Study("occluder_height", "Soft shadows: penumbra error vs the occluder height", ("plateaus", "pcss"),
+          (Panel(_OCCLUDER_HEIGHT, ("penumbra_mae",), "penumbra_mae", "the bunny's lift above the floor "
+                 "(world units; 0: resting on it)", "mean |shadow − V| (0–1)"),
+           Panel(_OCCLUDER_HEIGHT, ("umbra_error", "lit_error"), "umbra and lit regions", "the bunny's lift above "
+                 "the floor (world units; 0: resting on it)", "mean error (0–1)")),
+          _PENUMBRA_NOTE + "umbra_error and lit_error: the same mean error where V ≤ 0.02 and V ≥ 0.98. One occluder "
+          "(the bunny) under a sphere light whose centre is 3 above the floor. Plateaus (Haines 2001) keeps the "
+          "hard shadow from the light's centre as its umbra and grows a soft region outward from it by the "
+          "occluder's distance: the inner half of every penumbra stays dark, which keeps its penumbra error high "
+          "at any height, and the outer region it adds darkens lit floor more as the occluder rises (lit_error). "
+          "PCSS estimates the blocker depth per pixel.", min_techniques=2),
     Study("env_resolution", "Environment maps: error vs map resolution", ("cubemap", "spheremap", "equirect"),
           (Panel("resolution", ("env_rmse",), "env_rmse", "resolution (texels: cube face edge / sphere map side)",
                  "env_rmse (linear radiance)"),
@@ -612,6 +706,6 @@ DEFAULT_STUDIES = (
           "Error of the reflected environment over reflective pixels against the oracle's exact reflection."),
 )
 
-__all__ = ["DEFAULT_STUDIES", "Panel", "Series", "Study", "cost_front", "error_vs_cost", "error_vs_time",
-           "plot_study", "plot_sweep", "series_labels", "set_x_scale", "study_panels", "study_series", "sweep_groups",
+__all__ = ["DEFAULT_STUDIES", "Panel", "Series", "Study", "angle_from_up_deg", "cost_front", "error_vs_cost",
+           "error_vs_time", "plot_study", "plot_sweep", "series_labels", "set_x_scale", "study_panels", "study_series", "sweep_groups",
            "svg_text", "varying_params"]

@@ -48,6 +48,17 @@ def params_text(params: dict | None, skip: tuple[str, ...] = ()) -> str:
     return ", ".join(f"{k}={_param_text(params[k])}" for k in sorted(params) if k not in skip)
 
 
+def record_params(record: dict) -> dict:
+    """What a study or sweep can put on its x axis: the record's technique params and,
+    for a scene variant, its scene parameters by key path ("objects.ball.rings")."""
+    return {**(record.get("params") or {}), **(record.get("scene_params") or {})}
+
+
+def base_scene(record: dict) -> str:
+    """The scene a record's scene varies (its `scene_base`), or its scene."""
+    return str(record.get("scene_base") or record.get("scene", ""))
+
+
 def record_key(record: dict) -> str:
     """The key that ties a record to its images in SceneImages.techniques: the record's
     "id" when it has one, else "technique[k=v,...]" (params sorted by name) plus
@@ -81,10 +92,18 @@ def time_ms(record: dict) -> float | None:
     return None if f is None else f * 1000.0
 
 
+#: A metric name's prefix for one object's relMSE: "relmse_by_object.ball" is the
+#: record's relmse_by_object["ball"].
+BY_OBJECT = "relmse_by_object."
+
+
 def metric_value(record: dict, name: str) -> float | None:
-    """A metric as a finite float or None (TIME_MS gives time_ms)."""
+    """A metric as a finite float or None (TIME_MS gives time_ms; BY_OBJECT + a name
+    that object's relMSE)."""
     if name == TIME_MS:
         return time_ms(record)
+    if name.startswith(BY_OBJECT):
+        return finite_number((record.get("relmse_by_object") or {}).get(name.removeprefix(BY_OBJECT)))
     return finite_number((record.get("metrics") or {}).get(name))
 
 

@@ -17,11 +17,11 @@ from markupsafe import Markup
 from . import images as im
 from .drawing import Drawer
 from .files import write_atomic
-from .plots import DEFAULT_STUDIES, Study, plot_study, series_labels, study_panels
-from .records import DASH, format_number, has_work, metric_names, params_text, record_key, skipped_passes
+from .plots import DEFAULT_STUDIES, Study, plot_study, plot_sweep, series_labels, study_panels
+from .records import DASH, base_scene, format_number, has_work, metric_names, params_text, record_key, skipped_passes
 from .rows import STATUS_RANK, env_value, json_safe, record_row, shown_params, slug, status_text, threshold_matches
 from .scene_images import SceneImages, TechniqueImages
-from .scene_section import COLOUR_BAR, Indexed, finish_section, scene_section
+from .scene_section import COLOUR_BAR, Indexed, default_sweep_metrics, finish_section, scene_section
 
 __all__ = ["SceneImages", "TechniqueImages", "write_report"]
 
@@ -39,7 +39,7 @@ def _fixed_text(series, study: Study) -> str:
         keys |= set(r.get("params_set") or {})
     keys.discard(series.x_param)
     fixed = {k: series.fixed[k] for k in sorted(keys) if k in series.fixed}
-    xs = ", ".join(f"{x:g}" for x in series.xs)
+    xs = ", ".join(f"{x:.4g}" for x in series.xs)  # 4 digits: a light angle of 60.0001° reads 60
     text = f"{series.x_param} ∈ {{{xs}}}"
     return text + (f"; fixed: {params_text(fixed)}" if fixed else "")
 
@@ -49,9 +49,13 @@ def _study_figures(records: list[dict], scene_names: list[str], studies, scene_s
     """One figure per (study, scene) with data: {title, scene, anchor, svg (a Future
     of the SVG text, from `drawer`), note, series: [text], params: {x params drawn}}."""
     out = []
+    bases = list(dict.fromkeys([base_scene(r) for r in records] + list(scene_names)))
+    taken = set(scene_slug.values())
+    for s in bases:  # a scene only its variants have (a sweep of scene parameters) gets a slug of its own
+        scene_slug.setdefault(s, slug(s, taken))
     for study in studies:
-        for s in scene_names:
-            srecs = [r for r in records if str(r.get("scene", "")) == s]
+        for s in bases:  # a scene's figure plots its variants' records too (scene parameters on x)
+            srecs = [r for r in records if base_scene(r) == s]
             panels = study_panels(srecs, study)
             if not panels:
                 continue
@@ -67,20 +71,48 @@ def _study_figures(records: list[dict], scene_names: list[str], studies, scene_s
             out.append({"title": study.title, "scene": s, "slug": scene_slug[s], "anchor": f"study-{study.key}-{scene_slug[s]}",
                         "svg": svg, "note": study.note, "series": lines,
                         "params": {name for p, _ in panels for name in p.x_param.split("|")}})
+    return out + _scene_sweep_figures(records, bases, scene_slug, out, drawer)
+
+
+def _scene_sweep_figures(records: list[dict], bases: list[str], scene_slug: dict, studied: list[dict],
+                         drawer: Drawer) -> list[dict]:
+    """A sweep figure per scene parameter that varies among a scene's variants and no
+    study figure of that scene plots: the records' error metrics and time against it."""
+    out = []
+    for s in bases:
+        variants = [r for r in records if base_scene(r) == s and r.get("scene_params")]
+        done = {p for f in studied if f["scene"] == s for p in f["params"]}
+        paths = list(dict.fromkeys(k for r in variants for k in r["scene_params"]))
+        for path in paths:
+            values = {repr(r["scene_params"].get(path)) for r in variants}
+            if path in done or len(values) < 2:
+                continue
+            key = slug(f"sweep-{scene_slug[s]}-{path}", set())
+            svg = drawer.submit(plot_sweep, variants, path, default_sweep_metrics(variants),
+                                title=f"{s}: sweep over the scene parameter {path}")
+            out.append({"title": f"Scene sweep over {path}", "scene": s, "slug": scene_slug[s], "anchor": key,
+                        "svg": svg, "note": "Each value is a scene of its own, with its own reference: "
+                                            f"{s} with {path} set (records.scene_params).",
+                        "series": sorted({str(r.get("scene")) for r in variants if path in r["scene_params"]}),
+                        "params": {path}})
     return out
 
 
 def _references_text(records: list[dict]) -> str:
     """Which reference(s) the records were measured against: its key (short), path depth
-    and spp; a warning when they are not one."""
-    refs = {}
+    and spp; a warning when the records of one scene (variant) are not measured against
+    one (the variants of a scene each have their own: that is said, not warned)."""
+    refs, per_scene = {}, {}
     for r in records:
         ref = r.get("reference") or {}
         key = str(ref.get("key") or "?")[:12]
         depth = (ref.get("integrator") or {}).get("max_depth")
         refs[key] = f"{key} (path depth {depth}, {ref.get('spp')} spp)"
+        per_scene.setdefault(str(r.get("scene", "")), set()).add(key)
     text = "reference: " + "; ".join(refs[k] for k in sorted(refs))
-    return text if len(refs) <= 1 else text + " — NOT one reference: these records are not comparable"
+    if any(len(keys) > 1 for keys in per_scene.values()):
+        return text + " — NOT one reference: these records are not comparable"
+    return text if len(per_scene) <= 1 else text + f" — one per scene variant ({len(per_scene)})"
 
 
 # ----------------------------------------------------------------------------- stress
@@ -249,7 +281,8 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
         has_work=any(has_work(r) for r in records),
         statuses={k: sum(1 for t in thresholds if t.get("status") == k) for k in STATUS_RANK},
         threshold_rows=_threshold_rows(thresholds, records, rows), skipped=_skipped_rows(records, keys),
-        studies=[{k: v for k, v in f.items() if k != "params"} for f in study_figs], stress=_stress_ctx(stress),
+        studies=[{**{k: v for k, v in f.items() if k != "params"}, "has_section": f["scene"] in scene_names}
+                 for f in study_figs], stress=_stress_ctx(stress),
         environment=[(str(k), env_value(v)) for k, v in (environment or {}).items()],
         tone_mapping=im.TONE_MAPPING, noise_title=NOISE_TITLE, colour_map=im.COLOUR_MAP,
         legend=[(name, "rgb({},{},{})".format(*c)) for name, c in im.SHADOW_LEGEND], dash=DASH)

@@ -12,7 +12,8 @@ from markupsafe import Markup
 from . import images as im
 from .drawing import Drawer
 from .plots import error_vs_cost, plot_sweep, varying_params
-from .records import TIME_MS, WORK_COUNTERS, cost_label, format_number, metric_names, metric_value, params_text
+from .records import (TIME_MS, WORK_COUNTERS, base_scene, cost_label, format_number, metric_names, metric_value,
+                      params_text)
 from .rows import env_value, record_row, shown_params, slug, work_text, work_title
 from .scene_images import SceneImages, TechniqueImages
 
@@ -102,12 +103,19 @@ def _pictures(si: SceneImages, scene_slug: str, idx: list[int], ix: Indexed, img
         rec = ix.records[match[0]] if match else None
         cards.append({
             "key": key, "anchor": ix.anchors[match[0]] if match else f"{scene_slug}--img-{f}",
-            "label": str(rec.get("technique")) if rec else key,
+            "label": _card_label(rec) if rec else key,
             "params": params_text(shown_params(rec)) if rec else "",
             "work": work_text(rec, WORK_COUNTERS) if rec else "", "work_title": work_title(rec) if rec else "",
             "figures": _figures(t, sdir, rel, f, errs[key], vmax, si.band_px), "w": w, "h": h})
     return {"reference": {"src": f"{rel}/reference.png", "w": w, "h": h}, "techniques": cards,
             "has_legend": any(fig.get("legend") for card in cards for fig in card["figures"])}
+
+
+def _card_label(record: dict) -> str:
+    """A card's heading: the technique, and its shading mode where it is not Phong's (the
+    default every record but a shading study's uses)."""
+    shading = record.get("shading")
+    return str(record.get("technique")) + (f" · {shading} shading" if shading and shading != "phong" else "")
 
 
 def _figures(t: TechniqueImages, sdir: Path, rel: str, f: str, err: np.ndarray, vmax: float,
@@ -148,9 +156,13 @@ def _plots(srecs: list[dict], scene: str, metrics: list[str], error_metric, swee
     if not any(metric_value(r, em) is not None for r in srecs):
         em = next((m for m in metrics if m != "noise_floor"
                    and any(metric_value(r, m) is not None for r in srecs)), em)
-    mine = [f for f in study_figs if f["scene"] == scene]
+    bases = {base_scene(r) for r in srecs}
+    mine = [f for f in study_figs if f["scene"] == scene or f["scene"] in bases]
+    if all(r.get("scene_params") for r in srecs):  # a scene variant: its records are plotted against the
+        return {"plots": [], "sweeps": [],         # scene parameters in its base scene's figures
+                "studies": [{"anchor": f["anchor"], "title": f["title"]} for f in mine]}
     in_studies = {p for f in mine for p in f["params"]}
-    plan = sweeps if sweeps is not None else [(p, _default_sweep_metrics(srecs)) for p in varying_params(srecs)
+    plan = sweeps if sweeps is not None else [(p, default_sweep_metrics(srecs)) for p in varying_params(srecs)
                                               if p not in in_studies]
     plots = _pareto_plots(srecs, scene, em, drawer)
     drawn = [{"param": x_param, "svg": drawer.submit(plot_sweep, srecs, x_param, ms,
@@ -182,7 +194,7 @@ def _pareto_plots(srecs: list[dict], scene: str, metric: str, drawer: Drawer) ->
     return out
 
 
-def _default_sweep_metrics(records) -> list[str]:
+def default_sweep_metrics(records) -> list[str]:
     have = [m for m in metric_names(records) if any(metric_value(r, m) is not None for r in records)]
     for group in (("acne_mae", "leak_mae", "acne_rate", "leak_rate"), ("penumbra_mae", "umbra_error", "lit_error"),
                   ("env_rmse", "env_de2000_mean"), ("mirror_relmse", "relmse"), ("relmse", "flip")):

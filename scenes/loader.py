@@ -78,11 +78,11 @@ import os
 import tomllib
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Callable, Mapping, Optional, Union
+from typing import Any, Callable, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
-from . import shapes
+from . import scene_params, shapes
 from . import validation as v
 from .environment import parse_environment
 from .features import infer_features
@@ -122,21 +122,29 @@ def library() -> list[tuple[str, Path]]:
 
 
 def load(path_or_name: Union[str, os.PathLike], width: Optional[int] = None, height: Optional[int] = None,
-         approximate: bool = False) -> Scene:
+         approximate: bool = False, params: Sequence[tuple[str, Any]] = ()) -> Scene:
     """Load and validate a scene: a TOML path, a Mitsuba 3 XML file (scenes.mitsuba_xml;
     `approximate`: substitute what cannot be drawn instead of failing), or a library
     name like ``box_on_plane``.
 
-    `width` / `height` override the camera's image size. Every problem with the file
-    (or the overrides) raises `SceneError`.
+    `width` / `height` override the camera's image size. `params`: scene parameters,
+    ((key path, value), …) set in the TOML document before it is validated
+    (scenes.scene_params; the scene is then named `scene_params.variant_name`). Every
+    problem with the file (or the overrides) raises `SceneError`.
     """
     text = os.fspath(path_or_name)
     if text.lower().endswith(".xml") and Path(text).is_file():
+        if params:
+            raise SceneError(text, params[0][0], "scene parameters need a TOML scene (they set keys of its file)")
         return _load_xml(Path(text), width, height, approximate)
     path = _resolve(path_or_name)
     try:
         data = _read_toml(path)
-        return _scene(data, path, {"width": width, "height": height})
+        if not params:
+            return _scene(data, path, {"width": width, "height": height})
+        data = {k: x for k, x in scene_params.apply(data, params).items() if k != "features"}
+        scene = _scene(data, path, {"width": width, "height": height})
+        return dataclasses.replace(scene, name=scene_params.variant_name(scene.name, params))
     except v.Invalid as exc:
         raise SceneError(str(path), exc.key, exc.problem) from None
     except Exception as exc:  # a bug must still read as one line naming the file

@@ -121,8 +121,10 @@ def toml_value(v) -> str:
 
 
 def entry(scene: str, tech: str, metric: str, form: str, warn: float, fail: float, params: dict | None = None,
-          comment: str = "") -> list[str]:
+          comment: str = "", shading: str | None = None) -> list[str]:
     lines = ["[[threshold]]", f'scene = "{scene}"', f'technique = "{tech}"', f'metric = "{metric}"']
+    if shading:
+        lines.append(f'shading = "{shading}"')
     if params:
         lines.append("params = { " + ", ".join(f"{k} = {toml_value(v)}" for k, v in params.items()) + " }")
     lines.append(f"{form} = {{ warn = {round_up(warn)!r}, fail = {round_up(fail)!r} }}" + comment)
@@ -136,8 +138,10 @@ def record_entries(records: list[dict], spread: dict, resolution: dict, left_out
     lines = []
     for (scene, tech), recs in groups.items():
         varying = sorted(k for k in recs[0]["params"] if len({repr(r["params"].get(k)) for r in recs}) > 1)
+        shadings = len({r.get("shading") for r in recs}) > 1  # the shading study's modes: one entry each
         for r in recs:
             params = {k: r["params"][k] for k in varying}
+            shading = r.get("shading") if shadings else None
             for metric in GUARDED:
                 value = r["metrics"].get(metric)
                 if value is None:
@@ -150,15 +154,18 @@ def record_entries(records: list[dict], spread: dict, resolution: dict, left_out
                     continue
                 resolution[tech][metric].append((m, value))
                 note = f"  # value {value:.4g}" + (f" over {count} px" if count else "")
-                lines += entry(scene, tech, metric, "max", value + m / 2, value + m, params, note)
+                lines += entry(scene, tech, metric, "max", value + m / 2, value + m, params, note, shading)
     return lines
 
 
 def mean_entries(records: list[dict], spread: dict) -> list[str]:
     swept = {r["technique"] for r in records if r["params_set"]}
+    # a technique run in several shading modes (the shading study) gets its means over its
+    # Phong records, the entry saying so (the check matches the same records)
+    shaded = {r["technique"] for r in records if r.get("shading", "phong") != "phong"}
     by_tech = defaultdict(lambda: defaultdict(list))
     for r in records:
-        if r["technique"] in swept:
+        if r["technique"] in swept or (r["technique"] in shaded and r.get("shading") != "phong"):
             continue  # a mean over a technique's records only where they share one setting
         for metric in MEANS:
             value = r["metrics"].get(metric)
@@ -174,7 +181,8 @@ def mean_entries(records: list[dict], spread: dict) -> list[str]:
             m = math.sqrt(sum(x * x for _, x in pairs)) / len(pairs)
             if can_fail(metric, mean + m):
                 lines += entry("*", tech, metric, "mean", mean + m / 2, mean + m,
-                               comment=f"  # mean {mean:.4g} over {len(pairs)} scenes")
+                               comment=f"  # mean {mean:.4g} over {len(pairs)} scenes",
+                               shading="phong" if tech in shaded else None)
     return lines
 
 

@@ -186,6 +186,12 @@ MUTANTS = (
     Mutant("report_acne_colour", "report: acne pixels drawn in the leak colour in the shadow-class picture",
            "reports/images.py", "out[outside & lit & wrong] = ACNE", "out[outside & lit & wrong] = LEAK",
            ("tests/reports/test_report.py",)),
+    Mutant("scene_param_component", "scene parameters: a vector component set one place off (.1 sets the z)",
+           "scenes/scene_params.py", "    vector[int(key)] = value", "    vector[(int(key) + 1) % len(vector)] = value",
+           ("tests/scenes/test_scene_params.py",)),
+    Mutant("study_x_of", "studies: a panel's x mapping (a light's direction to its angle) ignored",
+           "reports/plots.py", "    if x_of is not None and value is not None:", "    if False:",
+           ("tests/reports/test_scene_studies.py",)),
 )
 
 

@@ -408,3 +408,41 @@ def test_junit_marks_a_warn_in_system_out(tmp_path):
     root = ET.parse(write_junit(results, tmp_path / "j.xml")).getroot()
     (case,) = root.iter("testcase")
     assert case.find("failure") is None and case.find("system-out").text.startswith("WARN ")
+
+
+def test_a_scene_variants_name_matches_itself_though_it_holds_brackets():
+    """"area_light[lights.panel.u.0=2]" as an fnmatch pattern is a character class: the
+    entry must still match the record of that name, and only it."""
+    name = "area_light[lights.panel.u.0&lights.panel.v.2=0.5]"
+    recs = [record(scene=name, technique="pcss", penumbra_mae=0.2), record(scene="area_light", technique="pcss",
+                                                                        penumbra_mae=0.9)]
+    verdicts = evaluate(recs, [th("penumbra_mae", scene=name, technique="pcss", max=0.1)])
+    assert [(v["scene"], v["status"]) for v in verdicts] == [(name, "fail")]
+
+
+def test_make_thresholds_tells_shading_modes_apart(tmp_path):
+    """The shading study's records of one scene differ only in shading: each gets entries
+    of its own that match it alone, and a technique's means stay over its Phong records."""
+    import subprocess
+    import sys
+    import tomllib
+    from pathlib import Path
+
+    recs = []
+    for shading, err in (("flat", 0.5), ("gouraud", 0.2), ("phong", 0.01)):
+        for scene in ("ball[rings=6]", "ball[rings=12]"):
+            r = record(scene=scene, technique="forward", shading=shading, relmse=err, acne_rate=err / 10)
+            r.update(params_set={}, counts={"relmse": 1000, "acne_rate": 1000})
+            recs.append(r)
+    path = tmp_path / "results.json"
+    path.write_text(json.dumps({"records": recs, "environment": {"suite": "t", "size": 64, "spp": 8, "seeds": 2,
+                                                                 "area_samples": 4}}))
+    script = Path(__file__).resolve().parents[2] / "scripts" / "make_thresholds.py"
+    out = subprocess.run([sys.executable, str(script), str(path)], capture_output=True, text=True, check=True).stdout
+    entries = tomllib.loads(out)["threshold"]
+    verdicts = evaluate(recs, parse_thresholds({"threshold": entries}, "generated"))
+    assert verdicts and all(v["status"] == "pass" for v in verdicts)
+    per_record = [t for t in entries if "max" in t]
+    assert len(per_record) == 12 and all(t["shading"] in ("flat", "gouraud", "phong") for t in per_record)
+    means = [t for t in entries if "mean" in t]
+    assert means and all(t["shading"] == "phong" for t in means)

@@ -6,7 +6,7 @@ import json
 import pytest
 
 from harness.plan import applies
-from harness.run import default_suite, run
+from harness.run import SCENE_SWEEPS, default_suite, run
 from harness.suite import Case, Suite
 
 pytestmark = pytest.mark.mitsuba
@@ -83,7 +83,9 @@ def test_quick_default_suite_lists_every_library_scene(penumbra):
     listed = penumbra("run", "--quick", "--list", "--json").json()
     suite = default_suite(quick=True)
     assert len(listed["cases"]) + len(listed["skipped"]) == len(suite.cases)
-    assert {c["scene"] for c in listed["cases"]} == {name for name, _ in library()}
+    scenes = {c["scene"] for c in listed["cases"]}
+    assert {s for s in scenes if "[" not in s} == {name for name, _ in library()}
+    assert {s.partition("[")[0] for s in scenes if "[" in s} == {s for s, *_ in SCENE_SWEEPS}  # the scene studies
     assert listed["size"] == 48
 
 

@@ -29,7 +29,7 @@ PIXELS = 5  # the handful of pixels scripts/make_thresholds.py allows an exact t
 
 def _part_of_default_suite():
     full = default_suite()
-    cases = tuple(c for c in full.cases if (c.scene, c.technique) in PART)
+    cases = tuple(c for c in full.cases if (c.scene, c.technique) in PART and not c.scene_params)
     return dataclasses.replace(full, cases=cases)
 
 

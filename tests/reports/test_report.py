@@ -651,7 +651,31 @@ def _study_records():
             r = _rec("f", tech, params(k), 0.1, 0.01 * k, acne_mae=0.001 * k, leak_mae=0.002 * k * size)
             r["work"] = {"map_texels": 1024 ** 2, "map_bytes": size * 1024 ** 2}
             recs.append(r)
+    # scene studies: records of scene variants (scene_base, scene_params), x a scene value
+    tess = "objects.ball.rings&objects.ball.segments"
+    for rings in (6, 12):
+        for shading in ("flat", "gouraud", "phong"):
+            r = _variant_rec("b", tess, rings, "forward", 0.1 / rings, relmse_by_object={"ball": 0.05 / rings})
+            r.update(shading=shading, work={"triangles": 2 * rings * rings})
+            recs.append(r)
+    for y in (-1.0, -0.1):
+        for kind in ("bias", "slope_bias"):
+            recs.append(_variant_rec("z", "lights.sun.direction", [1.0, y, 0.0], "shadow_map", 0.1, params={kind: 1},
+                                     acne_mae=-y / 10, leak_mae=0.0, edge_error=0.01))
+    for side in (0.5, 3.0):
+        for tech in ("multi_light", "pcss", "plateaus"):
+            recs.append(_variant_rec("a", "lights.panel.u.0&lights.panel.v.2", side, tech, 0.1, penumbra_mae=side / 10))
+    for lift in (0.0, 1.0):
+        for tech in ("plateaus", "pcss"):
+            recs.append(_variant_rec("h", "objects.bunny.translate.1", lift, tech, 0.1, penumbra_mae=0.1 + lift,
+                                     umbra_error=0.01, lit_error=0.01 * lift))
     return recs
+
+
+def _variant_rec(base, path, value, technique, relmse, params=None, relmse_by_object=None, **metrics):
+    r = _rec(f"{base}[{path}={value}]", technique, dict(params or {}), relmse, 0.01, **metrics)
+    r.update(scene_base=base, scene_params={path: value}, relmse_by_object=dict(relmse_by_object or {}))
+    return r
 
 
 def test_study_series_groups_by_the_other_params():
