@@ -67,29 +67,36 @@ def load_scene(name: str, width: Optional[int] = None, height: Optional[int] = N
         raise UserError(str(exc)) from None
 
 
-def scene_param_values(args) -> tuple:
-    """--scene-param KEY.PATH=V … (where the command has it) as ((path, value), …): one
-    value each (a number, or a vector [a,b,c]); UserError naming the argument otherwise."""
+def scene_param_lists(pairs: Sequence[str], example: str = "objects.ball.rings=8") -> dict:
+    """--scene-param KEY.PATH=VALUES … → {path: [value, …]} (suite.parse_scene_values:
+    a,b,c, start:stop:num[:log] or vectors [a,b,c],[d,e,f]); UserError naming the argument."""
     from .suite import SuiteError, parse_scene_values
 
-    out: list = []
-    for pair in getattr(args, "scene_param", None) or ():
+    out: dict = {}
+    for pair in pairs:
         path, sep, text = pair.partition("=")
         if not sep or not path:
-            raise UserError(f"--scene-param {pair!r}: expected key.path=value (e.g. objects.ball.rings=8)")
+            raise UserError(f"--scene-param {pair!r}: expected key.path=values (e.g. {example})")
+        if path in out:
+            raise UserError(f"--scene-param {path}: given twice")
 
         def where(_key, problem, path=path):
             raise SuiteError("--scene-param", path, problem)
         try:
-            values = parse_scene_values(text, where)
+            out[path] = parse_scene_values(text, where)
         except SuiteError as exc:
             raise UserError(str(exc)) from None
+    return out
+
+
+def scene_param_values(args) -> tuple:
+    """--scene-param KEY.PATH=V … (where the command has it) as ((path, value), …): one
+    value each (a number, or a vector [a,b,c])."""
+    out = []
+    for path, values in scene_param_lists(getattr(args, "scene_param", None) or ()).items():
         if len(values) != 1:
             raise UserError(f"--scene-param {path}: one value here (penumbra sweep --scene-param sweeps several)")
-        if any(path == p for p, _ in out):
-            raise UserError(f"--scene-param {path}: given twice")
-        value = values[0]
-        out.append((path, tuple(value) if isinstance(value, list) else value))
+        out.append((path, tuple(values[0]) if isinstance(values[0], list) else values[0]))
     return tuple(out)
 
 

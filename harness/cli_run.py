@@ -9,7 +9,8 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from .cli_common import UserError, check_jobs, load_scene, out_dir, parse_params, print_result, warn_degenerate
+from .cli_common import (UserError, check_jobs, load_scene, out_dir, parse_params, print_result, scene_param_lists,
+                         warn_degenerate)
 
 
 def _is_suite_file(path: Path) -> bool:
@@ -273,22 +274,9 @@ def _scene_variants(ref: str, pairs) -> list[tuple]:
     without any), each loaded once here so a bad path or value is the loader's one line."""
     from scenes import SceneError, load
 
-    from .suite import SuiteError, parse_scene_values, scene_axes, scene_sets
+    from .suite import SuiteError, scene_axes, scene_sets
 
-    spec: dict = {}
-    for pair in pairs:
-        path, sep, text = pair.partition("=")
-        if not sep or not path:
-            raise UserError(f"--scene-param {pair!r}: expected key.path=a,b,c (e.g. objects.ball.rings=8,16,32)")
-        if path in spec:
-            raise UserError(f"--scene-param {path}: given twice")
-
-        def where(_key, problem, path=path):
-            raise SuiteError("--scene-param", path, problem)
-        try:
-            spec[path] = parse_scene_values(text, where)
-        except SuiteError as exc:
-            raise UserError(str(exc)) from None
+    spec = scene_param_lists(pairs, "objects.ball.rings=8,16,32")
 
     def fail(key, problem):
         raise SuiteError("--scene-param", key.removeprefix("scene_param."), problem)

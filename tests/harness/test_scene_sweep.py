@@ -123,7 +123,7 @@ def test_scene_param_mistakes_are_one_line(penumbra, tmp_path):
 
     assert_user_error(sweep("--scene-param", "objects.bal.rings=8,16"), "objects.bal.rings", "no object named")
     assert_user_error(sweep("--scene-param", "objects.ball.rings=1,8"), "objects[1].rings")
-    assert_user_error(sweep("--scene-param", "objects.ball.rings"), "expected key.path=a,b,c")
+    assert_user_error(sweep("--scene-param", "objects.ball.rings"), "expected key.path=values")
     assert_user_error(sweep("--scene-param", "objects.ball.rings=8", "--scene-param", "objects.ball.rings=9"),
                       "given twice")
     assert_user_error(sweep("--scene-param", "lights.key.position=[1,2],[3"), "vectors are written")
