@@ -271,11 +271,19 @@ def _record(rec: Any, key: str) -> None:
 
 
 def load_results(path) -> list[dict]:
-    """Read and validate results.json; returns its records. Raises CheckError."""
+    """Read and validate results.json, or the results.csv beside it (harness.results_csv);
+    returns its records. Raises CheckError."""
+    from .results_csv import is_csv, read_records
+
     source = str(path)
     raw = _read_bytes(path, "results")
     try:
-        data = json.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        text = raw.decode("utf-8")
+        data = {"records": read_records(text)} if is_csv(path) else json.loads(text)
+    except UnicodeDecodeError as exc:
+        raise CheckError(source, "", f"not UTF-8 text (byte {exc.start})") from None
+    except json.JSONDecodeError as exc:
         raise CheckError(source, "", f"not valid JSON: {exc}") from None
+    except ValueError as exc:  # a malformed results.csv
+        raise CheckError(source, "", f"not a results table: {exc}") from None
     return parse_results(data, source)

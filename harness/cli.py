@@ -22,6 +22,7 @@ from .cli_common import (ArgParser, UserError, activate_mitsuba, check_size, gro
                          scene_param_values, technique_error, warn_degenerate)
 from .cli_run import cmd_run, cmd_sweep
 from .cli_scenes import cmd_scenes
+from .cli_diff import add_parser as add_diff_parser
 from .cli_tune import add_parser as add_tune_parser
 
 EXIT_USAGE = 2
@@ -403,6 +404,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_check)
 
+    add_diff_parser(sub)
     add_tune_parser(sub)
 
     p = sub.add_parser("cache", help="the reference cache: info | clear")

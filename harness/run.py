@@ -1,4 +1,4 @@
-"""`penumbra run`: a suite of records → results.json + the HTML report.
+"""`penumbra run`: a suite of records → results.json (and results.csv) + the HTML report.
 
 A suite (harness/suite.py) is a list of cases (scene × technique × parameter set) plus
 reference settings. The built-in default suite (`default_suite`) covers every library
@@ -37,6 +37,7 @@ from scenes.files import atomic_write
 
 from .journal import journal_dir, json_default, load_unit, save_unit
 from .plan import plan
+from .results_csv import csv_text
 from .suite import Case, Suite, unique
 from .worker import run_units, truth_task, unit_task, worker_init
 
@@ -399,6 +400,7 @@ def run(suite: Suite, out_dir, jobs: int = 1, progress=None, resume: bool = Fals
     checks = _checks(records, thresholds)
     text = json.dumps(payload, indent=1, allow_nan=False, default=json_default)
     _report(out, suite, records, skipped, finished, env, elapsed, checks, jobs)
+    atomic_write(out / "results.csv", csv_text(records))  # the records as a table (harness.results_csv)
     atomic_write(out / "results.json", text)  # last: results.json exists only when complete
     shutil.rmtree(journal, ignore_errors=True)
     if checks is not None:
@@ -450,6 +452,6 @@ def _report(out: Path, suite: Suite, records, skipped, finished, env, elapsed, c
             stress = json.loads((out / "stress.json").read_text())["results"]
         except (OSError, ValueError, KeyError, TypeError):
             stress = None
-    write_report(out, records, scene_images, thresholds_result=checks, stress=stress,
+    write_report(out, records, scene_images, thresholds_result=checks, stress=stress, skipped=skipped,
                  environment={**env, "cases": len(suite.cases), "skipped cases": len(skipped),
                               "wall time (s)": round(elapsed, 1)}, jobs=jobs)

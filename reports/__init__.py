@@ -2,6 +2,7 @@
 
 Imports none of the other penumbra packages. Entry point: `write_report`.
 """
+from .diff_page import write_diff_page
 from .images import TONE_MAPPING, false_colour, shadow_classes, srgb_png
 from .pareto import pareto_front
 from .plots import DEFAULT_STUDIES, Panel, Study, error_vs_cost, error_vs_time, plot_study, plot_sweep
@@ -11,4 +12,4 @@ from .scene_images import SceneImages, TechniqueImages
 
 __all__ = ["DEFAULT_STUDIES", "Panel", "SceneImages", "Study", "TechniqueImages", "TONE_MAPPING",
            "error_vs_cost", "error_vs_time", "false_colour", "pareto_front", "plot_study", "plot_sweep", "record_key",
-           "shadow_classes", "srgb_png", "write_report"]
+           "shadow_classes", "srgb_png", "write_diff_page", "write_report"]

@@ -19,6 +19,7 @@ from .drawing import Drawer
 from .files import write_atomic
 from .plots import DEFAULT_STUDIES, Study, plot_study, plot_sweep, series_labels, study_panels
 from .records import DASH, base_scene, format_number, has_work, metric_names, params_text, record_key, skipped_passes
+from .overview import family_tables, overview
 from .rows import STATUS_RANK, env_value, json_safe, record_row, shown_params, slug, status_text, threshold_matches
 from .scene_images import SceneImages, TechniqueImages
 from .scene_section import COLOUR_BAR, Indexed, default_sweep_metrics, finish_section, scene_section
@@ -149,11 +150,6 @@ def _stress_ctx(stress) -> dict | None:
                         "broken": sum(not r["holds"] for r in rs)} for g, rs in groups.items()]}
 
 
-_ENV = Environment(loader=PackageLoader("reports", "templates"),
-                   autoescape=select_autoescape(["html", "j2", "html.j2"], default=True),
-                   trim_blocks=True, lstrip_blocks=True)
-
-
 # ----------------------------------------------------------------------------- checks and skips
 
 
@@ -221,6 +217,27 @@ def _link_rows(scene_ctx: list[dict], rows: list[dict], scene_slug: dict) -> Non
             row["anchor"] = f"scene-{scene_slug[row['scene']]}"
 
 
+def _linked_overview(over: dict, scene_ctx: list[dict]) -> dict:
+    """The overview with each cell's link on its record's card, or on the scene's
+    section for a record without pictures."""
+    cards = {t["anchor"] for c in scene_ctx for t in c["techniques"]}
+    for block in over["blocks"]:
+        for row in block["rows"]:
+            for cell, sc in zip(row["cells"], over["scenes"]):
+                if cell["href"] is not None and cell["href"] not in cards:
+                    cell["href"] = f"scene-{sc['slug']}"
+    return over
+
+
+def _with_pictures(records: list[dict], keys: list[str], scene_ctx: list[dict]) -> list[dict]:
+    """records.json's records: each with "pictures" {image, reference} (paths relative to
+    the report's folder) where its card has them — what `penumbra diff` shows side by side."""
+    cards = {(c["name"], t["key"]): {"image": t["figures"][0]["src"], "reference": c["reference"]["src"]}
+             for c in scene_ctx if c.get("reference") for t in c["techniques"] if t.get("figures")}
+    return [{**r, "pictures": cards[str(r.get("scene", "")), k]} if (str(r.get("scene", "")), k) in cards else r
+            for r, k in zip(records, keys)]
+
+
 _ENV = Environment(loader=PackageLoader("reports", "templates"),
                    autoescape=select_autoescape(["html", "j2", "html.j2"], default=True),
                    trim_blocks=True, lstrip_blocks=True)
@@ -231,7 +248,7 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
                  error_metric: str | Mapping[str, str] = "relmse",
                  sweeps: list[tuple[str, list[str]]] | None = None,
                  studies: tuple[Study, ...] | list[Study] = DEFAULT_STUDIES,
-                 stress: list[dict] | None = None,
+                 stress: list[dict] | None = None, skipped: list[dict] | None = None,
                  title: str = "penumbra report", jobs: int = 1) -> Path:
     """Write out_dir/index.html (+ images/, records.json) and return its path.
 
@@ -250,8 +267,12 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
     soft-shadow samples, env-map resolution), one per scene with data.
     stress: records of the stability suite ({group, case, bound, value, limit, holds,
     numbers}); given, the report gets a Stress section and a count in the summary.
-    jobs: processes that draw the plots while this one writes the pictures (1: all
-    here, in turn); the page is the same either way.
+    skipped: the run's skipped cases ({scene, technique, skipped: reason}): the overview
+    shows them as such. jobs: processes that draw the plots while this one writes the
+    pictures (1: all here, in turn); the page is the same either way.
+    The page opens with the overview (reports.overview: technique × scene, the family's
+    key error, linked to each record's pictures), then the records by family; scene
+    sections and studies are collapsible.
     """
     out = Path(out_dir)
     img_dir = out / "images"
@@ -273,11 +294,17 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
         shown = {f["anchor"] for f in study_figs}
         scene_ctx = [{**c, "studies": [st for st in c["studies"] if st["anchor"] in shown]}
                      for c in map(finish_section, scene_ctx)]
-    _link_rows(scene_ctx, rows, scene_slug)
-    text = json.dumps(json_safe(records), indent=1, ensure_ascii=False)
+    families = family_tables(records, lambda i, ms: record_row(records[i], keys[i], ms, thresholds, ix.anchors[i]))
+    _link_rows(scene_ctx, rows + [row for f in families for row in f["rows"]], scene_slug)
+    over = _linked_overview(overview(records, ix.anchors, list(skipped or []), scene_slug), scene_ctx)
+    for c in scene_ctx:
+        c["variant"] = bool(c["rows"]) and all(ix.records[i].get("scene_params") for i, r in enumerate(records)
+                                               if str(r.get("scene", "")) == c["name"])
+    text = json.dumps(_with_pictures(json_safe(records), keys, scene_ctx), indent=1, ensure_ascii=False)
     write_atomic(out / "records.json", lambda tmp: tmp.write_text(text, encoding="utf-8"))
     html = _ENV.get_template("index.html.j2").render(
         title=title, metrics=metrics, rows=rows, scenes=scene_ctx, has_thresholds=bool(thresholds),
+        overview=over, families=families,
         has_work=any(has_work(r) for r in records),
         statuses={k: sum(1 for t in thresholds if t.get("status") == k) for k in STATUS_RANK},
         threshold_rows=_threshold_rows(thresholds, records, rows), skipped=_skipped_rows(records, keys),

@@ -121,18 +121,28 @@ class DevTools:
 #: Run in the page after its load event (which waits for every <img>): what the test checks.
 PROBE = """(() => {
   const cells = r => [...r.cells].map(c => c.textContent.trim());
-  const summary = document.querySelector('table.records');
+  const families = [...document.querySelectorAll('table.family')];
+  const overview = [...document.querySelectorAll('table.overview td')];
+  const box = document.querySelector('table.overview').getBoundingClientRect();
+  const closed = {width: document.documentElement.scrollWidth, height: document.documentElement.scrollHeight,
+                  overview_bottom: box.bottom, viewport: [window.innerWidth, window.innerHeight],
+                  cells: overview.length, skipped: overview.filter(c => c.classList.contains('skip')).length,
+                  linked: overview.filter(c => c.querySelector('a[href^="#"]')).length,
+                  targets: overview.map(c => c.querySelector('a')).filter(a => a)
+                                   .every(a => document.getElementById(a.getAttribute('href').slice(1)))};
+  document.querySelectorAll('details').forEach(d => { d.open = true; });
   const stress = [...document.querySelectorAll('table.stress td.holds, table.stress td.broken')];
   return {
-    title: document.title,
+    title: document.title, closed: closed,
     images: [...document.images].map(i => ({src: i.getAttribute('src'), complete: i.complete,
                                             w: i.naturalWidth, h: i.naturalHeight})),
     svgs: [...document.querySelectorAll('.plot svg')].map(s => {
       const b = s.getBoundingClientRect(); return [b.width, b.height]; }),
-    head: cells(summary.tHead.rows[0]),
-    rows: [...summary.tBodies[0].rows].map(cells),
+    head: cells(families[0].tHead.rows[0]),
+    rows: families.flatMap(t => [...t.tBodies[0].rows].map(cells)),
     stress: stress.map(c => ({text: c.textContent.trim(), cls: c.className,
                               bg: getComputedStyle(c).backgroundColor})),
+    width: document.documentElement.scrollWidth,
     height: document.documentElement.scrollHeight,
   };
 })()"""
@@ -216,7 +226,10 @@ def browser():
 
 def test_report_in_headless_chromium(browser, tmp_path):
     recs, scenes, stress = _synthetic(np.random.default_rng(11))
-    index = write_report(tmp_path / "report", recs, scenes, stress=stress)
+    have = {(r["scene"], r["technique"]) for r in recs}
+    skipped = [{"scene": s, "technique": t, "skipped": f"the scene has none of: what {t} needs"}
+               for s in scenes for t in dict.fromkeys(r["technique"] for r in recs) if (s, t) not in have]
+    index = write_report(tmp_path / "report", recs, scenes, stress=stress, skipped=skipped)
     page, png = open_report(browser, index, tmp_path)
 
     assert page["title"] == "penumbra report"
@@ -227,9 +240,19 @@ def test_report_in_headless_chromium(browser, tmp_path):
     # every plot laid out; the three studies + one Pareto plot per scene at least
     assert len(page["svgs"]) >= 3 + len(scenes)
     assert all(w > 100 and h > 100 for w, h in page["svgs"]), page["svgs"]
-    # summary: one row per record, in record order, with the scene and technique cells
+    # records by family: one row per record, with the scene and technique cells
     assert page["head"][:3] == ["scene", "technique", "params"]
-    assert [(r[0], r[1]) for r in page["rows"]] == [(r["scene"], r["technique"]) for r in recs]
+    assert sorted((r[0], r[1]) for r in page["rows"]) == sorted((r["scene"], r["technique"]) for r in recs)
+    # at 1280 px: no horizontal scroll, closed or with every section open; the overview
+    # opens in the first screen, every cell that has a record links to something on the page
+    closed = page["closed"]
+    assert closed["viewport"][0] == 1280 and closed["width"] <= 1280 and page["width"] <= 1280, (closed, page["width"])
+    assert closed["overview_bottom"] <= closed["viewport"][1], closed
+    techniques = {r["technique"] for r in recs}
+    assert closed["cells"] == len(techniques) * len(scenes)
+    assert closed["skipped"] == len(skipped) and closed["linked"] == closed["cells"] - closed["skipped"], closed
+    assert closed["targets"], closed
+    assert closed["height"] < page["height"] / 2  # the sections open collapsed: the page opens short
     # stress: ✓ on green, ✗ on red
     marks = {c["text"]: c for c in page["stress"]}
     assert set(marks) == {"✓", "✗"}

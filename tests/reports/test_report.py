@@ -461,32 +461,37 @@ def test_report_exists_and_images_resolve(built):
 
 
 def test_report_summary_one_row_per_record(built):
+    """The records tables by scene family: every record in one of them, each with only
+    its family's metric columns."""
     p, records = built["parser"], built["records"]
+    families = [t for t in p.tables if t["class"] == "records family"]
+    assert sum(len(t["rows"]) for t in families) == len(records)
+    hard, soft = sorted(families, key=lambda t: "penumbra_mae" in t["head"])
+    for t in families:
+        assert t["head"][:3] == ["scene", "technique", "params"]
+        assert "time (ms)" in t["head"] and "verdict" in t["head"]
+    assert "penumbra_mae" not in hard["head"] and "edge_error" in hard["head"] and "penumbra_mae" in soft["head"]
+    rows = {(r[0]["text"], r[1]["text"]): (r, t) for t in families for r in t["rows"]}
+
+    def cell(scene, technique, column):
+        row, table = rows[(scene, technique)]
+        return row[table["head"].index(column)]
+
+    assert cell("hard<shadow>&co", "shadow_map", "time (ms)")["text"] == "12"
+    assert cell("hard<shadow>&co", "shadow_map", "acne_rate")["text"] == "0.2"
+    assert "fail" in cell("hard<shadow>&co", "shadow_map", "acne_rate")["class"]
+    assert cell("hard<shadow>&co", "shadow_map", "verdict")["text"] == "fail"
+    assert cell("hard<shadow>&co", "shadow_volume", "leak_rate")["text"] == "—"           # None metric
+    assert cell("hard<shadow>&co", "shadow_volume", "relmse")["text"] == "0.002≈"          # within noise, marked
+    assert cell("hard<shadow>&co", "shadow_volume", "verdict")["text"] == "pass"
+    assert cell("area_light", "pcss", "relmse")["text"] == "—"
+    assert "acne_rate" not in soft["head"]                                   # no record of it has one
+    assert cell("area_light", "pcss", "verdict")["text"] == "cannot resolve"
+    assert cell("area_light", "multi_light", "verdict")["text"] == "—"        # no threshold for this record
+    skipped = cell("area_light", "pcss", "skipped")
+    assert skipped["text"] == "1" and "no reflective <surface>" in skipped["title"]
     summary = [t for t in p.tables if t["class"] == "records"]
-    # the summary table holds every scene's rows; per-scene tables hold their own
-    big = max(summary, key=lambda t: len(t["rows"]))
-    assert len(big["rows"]) == len(records)
-    assert big["head"][:3] == ["scene", "technique", "params"]
-    for m in ("relmse", "flip", "acne_rate", "leak_rate", "edge_error", "penumbra_mae"):
-        assert m in big["head"]
-    assert "time (ms)" in big["head"] and "verdict" in big["head"]
-    col = {name: i for i, name in enumerate(big["head"])}
-    rows = {(r[0]["text"], r[1]["text"]): r for r in big["rows"]}
-    sm = rows[("hard<shadow>&co", "shadow_map")]
-    assert sm[col["time (ms)"]]["text"] == "12"
-    assert sm[col["acne_rate"]]["text"] == "0.2" and "fail" in sm[col["acne_rate"]]["class"]
-    assert sm[col["verdict"]]["text"] == "fail"
-    sv = rows[("hard<shadow>&co", "shadow_volume")]
-    assert sv[col["leak_rate"]]["text"] == "—"           # None metric
-    assert sv[col["relmse"]]["text"] == "0.002≈"          # within noise, marked
-    assert sv[col["verdict"]]["text"] == "pass"
-    pc = rows[("area_light", "pcss")]
-    assert pc[col["relmse"]]["text"] == "—"
-    assert pc[col["acne_rate"]]["text"] == "—"           # metric absent for this record
-    assert pc[col["verdict"]]["text"] == "cannot resolve"
-    ml = rows[("area_light", "multi_light")]
-    assert ml[col["verdict"]]["text"] == "—"             # no threshold for this record
-    assert pc[col["skipped"]]["text"] == "1" and "no reflective <surface>" in pc[col["skipped"]]["title"]
+    big = None
     # per-scene tables: two rows each
     per_scene = [t for t in summary if t is not big]
     assert sorted(len(t["rows"]) for t in per_scene) == [2, 2]
@@ -535,7 +540,7 @@ def test_report_without_images_or_thresholds(tmp_path):
     html = path.read_text()
     p = _Parser()
     p.feed(html)
-    rows = max((t for t in p.tables if t["class"] == "records"), key=lambda t: len(t["rows"]))["rows"]
+    rows = max((t for t in p.tables if t["class"] == "records family"), key=lambda t: len(t["rows"]))["rows"]
     assert len(rows) == 3 and "verdict" not in html.split("<tbody>")[0]
     assert rows[0][3]["text"] == "—"                    # NaN shown as a dash
     assert p.svg >= 2                                   # error vs time + auto sweep over samples
@@ -707,7 +712,7 @@ def test_report_studies_section(tmp_path):
     html = write_report(tmp_path, recs).read_text(encoding="utf-8")
     studies = html[html.index('<h2 id="studies">'):html.index("<h2 id=\"scene-")]
     for study in DEFAULT_STUDIES:  # shadow_pcf: scenes p and f (whose PCF sweep the filterable maps meet)
-        assert studies.count(f"<h3>{study.title} — scene") == (2 if study.key == "shadow_pcf" else 1), study.key
+        assert studies.count(f">{study.title} — scene") == (2 if study.key == "shadow_pcf" else 1), study.key
     # each study is drawn for its scene only, with its axes labelled and units stated
     assert 'id="study-shadow_bias-g"' in studies and 'id="study-soft_samples-a"' in studies
     assert 'id="study-soft_spread-a"' in studies and 'id="study-cascades-g"' in studies
@@ -799,7 +804,7 @@ def test_threshold_results_of_harness_check_mark_the_right_rows(tmp_path):
     html = write_report(tmp_path, recs, thresholds_result=checks).read_text(encoding="utf-8")
     p = _Parser()
     p.feed(html)
-    big = max((t for t in p.tables if t["class"] == "records"), key=lambda t: len(t["rows"]))
+    big = max((t for t in p.tables if t["class"] == "records family"), key=lambda t: len(t["rows"]))
     col = {name: i for i, name in enumerate(big["head"])}
     want = ["fail" if r["metrics"]["acne_rate"] > 0.2 else "pass" for r in recs]
     assert [row[col["acne_rate"]]["class"] for row in big["rows"]] == want
