@@ -30,6 +30,13 @@ def test_the_table_reads_back_as_the_records_it_was_written_from():
         assert a.get("scene_params") == b.get("scene_params") and a["reference"] == b["reference"]
     assert "acne_rate" not in back[2]["metrics"]       # a metric the record does not have stays absent
     assert back[1]["metrics"]["acne_rate"] is None     # one it has without a value stays None
+    import io
+
+    import pandas as pd
+
+    table = pd.read_csv(io.StringIO(csv_text(recs)))
+    assert len(table) == len(recs) and table["metric.relmse"].tolist() == [0.2, 0.5, 0.3]
+    assert table["scene_param.objects.ball.rings"].isna().tolist() == [True, True, False]
 
 
 @pytest.mark.parametrize("text, problem", [("", "empty file"), ("technique\nx\n", "no 'scene' column"),
@@ -100,8 +107,11 @@ def test_diff_names_the_one_record_a_lost_bias_made_worse(penumbra, tmp_path, mo
     assert "box_on_plane · shadow_map" in page and page.count("<img") == 3  # old | new | reference
     table = pd.read_csv(tmp_path / "a" / "results.csv")
     assert len(table) == len(cases) and {"scene", "technique", "metric.acne_rate", "time_s.total"} <= set(table)
-    check = penumbra("check", tmp_path / "a" / "results.csv", "--thresholds", tmp_path / "t.toml")
-    assert check.rc == 2  # no thresholds file: one line (the CSV itself was read)
+    (tmp_path / "t.toml").write_text('[[threshold]]\nscene = "box_on_plane"\ntechnique = "shadow_volume"\n'
+                                     'metric = "acne_rate"\nmax = 0.001\n')
+    verdicts = [penumbra("check", tmp_path / "a" / name, "--thresholds", tmp_path / "t.toml", "--json")
+                for name in ("results.json", "results.csv")]
+    assert [v.rc for v in verdicts] == [0, 0] and verdicts[0].json() == verdicts[1].json()
 
 
 def test_diff_mistakes_are_one_line(penumbra, tmp_path):
