@@ -73,12 +73,7 @@ def scene_param_lists(pairs: Sequence[str], example: str = "objects.ball.rings=8
     from .suite import SuiteError, parse_scene_values
 
     out: dict = {}
-    for pair in pairs:
-        path, sep, text = pair.partition("=")
-        if not sep or not path:
-            raise UserError(f"--scene-param {pair!r}: expected key.path=values (e.g. {example})")
-        if path in out:
-            raise UserError(f"--scene-param {path}: given twice")
+    for path, text in parse_params(pairs, "--scene-param", f"key.path=values (e.g. {example})").items():
 
         def where(_key, problem, path=path):
             raise SuiteError("--scene-param", path, problem)
@@ -126,15 +121,16 @@ def technique_error(exc, technique: str) -> UserError:
     return UserError(f"{where}: {exc}", key=where)
 
 
-def parse_params(pairs: Sequence[str]) -> dict:
-    """--param key=value pairs → {key: value text}."""
+def parse_params(pairs: Sequence[str], flag: str = "--param", form: str = "key=value") -> dict:
+    """`flag` key=value pairs (--param by default) → {key: value text}; UserError for a
+    pair without "=" (expected `form`) or a key given twice."""
     params = {}
     for pair in pairs:
         key, sep, value = pair.partition("=")
         if not sep or not key:
-            raise UserError(f"--param {pair!r}: expected key=value")
+            raise UserError(f"{flag} {pair!r}: expected {form}")
         if key in params:
-            raise UserError(f"--param {key}: given twice")
+            raise UserError(f"{flag} {key}: given twice")
         params[key] = value
     return params
 
