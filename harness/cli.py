@@ -120,6 +120,7 @@ def cmd_compare(args) -> int:
     from rasterizer.techniques import get
 
     from .compare import compare
+    from .plan import with_scene_fields
 
     try:
         get(args.technique).resolve(params)  # a bad technique or parameter fails before Mitsuba starts
@@ -131,11 +132,7 @@ def cmd_compare(args) -> int:
     with ground_truth_progress(args):
         record, frame, ref, orc = compare(mi, scene, scene.name, args.technique, params, args.shading, settings,
                                           reference_cache(), maps=maps)
-    if args.scene_param:  # as a run's record of the variant: its file's scene and what was set
-        from .plan import scene_fields
-
-        record = {"scene": record["scene"], **scene_fields(scene.name, scene_param_values(args)),
-                  **{k: x for k, x in record.items() if k != "scene"}}
+    record = with_scene_fields(record, scene_param_values(args))  # as a run's record of the variant
     warn_degenerate([record])
     pictures = None
     if out is not None:

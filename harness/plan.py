@@ -136,3 +136,16 @@ def scene_fields(name: str, scene_params: tuple) -> dict:
         return {}
     return {"scene_base": name.removesuffix(variant_name("", scene_params)),
             "scene_params": {k: list(x) if isinstance(x, tuple) else x for k, x in scene_params}}
+
+
+def with_scene_fields(record: dict, scene_params: tuple) -> dict:
+    """A record of a scene variant with `scene_fields` right after its "scene" key (the
+    record as it is for a scene as written)."""
+    if not scene_params:
+        return record
+    out = {}
+    for k, x in record.items():
+        out[k] = x
+        if k == "scene":
+            out.update(scene_fields(str(x), scene_params))
+    return out

@@ -17,7 +17,7 @@ import os
 
 import numpy as np
 
-from .plan import Unit
+from .plan import Unit, with_scene_fields
 
 
 def worker_init(threads: int, preload: bool = False) -> None:
@@ -116,26 +116,13 @@ def _unit_results(mi, unit: Unit, cache, truth: dict) -> list[tuple[int, dict, d
         params, tuned = _tuned_params(mi, unit, case, cache, truth)
         record, frame, ref, orc = compare(mi, scene, unit.scene_name, case.technique, params, case.shading,
                                           unit.settings, cache, memo=memo, maps=maps, truth=truth)
-        if unit.scene_params:  # after "scene": the file's scene and the parameters set on it
-            from .plan import scene_fields
-
-            record = _after_scene(record, scene_fields(unit.scene_name, unit.scene_params))
+        record = with_scene_fields(record, unit.scene_params)  # a variant's: its file's scene, what was set
         if tuned is not None:  # the record says what the suite asked and what the search chose
             from .tuned import tune_pass
 
             record = {**record, "params_set": dict(case.params), "tuned": tuned,
                       "passes": [tune_pass(tuned)] + record["passes"]}
         out.append((index, record, record_images(scene, frame, ref, orc, maps)))
-    return out
-
-
-def _after_scene(record: dict, fields: dict) -> dict:
-    """`record` with `fields` inserted after its "scene" key."""
-    out = {}
-    for k, x in record.items():
-        out[k] = x
-        if k == "scene":
-            out.update(fields)
     return out
 
 

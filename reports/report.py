@@ -297,9 +297,9 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
     families = family_tables(records, lambda i, ms: record_row(records[i], keys[i], ms, thresholds, ix.anchors[i]))
     _link_rows(scene_ctx, rows + [row for f in families for row in f["rows"]], scene_slug)
     over = _linked_overview(overview(records, ix.anchors, list(skipped or []), scene_slug), scene_ctx)
+    variants = {str(r.get("scene", "")) for r in records if r.get("scene_params")}
     for c in scene_ctx:
-        c["variant"] = bool(c["rows"]) and all(ix.records[i].get("scene_params") for i, r in enumerate(records)
-                                               if str(r.get("scene", "")) == c["name"])
+        c["variant"] = c["name"] in variants
     text = json.dumps(_with_pictures(json_safe(records), keys, scene_ctx), indent=1, ensure_ascii=False)
     write_atomic(out / "records.json", lambda tmp: tmp.write_text(text, encoding="utf-8"))
     html = _ENV.get_template("index.html.j2").render(
