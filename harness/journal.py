@@ -55,12 +55,21 @@ def load_unit(journal: Path, unit: Unit):
     if not path.exists() or not (journal / f"{unit.key}.npz").exists():
         return None
     entries = json.loads(path.read_text())
-    with np.load(journal / f"{unit.key}.npz") as z:
-        images = {}
+    images = load_images(journal, unit)
+    return [(i, record, images.get(i, {})) for i, record in entries]
+
+
+def load_images(journal: Path, unit: Unit) -> dict[int, dict]:
+    """A journalled unit's images: case index → {name: array} ({} for a unit not there)."""
+    path = journal / f"{unit.key}.npz"
+    if not path.exists():
+        return {}
+    images: dict = {}
+    with np.load(path) as z:
         for name in z.files:
             i, key = name.split("/", 1)
             images.setdefault(int(i), {})[key] = z[name]
-    return [(i, record, images.get(i, {})) for i, record in entries]
+    return images
 
 
 def json_default(value):

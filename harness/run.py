@@ -31,11 +31,12 @@ import platform
 import shutil
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from collections.abc import Mapping
 from pathlib import Path
 
 from scenes.files import atomic_write
 
-from .journal import journal_dir, json_default, load_unit, save_unit
+from .journal import journal_dir, json_default, load_images, load_unit, save_unit
 from .plan import plan
 from .results_csv import csv_text
 from .suite import Case, Suite, unique
@@ -350,8 +351,8 @@ def run(suite: Suite, out_dir, jobs: int = 1, progress=None, resume: bool = Fals
     def on_done(unit, results, reused=False):
         if not reused:
             save_unit(journal, unit, results)
-        for i, record, images in results:  # one progress step per record (a sweep's too)
-            finished[i] = (record, images)
+        for i, record, _ in results:  # one progress step per record (a sweep's too)
+            finished[i] = (record, unit)  # its images stay in the journal until the report reads them
             count[0] += 1
             if progress:
                 progress(count[0], total, cases[i])
@@ -399,7 +400,7 @@ def run(suite: Suite, out_dir, jobs: int = 1, progress=None, resume: bool = Fals
     payload = {"records": records, "skipped": skipped, "environment": env, "time_s": elapsed}
     checks = _checks(records, thresholds)
     text = json.dumps(payload, indent=1, allow_nan=False, default=json_default)
-    _report(out, suite, records, skipped, finished, env, elapsed, checks, jobs)
+    _report(out, suite, records, skipped, finished, journal, env, elapsed, checks, jobs)
     atomic_write(out / "results.csv", csv_text(records))  # the records as a table (harness.results_csv)
     atomic_write(out / "results.json", text)  # last: results.json exists only when complete
     shutil.rmtree(journal, ignore_errors=True)
@@ -432,20 +433,51 @@ def _technique_images(images: dict, band_px: float):
     return TechniqueImages(images["image"], shadow, visibility, valid, images.get("flip"), band)
 
 
-def _report(out: Path, suite: Suite, records, skipped, finished, env, elapsed, checks, jobs: int) -> None:
-    from reports import SceneImages, record_key, write_report
+class JournalImages(Mapping):
+    """scene name → reports.SceneImages, read from the run's journal (DIR/.partial: each
+    finished unit's arrays) when the report reaches that scene: one scene's arrays in
+    memory at a time, not every record's (about 2 MB a record at 256²: the main process
+    held 560 MB of them on the default suite). finished: case index → (record, unit)."""
+
+    def __init__(self, journal: Path, finished: dict, band_px: float):
+        self._journal, self._band_px, self._last = journal, band_px, (None, None)
+        self._scenes: dict = {}  # scene → [(case index, record, unit)] in case order
+        for i in sorted(finished):
+            record, unit = finished[i]
+            self._scenes.setdefault(record["scene"], []).append((i, record, unit))
+
+    def __iter__(self):
+        return iter(self._scenes)
+
+    def __len__(self) -> int:
+        return len(self._scenes)
+
+    def __getitem__(self, scene: str):
+        from reports import SceneImages, record_key
+
+        if self._last[0] == scene:
+            return self._last[1]
+        entries = self._scenes[scene]  # KeyError for a scene without records, as a dict's
+        self._last = (None, None)  # the previous scene's arrays go before this one's come
+        loaded: dict = {}
+        for unit in {unit.key: unit for _, _, unit in entries}.values():
+            loaded.update(load_images(self._journal, unit))
+        first = loaded[entries[0][0]]
+        techniques = {record_key(record): _technique_images(loaded[i], self._band_px) for i, record, _ in entries}
+        self._last = (scene, SceneImages(first["reference"], techniques, self._band_px))
+        return self._last[1]
+
+
+def _report(out: Path, suite: Suite, records, skipped, finished, journal: Path, env, elapsed, checks,
+            jobs: int) -> None:
+    from reports import write_report
 
     from .metrics import boundary_band
 
     # the records' band: compare's default, which tests/harness/test_compare.py holds equal
     # to the metrics' (importing compare here would load colour-science and FLIP for it)
     band_px = inspect.signature(boundary_band).parameters["band_px"].default
-    scenes: dict = {}
-    for i in sorted(finished):
-        record, images = finished[i]
-        entry = scenes.setdefault(record["scene"], {"reference": images["reference"], "techniques": {}})
-        entry["techniques"][record_key(record)] = _technique_images(images, band_px)
-    scene_images = {s: SceneImages(e["reference"], e["techniques"], band_px) for s, e in scenes.items()}
+    scene_images = JournalImages(journal, finished, band_px)
     stress = None
     if (out / "stress.json").is_file():  # `penumbra stress --out DIR` ran before: its section
         try:

@@ -252,8 +252,9 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
                  title: str = "penumbra report", jobs: int = 1) -> Path:
     """Write out_dir/index.html (+ images/, records.json) and return its path.
 
-    records: result records (plain dicts). scenes: scene name → SceneImages (may
-    miss scenes: their records still get tables and plots). thresholds_result:
+    records: result records (plain dicts). scenes: scene name → SceneImages, a dict or
+    any Mapping, read one scene at a time in section order (may miss scenes: their
+    records still get tables and plots). thresholds_result:
     `{scene, technique, metric, value, limit, status: pass|warn|fail|cannot_resolve}`
     as harness.check.evaluate returns them (optional "form": max|mean|p95 — only
     `max` results mark a record's row; "params" (the record's full params), "key"/"id"
@@ -277,7 +278,8 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
     out = Path(out_dir)
     img_dir = out / "images"
     img_dir.mkdir(parents=True, exist_ok=True)
-    records, scenes, thresholds = list(records), dict(scenes or {}), list(thresholds_result or [])
+    # scenes may be any Mapping (harness reads each scene's arrays when its section is written)
+    records, scenes, thresholds = list(records), scenes if scenes is not None else {}, list(thresholds_result or [])
     metrics = metric_names(records)
     scene_names = _scene_names(records, scenes)
     taken: set[str] = set()

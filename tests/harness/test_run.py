@@ -339,3 +339,43 @@ def test_a_tuned_bias_is_tune_bias_choice_searched_once_then_cached(tmp_path, ca
     again = run(suite, tmp_path / "b", jobs=1)["records"][0]
     assert again["tuned"]["cached"] and again["passes"][0]["status"] == "reused"
     assert again["params"] == first["params"] and again["metrics"] == first["metrics"]
+
+
+def test_the_report_reads_each_scenes_arrays_from_the_journal_one_scene_at_a_time(tmp_path):
+    """The main process keeps no record's arrays: JournalImages reads a scene's from the
+    journal when its section asks, equal to what the unit journalled, and lets the
+    previous scene's go."""
+    import gc
+    import weakref
+
+    import numpy as np
+
+    import scenes
+    from harness.journal import save_unit
+    from harness.plan import Unit
+    from harness.reference import ReferenceSettings
+    from harness.run import JournalImages
+
+    rng = np.random.default_rng(3)
+    finished, arrays = {}, {}
+    for n, name in enumerate(("box_on_plane", "stairs")):
+        case = Case(name, "forward")
+        unit = Unit(name, scenes.load(name, width=8, height=8), "forward", "phong", ((n, case),), ReferenceSettings())
+        images = {"reference": rng.random((8, 8, 3), dtype=np.float32), "image": rng.random((8, 8, 3), dtype=np.float32),
+                  "flip": rng.random((8, 8), dtype=np.float32)}
+        record = {"scene": name, "technique": "forward", "params": {}, "shading": "phong"}
+        save_unit(tmp_path, unit, [(n, record, images)])
+        finished[n], arrays[name] = (record, unit), images
+    lazy = JournalImages(tmp_path, finished, 2.0)
+    assert list(lazy) == ["box_on_plane", "stairs"] and len(lazy) == 2
+    first = lazy["box_on_plane"]
+    assert np.array_equal(first.reference, arrays["box_on_plane"]["reference"])
+    (tech,) = first.techniques.values()
+    assert np.array_equal(tech.image, arrays["box_on_plane"]["image"]) and np.array_equal(tech.flip,
+                                                                                           arrays["box_on_plane"]["flip"])
+    assert lazy["box_on_plane"] is first                      # the scene being written is kept
+    gone = weakref.ref(first)
+    del first, tech
+    assert lazy["stairs"] is not None and lazy.get("none") is None
+    gc.collect()
+    assert gone() is None                                     # and let go once the next is read
