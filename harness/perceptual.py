@@ -8,6 +8,7 @@ Rec.709 RGB; argument order is always (test, reference, ...).
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 
 import flip_evaluator
@@ -37,6 +38,41 @@ _FLIP_TARGET = 0.85
 _FLT_EPS = np.float32(np.finfo(np.float32).eps)
 
 _log = logging.getLogger(__name__)
+
+#: FLIP's viewing condition: flip-evaluator's default pixels per degree (a 0.7 m wide 4K
+#: monitor seen from 0.7 m), which penumbra keeps.
+FLIP_PPD = 67.0209
+
+
+def flip_reach_px(ppd: float = FLIP_PPD) -> int:
+    """How far, in pixels, one pixel's FLIP error sees: the larger radius of FLIP's two
+    filters (the FLIP paper, Sections 4.1–4.2; flip-evaluator 1.7): the colour pipeline's
+    spatial filter, radius ⌈3·√(b_max / (2π²))·ppd⌉ with its widest Gaussian's b_max =
+    0.04 (10 px at 67 ppd), and the feature detectors' Gaussian, σ = ½·0.082·ppd and
+    radius ⌈3σ⌉ (9 px)."""
+    spatial = math.ceil(3.0 * math.sqrt(0.04 / (2.0 * math.pi**2)) * ppd)
+    feature = math.ceil(3.0 * 0.5 * 0.082 * ppd)
+    return max(spatial, feature)
+
+
+def content_window(test: np.ndarray, reference: np.ndarray, reach: int) -> tuple[slice, slice] | None:
+    """The rows and columns FLIP has to evaluate for two (H, W, 3) images, or None when
+    that is all of them: the bounding box of the pixels that are not black in either,
+    grown by `reach`. Outside it both images are black for `reach` pixels around, so
+    every filter FLIP applies there sums zeros and the error is exactly 0; inside, every
+    tap a pixel's filters take is in the window or is black, as it is beyond the window's
+    edge (FLIP clamps to the edge, and the edge pixels are black) — the window's map is
+    the whole map's, bit for bit."""
+    lit = (test > 0).any(axis=2) | (reference > 0).any(axis=2)
+    rows, cols = np.flatnonzero(lit.any(axis=1)), np.flatnonzero(lit.any(axis=0))
+    h, w = lit.shape
+    if rows.size == 0:
+        return slice(0, 0), slice(0, 0)
+    y0, y1 = max(0, rows[0] - reach), min(h, rows[-1] + 1 + reach)
+    x0, x1 = max(0, cols[0] - reach), min(w, cols[-1] + 1 + reach)
+    if (y1 - y0) * (x1 - x0) == h * w:
+        return None
+    return slice(int(y0), int(y1)), slice(int(x0), int(x1))
 
 
 @dataclass(frozen=True)
@@ -192,9 +228,26 @@ def flip_evaluate(test, reference, mode: str = "HDR", valid=None) -> tuple[np.nd
         params = exposures.parameters()
         _log.debug("HDR-FLIP: %d exposures, %.3f to %.3f (from the %s pixels)",
                    exposures.count, exposures.start, exposures.stop, exposures.source)
-    emap, _, _ = flip_evaluator.evaluate(r, t, mode, applyMagma=False,
-                                         computeMeanError=False, parameters=params)
-    return np.asarray(emap, dtype=np.float32).reshape(t.shape[:2]), exposures
+    return _evaluate_window(t, r, mode, params), exposures
+
+
+def _evaluate_window(t: np.ndarray, r: np.ndarray, mode: str, params: dict) -> np.ndarray:
+    """flip-evaluator's map (H, W) float32 of float32 (H, W, 3) images, evaluated on
+    their `content_window` only (the rest of the map is 0: the images are black there)."""
+    window = content_window(t, r, flip_reach_px())
+    if window is None:
+        return _flip_call(t, r, mode, params)
+    out = np.zeros(t.shape[:2], np.float32)
+    rows, cols = window
+    if out[rows, cols].size:
+        out[rows, cols] = _flip_call(np.ascontiguousarray(t[rows, cols]), np.ascontiguousarray(r[rows, cols]),
+                                     mode, params)
+    return out
+
+
+def _flip_call(t: np.ndarray, r: np.ndarray, mode: str, params: dict) -> np.ndarray:
+    emap, _, _ = flip_evaluator.evaluate(r, t, mode, applyMagma=False, computeMeanError=False, parameters=params)
+    return np.asarray(emap, dtype=np.float32).reshape(t.shape[:2])
 
 
 def flip_map(test, reference, mode: str = "HDR", valid=None) -> np.ndarray:

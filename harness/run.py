@@ -211,27 +211,34 @@ def _tasks(units, jobs: int) -> list[list]:
     return sorted(tasks, key=lambda t: -sum(len(u.cases) for u in t))
 
 
-def start_pool(jobs: int) -> ProcessPoolExecutor:
-    """`jobs` spawned worker processes, started now (each imports the rasterizer and the
-    metrics while the caller goes on: planning, the variant probe)."""
+def start_pool(jobs: int, preload: bool = True) -> ProcessPoolExecutor:
+    """`jobs` spawned worker processes, started now (with `preload`, each imports the
+    rasterizer and the metrics while the caller goes on: planning, the variant probe)."""
     from .runtime import worker_threads
 
     # spawn, not fork: a process that has loaded Dr.Jit/LLVM cannot be forked safely
     pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=worker_init,
-                               initargs=(worker_threads(jobs), True))
+                               initargs=(worker_threads(jobs), preload))
     for _ in range(jobs):  # a pool spawns a worker per submitted task
         pool.submit(os.getpid)
     return pool
 
 
-def _execute_local(units, jobs: int, cache_root, on_done, choice=None, pool=None, on_truth=None) -> None:
+def _execute_local(units, jobs: int, cache_root, on_done, choice=None, pool=None, on_truth=None,
+                   truth_pool=None) -> None:
     """Run units in this process (jobs = 1) or in `pool`'s workers (started by
-    `start_pool(jobs)` unless given); on_done(unit, results) as each finishes. With
+    `start_pool(jobs)` unless given; `truth_pool` likewise, for the ground truth: below);
+    on_done(unit, results) as each finishes. With
     workers, the ground truth comes first: each distinct reference and oracle set missing
     from the cache is its own job (as on a Dask cluster), and a task (`_tasks`: units of
     one scene) is submitted once everything it reads is in the cache — no worker sits on
     another's cache lock. Ctrl-C cancels what has not started. choice: the VariantChoice
-    (None: `choose_variant()`)."""
+    (None: `choose_variant()`).
+
+    Ground-truth jobs run in workers of their own, which end when the last one is done:
+    a worker that has rendered with Mitsuba keeps Dr.Jit's and LLVM's memory (~350 MB on
+    the default suite), and the techniques and metrics a unit needs on top of it made a
+    worker's peak 650 MB; apart, neither kind passes ~540 MB."""
     from .variant import choose_variant
 
     choice = choice if choice is not None else choose_variant()
@@ -262,18 +269,24 @@ def _execute_local(units, jobs: int, cache_root, on_done, choice=None, pool=None
             truths.setdefault(name, (unit.scene, unit.settings, part, key))
     ready = {name for name, (*_, key) in truths.items() if cache.get(key) is not None}  # no job for those
     pool = pool if pool is not None else start_pool(jobs)
+    if truth_pool is None and len(ready) < len(truths):
+        truth_pool = start_pool(jobs, preload=False)
     try:
-        _schedule(pool, jobs, tasks, needs, truths, ready, cache_root, choice, on_done, on_truth)
+        _schedule(pool, jobs, tasks, needs, truths, ready, cache_root, choice, on_done, on_truth, truth_pool)
     finally:
+        if truth_pool is not None:
+            truth_pool.shutdown(wait=True, cancel_futures=True)
         pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _schedule(pool, jobs: int, tasks, needs, truths: dict, ready: set, cache_root, choice, on_done,
-              on_truth=None) -> None:
-    """Keep `jobs` + 1 jobs in the pool (so that the order is this one, not the pool's
+              on_truth=None, truth_pool=None) -> None:
+    """Keep `jobs` + 1 jobs in the pools (so that the order is this one, not a pool's
     queue's): the missing ground truth first — a scene's oracles, then its reference,
     scenes by the work they hold up — then the tasks whose ground truth is in the cache,
-    biggest first; small tasks are the last to run, and the workers finish together."""
+    biggest first; small tasks are the last to run, and the workers finish together.
+    Ground-truth jobs go to `truth_pool` (None: `pool`), which is shut down, its
+    workers' memory released, once the last of them is done."""
     def size(task):
         return sum(len(u.cases) for u in task)
 
@@ -291,7 +304,8 @@ def _schedule(pool, jobs: int, tasks, needs, truths: dict, ready: set, cache_roo
             if queue:
                 name = queue.pop(0)
                 scene, settings, part, _ = truths[name]
-                pending[pool.submit(truth_task, choice, scene, settings, cache_root, part)] = ("truth", name)
+                pending[(truth_pool or pool).submit(truth_task, choice, scene, settings, cache_root, part)] = (
+                    "truth", name)
                 continue
             free = next((i for i, (_, need) in enumerate(waiting) if need <= ready), None)
             if free is None:
@@ -314,6 +328,9 @@ def _schedule(pool, jobs: int, tasks, needs, truths: dict, ready: set, cache_roo
             else:
                 finished.append((item, result))
         fill()  # the workers get their next job before this process journals the results
+        if truth_pool is not None and not queue and not any(kind == "truth" for kind, _ in pending.values()):
+            truth_pool.shutdown(wait=False)  # no more ground truth: its workers exit
+            truth_pool = None
         for task, result in finished:
             for unit, results in zip(task, result):
                 on_done(unit, results)

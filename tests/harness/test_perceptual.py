@@ -210,3 +210,85 @@ def test_ldr_mode_ignores_the_mask():
     fmap, used = perceptual.flip_evaluate(t, r, "LDR", valid)
     assert used is None
     assert np.array_equal(fmap, perceptual.flip_map(t, r, "LDR"))
+
+
+# FLIP evaluated on the images' content window (perceptual.content_window) ------------
+
+def whole_map(test, ref, mode="HDR", params=None):
+    """flip-evaluator's map of the whole images, as flip_evaluate would pass them."""
+    params = params if params is not None else {"startExposure": -2.0, "stopExposure": 2.0, "numExposures": 4}
+    emap, _, _ = flip_evaluator.evaluate(np.ascontiguousarray(ref, np.float32), np.ascontiguousarray(test, np.float32),
+                                         mode, applyMagma=False, computeMeanError=False, parameters=params)
+    return np.asarray(emap, np.float32).reshape(test.shape[:2])
+
+
+def boxed_pair(rows, cols, size=96, seed=3):
+    """A textured HDR object in rows × cols of a black size² image, and a noisy test image."""
+    rng = np.random.default_rng(seed)
+    ref = np.zeros((size, size, 3), np.float32)
+    ref[rows, cols] = rng.uniform(0.0, 3.0, ref[rows, cols].shape)
+    test = np.clip(ref * rng.normal(1.0, 0.3, ref.shape), 0.0, None).astype(np.float32)
+    return test, ref
+
+
+def test_flips_reach_follows_its_filters_at_67_ppd():
+    """⌈3·√(0.04 / 2π²)·67.02⌉ = ⌈9.05⌉ = 10 (the colour filter), ⌈3·0.041·67.02⌉ = 9."""
+    assert perceptual.flip_reach_px() == 10
+    assert perceptual.flip_reach_px(30.0) == 5  # ⌈4.05⌉ and ⌈3.69⌉
+
+
+@pytest.mark.parametrize("rows, cols", [
+    (slice(30, 60), slice(40, 70)),  # inside: a window on every side
+    (slice(0, 25), slice(50, 96)),  # touching the top and right edges
+    (slice(80, 96), slice(0, 96)),  # a band along the bottom
+])
+def test_the_windowed_map_is_the_whole_map_bit_for_bit(rows, cols):
+    test, ref = boxed_pair(rows, cols)
+    params = {"startExposure": -2.0, "stopExposure": 2.0, "numExposures": 4}
+    assert perceptual.content_window(test, ref, perceptual.flip_reach_px()) is not None  # it does crop
+    got = perceptual._evaluate_window(test, ref, "HDR", params)
+    np.testing.assert_array_equal(got, whole_map(test, ref, params=params))
+
+
+def test_a_window_one_pixel_short_of_flips_reach_changes_the_map(monkeypatch):
+    """The reach is what makes the window exact: one pixel less and the errors that
+    spread past the object are cut off."""
+    test, ref = boxed_pair(slice(30, 60), slice(40, 70))
+    params = {"startExposure": -2.0, "stopExposure": 2.0, "numExposures": 4}
+    monkeypatch.setattr(perceptual, "flip_reach_px", lambda: 9)
+    assert not np.array_equal(perceptual._evaluate_window(test, ref, "HDR", params),
+                              whole_map(test, ref, params=params))
+
+
+def test_content_in_either_image_widens_the_window():
+    """A pixel lit only in the test image (light leaking onto a black background) is
+    content too: its error is in the map."""
+    test, ref = boxed_pair(slice(30, 60), slice(40, 70))
+    test[5, 5] = 4.0
+    rows, cols = perceptual.content_window(test, ref, 10)
+    assert (rows.start, cols.start) == (0, 0) and (rows.stop, cols.stop) == (70, 80)
+    fmap = perceptual.flip_map(test, ref, "HDR")
+    assert fmap[5, 5] > 0.1
+
+
+def test_content_everywhere_or_nowhere():
+    test, ref = boxed_pair(slice(5, 91), slice(5, 91))
+    assert perceptual.content_window(test, ref, 10) is None  # the whole image: FLIP as it is
+    black = np.zeros((16, 16, 3), np.float32)
+    assert perceptual.content_window(black, black, 10) == (slice(0, 0), slice(0, 0))
+    np.testing.assert_array_equal(perceptual._evaluate_window(black, black, "LDR", {}), np.zeros((16, 16)))
+
+
+def test_a_rendered_scene_pair_windowed_is_the_whole_map():
+    """A real pair: two_mirrors (half its frame black) by forward against planar, at 96²,
+    with the exposure range flip_evaluate chooses."""
+    from rasterizer import render
+    from scenes import load
+
+    scene = load("two_mirrors", width=96, height=96)
+    test, ref = render(scene, "mirror").color, render(scene, "forward").color
+    fmap, used = perceptual.flip_evaluate(test, ref, "HDR")
+    t, r = np.clip(test, 0, None).astype(np.float32), np.clip(ref, 0, None).astype(np.float32)
+    assert perceptual.content_window(t, r, 10) is not None
+    np.testing.assert_array_equal(fmap, whole_map(t, r, params=used.parameters()))
+    assert fmap.max() > 0.05

@@ -129,34 +129,37 @@ def test_warm_up_loads_every_kernel_of_the_real_render():
 
 class FakePool:
     """Runs submitted jobs on threads (stand-ins for the tasks) and records what was
-    submitted and how many jobs were in the pool at once."""
+    submitted, how many jobs were in the pool at once (`of`: the pool whose count this
+    one shares) and its shutdown calls."""
 
-    def __init__(self, workers: int):
+    def __init__(self, workers: int, of: "FakePool | None" = None):
         import threading
         from concurrent.futures import ThreadPoolExecutor
 
         self.threads = ThreadPoolExecutor(workers)
+        self.count = of or self
         self.lock = threading.Lock()
-        self.jobs, self.outstanding, self.most = [], 0, 0
+        self.jobs, self.outstanding, self.most, self.shutdowns = [], 0, 0, []
 
     def submit(self, fn, *args):
         import time
 
-        name = fn.__name__
-        with self.lock:
+        name, count = fn.__name__, self.count
+        with count.lock:
             self.jobs.append((name, args))
-            self.outstanding += 1
-            self.most = max(self.most, self.outstanding)
+            count.outstanding += 1
+            count.most = max(count.most, count.outstanding)
 
         def job():
             time.sleep(0.01)
-            with self.lock:
-                self.outstanding -= 1
+            with count.lock:
+                count.outstanding -= 1
             return {} if name == "truth_task" else [[] for _ in args[0]]
 
         return self.threads.submit(job)
 
     def shutdown(self, wait=True, cancel_futures=False):
+        self.shutdowns.append(wait)
         self.threads.shutdown(wait=wait, cancel_futures=cancel_futures)
 
 
@@ -178,13 +181,38 @@ def test_the_pool_gets_the_missing_ground_truth_first_then_the_tasks(tmp_path):
     for key in ground_truth_keys(a, settings, choice.variant, version).values():  # box_on_plane: all cached
         cache.put(key, {"x": np.zeros((2, 2), np.float32)}, {})
     pool, done = FakePool(2), []
-    run_mod._execute_local(units, 2, str(tmp_path / "cache"), lambda unit, results: done.append(unit), choice, pool)
-    kinds = [name for name, _ in pool.jobs]
-    truths = [args[4] for name, args in pool.jobs if name == "truth_task"]
+    truth_pool = FakePool(2, of=pool)
+    run_mod._execute_local(units, 2, str(tmp_path / "cache"), lambda unit, results: done.append(unit), choice, pool,
+                           truth_pool=truth_pool)
+    truths = [args[4] for name, args in truth_pool.jobs]
     assert truths == ["oracles", "reference"]  # area_light's only, oracles first
-    assert all(args[1] is b for name, args in pool.jobs if name == "truth_task")
-    assert "unit_task" in kinds and pool.most <= 3  # jobs + 1 at most
+    assert all(name == "truth_task" and args[1] is b for name, args in truth_pool.jobs)  # in workers of their own
+    assert pool.jobs and all(name == "unit_task" for name, _ in pool.jobs)
+    assert pool.most <= 3  # jobs + 1 at most, in both pools together
     assert sorted(id(u) for u in done) == sorted(id(u) for u in units)  # every unit once
     # area_light's task waited for its ground truth
-    first_area = next(i for i, (name, args) in enumerate(pool.jobs) if name == "unit_task" and args[0][0].scene is b)
-    assert first_area > max(i for i, (name, _) in enumerate(pool.jobs) if name == "truth_task")
+    area = [args[0][0].scene is b for _, args in pool.jobs]
+    assert area.count(True) == 1 and truth_pool.jobs
+    # the ground truth's workers were let go once it was done (without waiting), then joined
+    assert truth_pool.shutdowns[0] is False and pool.shutdowns == [True]
+
+
+def test_a_run_with_its_ground_truth_cached_starts_no_ground_truth_workers(tmp_path, monkeypatch):
+    import numpy as np
+
+    from harness.cache import ReferenceCache
+    from harness.ground_truth import ground_truth_keys
+
+    choice = variant.VariantChoice("llvm_ad_rgb", "test", None)
+    a = scenes.load("box_on_plane", 8, 8)
+    settings = ReferenceSettings()
+    cache = ReferenceCache(tmp_path / "cache")
+    for key in ground_truth_keys(a, settings, choice.variant, importlib.metadata.version("mitsuba")).values():
+        cache.put(key, {"x": np.zeros((2, 2), np.float32)}, {})
+    started = []
+    monkeypatch.setattr(run_mod, "start_pool", lambda *args, **kw: started.append(args) or FakePool(2))
+    units = [Unit("box_on_plane", a, f"t{i}", "phong", ((i, Case("box_on_plane", f"t{i}")),), settings)
+             for i in range(3)]
+    pool = FakePool(2)
+    run_mod._execute_local(units, 2, str(tmp_path / "cache"), lambda unit, results: None, choice, pool)
+    assert started == [] and len(pool.jobs) == 3
