@@ -225,10 +225,12 @@ def start_pool(jobs: int, preload: bool = True) -> ProcessPoolExecutor:
 
 
 def _execute_local(units, jobs: int, cache_root, on_done, choice=None, pool=None, on_truth=None,
-                   truth_pool=None) -> None:
+                   truth_pool=None, journal: Path | None = None) -> None:
     """Run units in this process (jobs = 1) or in `pool`'s workers (started by
     `start_pool(jobs)` unless given; `truth_pool` likewise, for the ground truth: below);
-    on_done(unit, results) as each finishes. With
+    on_done(unit, results, journalled) as each finishes — journalled: the workers have
+    written the unit to `journal` (harness.journal.save_unit; given, the workers do,
+    and its results come without their images). With
     workers, the ground truth comes first: each distinct reference and oracle set missing
     from the cache is its own job (as on a Dask cluster), and a task (`_tasks`: units of
     one scene) is submitted once everything it reads is in the cache — no worker sits on
@@ -246,7 +248,7 @@ def _execute_local(units, jobs: int, cache_root, on_done, choice=None, pool=None
         return
     if jobs <= 1:
         for unit, results in run_units(_by_scene(units), cache_root, choice):
-            on_done(unit, results)
+            on_done(unit, results, False)
         return
     import importlib.metadata
 
@@ -272,7 +274,8 @@ def _execute_local(units, jobs: int, cache_root, on_done, choice=None, pool=None
     if truth_pool is None and len(ready) < len(truths):
         truth_pool = start_pool(jobs, preload=False)
     try:
-        _schedule(pool, jobs, tasks, needs, truths, ready, cache_root, choice, on_done, on_truth, truth_pool)
+        _schedule(pool, jobs, tasks, needs, truths, ready, cache_root, choice, on_done, on_truth, truth_pool,
+                  journal)
     finally:
         if truth_pool is not None:
             truth_pool.shutdown(wait=True, cancel_futures=True)
@@ -280,7 +283,7 @@ def _execute_local(units, jobs: int, cache_root, on_done, choice=None, pool=None
 
 
 def _schedule(pool, jobs: int, tasks, needs, truths: dict, ready: set, cache_root, choice, on_done,
-              on_truth=None, truth_pool=None) -> None:
+              on_truth=None, truth_pool=None, journal: Path | None = None) -> None:
     """Keep `jobs` + 1 jobs in the pools (so that the order is this one, not a pool's
     queue's): the missing ground truth first — a scene's oracles, then its reference,
     scenes by the work they hold up — then the tasks whose ground truth is in the cache,
@@ -311,7 +314,8 @@ def _schedule(pool, jobs: int, tasks, needs, truths: dict, ready: set, cache_roo
             if free is None:
                 return
             task, _ = waiting.pop(free)
-            pending[pool.submit(unit_task, task, cache_root, choice)] = ("units", task)
+            pending[pool.submit(unit_task, task, cache_root, choice, None if journal is None else str(journal))] = (
+                "units", task)
 
     fill()
     while pending:
@@ -333,7 +337,7 @@ def _schedule(pool, jobs: int, tasks, needs, truths: dict, ready: set, cache_roo
             truth_pool = None
         for task, result in finished:
             for unit, results in zip(task, result):
-                on_done(unit, results)
+                on_done(unit, results, journal is not None)
     if waiting:  # cannot happen: every need is in the cache or was queued
         raise RuntimeError(f"{len(waiting)} tasks never got their ground truth")
 
@@ -365,8 +369,8 @@ def run(suite: Suite, out_dir, jobs: int = 1, progress=None, resume: bool = Fals
     if on_skipped is not None and skips:
         on_skipped([s for _, s in skips])
 
-    def on_done(unit, results, reused=False):
-        if not reused:
+    def on_done(unit, results, journalled=False):
+        if not journalled:
             save_unit(journal, unit, results)
         for i, record, _ in results:  # one progress step per record (a sweep's too)
             finished[i] = (record, unit)  # its images stay in the journal until the report reads them
@@ -380,7 +384,7 @@ def run(suite: Suite, out_dir, jobs: int = 1, progress=None, resume: bool = Fals
         if done is None:
             todo.append(unit)
         else:
-            on_done(unit, done, reused=True)
+            on_done(unit, done, journalled=True)
     resumed = len(units) - len(todo)
     cache_root = os.environ.get("PENUMBRA_CACHE")
     # local workers start before the variant probe: their imports overlap it
@@ -398,7 +402,7 @@ def run(suite: Suite, out_dir, jobs: int = 1, progress=None, resume: bool = Fals
             finally:
                 client.close()
         else:
-            _execute_local(todo, jobs, cache_root, on_done, choice, pool, truth_progress)
+            _execute_local(todo, jobs, cache_root, on_done, choice, pool, truth_progress, journal=journal)
     finally:
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)

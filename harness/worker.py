@@ -43,10 +43,24 @@ def use_variant(choice) -> None:
         os.environ[LLVM_ENV] = choice.llvm_path
 
 
-def unit_task(units, cache_root: str | None, choice) -> list:
-    """A local pool task: `execute_units` with `choice` as the variant."""
+def unit_task(units, cache_root: str | None, choice, journal: str | None = None) -> list:
+    """A local pool task: `execute_units` with `choice` as the variant. With `journal`
+    (the run's DIR/.partial), each unit is journalled here as it finishes
+    (harness.journal.save_unit) and its results come back without their images ({}):
+    the run's process reads them from the journal when the report needs them, instead
+    of unpickling and writing ~2 MB a record itself while the workers render."""
     use_variant(choice)
-    return execute_units(units, cache_root, choice)
+    if journal is None:
+        return execute_units(units, cache_root, choice)
+    from pathlib import Path
+
+    from .journal import save_unit
+
+    found = []
+    for unit, results in run_units(units, cache_root, choice):
+        save_unit(Path(journal), unit, results)
+        found.append([(i, record, {}) for i, record, _ in results])
+    return found
 
 
 def truth_task(choice, scene, settings, cache_root: str | None, part: str) -> dict:

@@ -15,6 +15,7 @@ import pytest
 import scenes
 from harness import run as run_mod
 from harness import variant
+from harness import worker
 from harness.plan import Unit, plan
 from harness.reference import ReferenceSettings
 from harness.suite import Case, Suite
@@ -182,8 +183,8 @@ def test_the_pool_gets_the_missing_ground_truth_first_then_the_tasks(tmp_path):
         cache.put(key, {"x": np.zeros((2, 2), np.float32)}, {})
     pool, done = FakePool(2), []
     truth_pool = FakePool(2, of=pool)
-    run_mod._execute_local(units, 2, str(tmp_path / "cache"), lambda unit, results: done.append(unit), choice, pool,
-                           truth_pool=truth_pool)
+    run_mod._execute_local(units, 2, str(tmp_path / "cache"), lambda unit, results, journalled: done.append(unit),
+                           choice, pool, truth_pool=truth_pool)
     truths = [args[4] for name, args in truth_pool.jobs]
     assert truths == ["oracles", "reference"]  # area_light's only, oracles first
     assert all(name == "truth_task" and args[1] is b for name, args in truth_pool.jobs)  # in workers of their own
@@ -214,5 +215,34 @@ def test_a_run_with_its_ground_truth_cached_starts_no_ground_truth_workers(tmp_p
     units = [Unit("box_on_plane", a, f"t{i}", "phong", ((i, Case("box_on_plane", f"t{i}")),), settings)
              for i in range(3)]
     pool = FakePool(2)
-    run_mod._execute_local(units, 2, str(tmp_path / "cache"), lambda unit, results: None, choice, pool)
+    run_mod._execute_local(units, 2, str(tmp_path / "cache"), lambda unit, results, journalled: None, choice, pool)
     assert started == [] and len(pool.jobs) == 3
+
+
+def test_a_unit_task_given_the_journal_writes_each_unit_there_and_returns_only_the_records(tmp_path, monkeypatch):
+    """The worker journals (save_unit) what the run's process would have, and sends back
+    the records without their arrays; load_unit reads the same arrays back."""
+    import numpy as np
+
+    from harness import journal as journal_mod
+
+    a = scenes.load("box_on_plane", 8, 8)
+    units = [Unit("box_on_plane", a, t, "phong", ((k, Case("box_on_plane", t)),), ReferenceSettings())
+             for k, t in enumerate(("forward", "planar"))]
+    arrays = {u.key: np.full((2, 2, 3), float(k), np.float32) for k, u in enumerate(units)}
+
+    def fake_run_units(todo, cache_root, choice):
+        for unit in todo:
+            i = unit.cases[0][0]
+            yield unit, [(i, {"technique": unit.technique}, {"image": arrays[unit.key]})]
+
+    monkeypatch.setattr(worker, "run_units", fake_run_units)
+    choice = variant.VariantChoice("llvm_ad_rgb", "test", None)
+    back = worker.unit_task(units, None, choice, str(tmp_path))
+    assert back == [[(0, {"technique": "forward"}, {})], [(1, {"technique": "planar"}, {})]]
+    for unit in units:
+        (i, record, images), = journal_mod.load_unit(tmp_path, unit)
+        assert record == {"technique": unit.technique}
+        np.testing.assert_array_equal(images["image"], arrays[unit.key])
+    # without a journal the arrays come back as before
+    assert worker.unit_task(units[:1], None, choice)[0][0][2]["image"] is arrays[units[0].key]
