@@ -99,13 +99,21 @@ def _blocked(mi, mi_scene, origins: np.ndarray, dirs: np.ndarray, maxt: np.ndarr
     return np.asarray(mi_scene.ray_test(ray)).reshape(-1)
 
 
-def _shadow_rays(p: np.ndarray, n: np.ndarray, target: np.ndarray | None = None, direction: np.ndarray | None = None):
+def ray_offsets(p: np.ndarray) -> np.ndarray:
+    """(K,) how far a ray leaving each surface point p (K, 3) starts off the surface along
+    its normal: Mitsuba's (1 + max |p_i|)·ε."""
+    return (1 + np.abs(p).max(axis=1)) * RAY_EPSILON
+
+
+def _shadow_rays(p: np.ndarray, n: np.ndarray, target: np.ndarray | None = None, direction: np.ndarray | None = None,
+                 offset: np.ndarray | None = None):
     """Rays leaving surface points p (K, 3) with geometric normals n towards target
     points (stopping just short of them) or along directions (to infinity), with
-    Mitsuba's offsets. Returns origins, unit directions (K, 3), maxt (K,)."""
+    Mitsuba's offsets (`ray_offsets(p)`, unless given). Returns origins, unit directions
+    (K, 3), maxt (K,)."""
     d = (target - p) if target is not None else np.broadcast_to(direction, p.shape)
     side = np.sign(np.einsum("kc,kc->k", n, d))[:, None]
-    origins = p + n * side * ((1 + np.abs(p).max(axis=1)) * RAY_EPSILON)[:, None]
+    origins = p + n * side * (ray_offsets(p) if offset is None else offset)[:, None]
     if target is None:
         return origins, d / np.linalg.norm(d, axis=1, keepdims=True), np.full(len(p), np.inf)
     d = target - origins
@@ -177,37 +185,62 @@ def hard_visibility(mi, mi_scene, scene: Scene, hit: PrimaryHit) -> np.ndarray:
     return out
 
 
-def _jitter(n_side: int, k: int, shift: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def _jitter(n_side: int, k: int, shift: np.ndarray, rng: np.random.Generator,
+            mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Sample k of an n×n jittered grid, rotated per pixel by `shift` (2, H, W)
-    (Cranley–Patterson), so neighbouring pixels do not share one pattern: u, v (H, W)."""
+    (Cranley–Patterson), so neighbouring pixels do not share one pattern: u, v (K,) at
+    the K pixels of `mask` (H, W). The random numbers are drawn for every pixel, so a
+    pixel's samples do not depend on which others are hit."""
     shape = shift.shape[1:]
-    u = ((k % n_side) + rng.random(shape, np.float32)) / n_side
-    v = ((k // n_side) + rng.random(shape, np.float32)) / n_side
-    return (u + shift[0]) % 1.0, (v + shift[1]) % 1.0
+    u = ((k % n_side) + rng.random(shape, np.float32)[mask]) / n_side
+    v = ((k // n_side) + rng.random(shape, np.float32)[mask]) / n_side
+    return (u + shift[0][mask]) % 1.0, (v + shift[1][mask]) % 1.0
 
 
-def _sphere_cone_targets(light: SphereLight, pos: np.ndarray, u: np.ndarray, v: np.ndarray):
-    """Points on a sphere light along directions drawn uniformly in the cone it subtends
-    from each surface point. pos (H, W, 3); u, v (H, W) → targets (H, W, 3), inside
-    (H, W) bool (points inside the sphere see it whole)."""
+@dataclass(frozen=True, eq=False)
+class SphereCone:
+    """The cone a sphere light subtends from each of K surface points, the part of
+    `sphere_cone_targets` that does not depend on the sample: w (K, 3) unit direction to
+    the centre, dist (K,) distance to it, cos_max (K,) the cone's half-angle cosine, t1,
+    t2 (K, 3) unit tangents completing w to a frame, inside (K,) bool (points inside the
+    sphere see it whole)."""
+
+    w: np.ndarray
+    dist: np.ndarray
+    cos_max: np.ndarray
+    t1: np.ndarray
+    t2: np.ndarray
+    inside: np.ndarray
+
+
+def sphere_cone(light: SphereLight, pos: np.ndarray) -> SphereCone:
+    """The cone of `light` from each surface point pos (K, 3)."""
     c = np.asarray(light.position, float)
     w = c - pos
     dist = np.linalg.norm(w, axis=-1)
     inside = dist <= light.radius
     w = w / np.where(dist > 0, dist, 1)[..., None]
     cos_max = np.sqrt(np.clip(1 - (light.radius / np.maximum(dist, light.radius)) ** 2, 0, 1))
-    cos_t = 1 - u * (1 - cos_max)
-    sin_t = np.sqrt(np.clip(1 - cos_t**2, 0, 1))
-    phi = 2 * np.pi * v
     a = np.where(np.abs(w[..., 1:2]) < 0.9, [0.0, 1.0, 0.0], [1.0, 0.0, 0.0])
     t1 = np.cross(w, a)
     t1 /= np.linalg.norm(t1, axis=-1, keepdims=True)
     t2 = np.cross(w, t1)
-    d = (sin_t * np.cos(phi))[..., None] * t1 + (sin_t * np.sin(phi))[..., None] * t2 + cos_t[..., None] * w
+    return SphereCone(w, dist, cos_max, t1, t2, inside)
+
+
+def sphere_cone_targets(light: SphereLight, cone: SphereCone, pos: np.ndarray, u: np.ndarray, v: np.ndarray):
+    """Points on a sphere light along directions drawn uniformly in the cone it subtends
+    from each surface point (`sphere_cone(light, pos)`). pos (K, 3); u, v (K,) →
+    targets (K, 3)."""
+    cos_t = 1 - u * (1 - cone.cos_max)
+    sin_t = np.sqrt(np.clip(1 - cos_t**2, 0, 1))
+    phi = 2 * np.pi * v
+    d = (sin_t * np.cos(phi))[..., None] * cone.t1 + (sin_t * np.sin(phi))[..., None] * cone.t2 \
+        + cos_t[..., None] * cone.w
     # Nearest intersection with the sphere along d.
-    b = dist * cos_t
-    t_hit = b - np.sqrt(np.clip(light.radius**2 - dist**2 * (1 - cos_t**2), 0, None))
-    return pos + t_hit[..., None] * d, inside
+    b = cone.dist * cos_t
+    t_hit = b - np.sqrt(np.clip(light.radius**2 - cone.dist**2 * (1 - cos_t**2), 0, None))
+    return pos + t_hit[..., None] * d
 
 
 def area_visibility(mi, mi_scene, scene: Scene, hit: PrimaryHit, light_index: int,
@@ -224,26 +257,26 @@ def area_visibility(mi, mi_scene, scene: Scene, hit: PrimaryHit, light_index: in
     n_side = max(1, int(round(np.sqrt(samples))))
     rng = np.random.default_rng(seed)
     shift = rng.random((2,) + shape, np.float32)
-    pos = hit.position.astype(np.float64)
     mask = hit.hit
-    p, n = pos[mask], hit.normal[mask].astype(np.float64)
-    visible = np.zeros(shape, np.float64)
+    # Every per-pixel step below is elementwise, so it runs on the K hit pixels only.
+    p, n = hit.position[mask].astype(np.float64), hit.normal[mask].astype(np.float64)
+    offset = ray_offsets(p)  # the same for every sample of a pixel, as a sphere's cone is
+    cone = sphere_cone(light, p) if isinstance(light, SphereLight) else None
+    seen = np.zeros(len(p), np.float64)
     for k in range(n_side * n_side):
-        u, v = _jitter(n_side, k, shift, rng)
+        u, v = _jitter(n_side, k, shift, rng, mask)
         if isinstance(light, RectLight):
             target = (np.asarray(light.position) + (u - 0.5)[..., None] * np.asarray(light.u)
                       + (v - 0.5)[..., None] * np.asarray(light.v))
-            inside = np.zeros(shape, bool)
+            inside = False
         else:
-            target, inside = _sphere_cone_targets(light, pos, u, v)
-        blocked = np.zeros(shape, bool)
-        blocked[mask] = _blocked(mi, mi_scene, *_shadow_rays(p, n, target=target[mask]))
-        visible += ~blocked | inside
-    n = n_side * n_side
-    frac = visible / n
-    sigma = np.sqrt(frac * (1 - frac) / n)
-    return (np.where(hit.hit, frac, np.nan).astype(np.float32),
-            np.where(hit.hit, sigma, np.nan).astype(np.float32))
+            target, inside = sphere_cone_targets(light, cone, p, u, v), cone.inside
+        seen += ~_blocked(mi, mi_scene, *_shadow_rays(p, n, target=target, offset=offset)) | inside
+    count = n_side * n_side
+    frac, sigma = np.full(shape, np.nan, np.float32), np.full(shape, np.nan, np.float32)
+    frac[mask] = seen / count
+    sigma[mask] = np.sqrt((seen / count) * (1 - seen / count) / count)
+    return frac, sigma
 
 
 @dataclass(frozen=True, eq=False)

@@ -15,7 +15,8 @@ from harness.reference import ReferenceSettings, oracles, reference
 from rasterizer import render
 from rasterizer.textures import sample_equirect
 from scenes import shapes
-from scenes.model import Camera, DirectionalLight, Environment, Material, Object, PointLight, RectLight, Scene, SpotLight
+from scenes.model import (Camera, DirectionalLight, Environment, Material, Object, PointLight, RectLight, Scene,
+                          SphereLight, SpotLight)
 
 pytestmark = pytest.mark.mitsuba
 
@@ -249,6 +250,39 @@ def test_area_light_visibility_is_the_analytic_ramp_behind_a_half_plane(mi, tmp_
     assert np.all(sigma[inside] <= 0.5 / 16 + 1e-6)
     far = floor & (x0 > 1.1)
     assert far.any() and np.all(v[far] == 1.0)
+
+
+def test_sphere_light_visibility_is_the_disc_segment_behind_a_half_plane(mi, tmp_path):
+    """A sphere light (radius 0.5) centred at y = 4 over a floor; a half-plane occluder
+    at y = 2 covers x < 0. From a floor point at x0 the cone the sphere subtends meets the
+    occluder's plane, half way, in a disc of radius R = (d/2)·tan θ (sin θ = 0.5/d, d
+    the distance to the centre) centred at x0/2: the light's visible share is the share
+    of that disc at x > 0, 1 − (acos c − c·√(1 − c²))/π with c = x0 / (2R) (exact for a
+    vanishing cone; the cone here is 7° wide at most, its section an ellipse within 1 %)."""
+    from harness.oracle import area_visibility
+
+    cam = Camera((0.0, 1.5, 0.0), (0.0, 0.0, 0.0), (0, 0, -1), 90.0, 0.05, 50.0, 48, 48)
+    mats = {"w": Material("w", (0.5, 0.5, 0.5))}
+    light = SphereLight((0.0, 4.0, 0.0), 0.5, (1.0, 1.0, 1.0))
+    plate = place("plate", shapes.plane((10.0, 40.0)), "w", (-5.0, 2.0, 0.0), (180, 0, 0))
+    scene = Scene("disc", "test", (), cam, (light,), mats, (place("floor", shapes.plane((40.0, 40.0)), "w"), plate))
+    ms = to_mitsuba(mi, scene, tmp_path)
+    hit = primary(mi, ms, scene)
+    v, sigma = area_visibility(mi, ms, scene, hit, 0, samples=256, seed=5)
+    floor = hit.object_id == 0
+    x0 = hit.position[..., 0].astype(np.float64)
+    d = np.hypot(x0, 4.0)
+    radius = d / 2 * np.tan(np.arcsin(0.5 / d))
+    c = np.clip(x0 / (2 * radius), -1.0, 1.0)
+    expected = 1 - (np.arccos(c) - c * np.sqrt(1 - c * c)) / np.pi
+    ramp = floor & (np.abs(c) < 0.95)
+    assert ramp.sum() > 40
+    np.testing.assert_allclose(v[ramp], expected[ramp], atol=2.0 / 16)
+    assert np.abs(v[ramp] - expected[ramp]).mean() < 0.03
+    lit, dark = floor & (c >= 1.0) & (x0 < 1.5), floor & (c <= -1.0) & (x0 > -1.5)
+    assert lit.any() and dark.any()
+    assert np.all(v[lit] == 1.0) and np.all(v[dark] == 0.0)
+    assert np.all(sigma[floor] <= 0.5 / 16 + 1e-6) and np.isnan(v[~hit.hit]).all()
 
 
 def test_library_torus_really_shadows_itself(mi, tmp_path):
