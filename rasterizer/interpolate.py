@@ -16,6 +16,9 @@ def _interpolate(tri, bary, triangles, attr, unit, out):
     """out[p] = Σ b_i·attr[v_i] over fragment p's triangle; renormalised when `unit`."""
     k = tri.shape[0]
     c = attr.shape[1]
+    if c == 3:
+        _interpolate3(tri, bary, triangles, attr, unit, out)
+        return
     for p in nb.prange(k):
         p = np.uint64(p)  # unsigned indices: numba then emits no wraparound code
         t = np.uint64(tri[p])
@@ -32,6 +35,30 @@ def _interpolate(tri, bary, triangles, attr, unit, out):
             inv = 1.0 / np.sqrt(norm2)
             for ch in range(c):
                 out[p, ch] *= inv
+
+
+@nb.njit(cache=True, parallel=True)
+def _interpolate3(tri, bary, triangles, attr, unit, out):
+    """`_interpolate` of 3-vectors (normals, positions, colours), the same arithmetic
+    with every value in locals before the stores: the interpolated value is rounded to
+    out's dtype, as the general loop stores it, before it is scaled by 1/|v| (|v| of the
+    unrounded value)."""
+    for p in nb.prange(tri.shape[0]):
+        p = np.uint64(p)  # unsigned indices: no wraparound code
+        t = np.uint64(tri[p])
+        b1 = np.float64(bary[p, 0])
+        b2 = np.float64(bary[p, 1])
+        b0 = 1.0 - b1 - b2
+        i0, i1, i2 = np.uint64(triangles[t, 0]), np.uint64(triangles[t, 1]), np.uint64(triangles[t, 2])
+        v0 = b0 * attr[i0, 0] + b1 * attr[i1, 0] + b2 * attr[i2, 0]
+        v1 = b0 * attr[i0, 1] + b1 * attr[i1, 1] + b2 * attr[i2, 1]
+        v2 = b0 * attr[i0, 2] + b1 * attr[i1, 2] + b2 * attr[i2, 2]
+        norm2 = v0 * v0 + v1 * v1 + v2 * v2
+        out[p, 0], out[p, 1], out[p, 2] = v0, v1, v2
+        if unit and norm2 > 0.0:
+            inv = 1.0 / np.sqrt(norm2)
+            r0, r1, r2 = out[p, 0], out[p, 1], out[p, 2]  # the stored (rounded) values
+            out[p, 0], out[p, 1], out[p, 2] = r0 * inv, r1 * inv, r2 * inv
 
 
 @nb.njit(cache=True, parallel=True)
