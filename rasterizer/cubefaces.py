@@ -25,6 +25,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from . import transforms
+
 FACE_NAMES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")
 
 
@@ -142,7 +144,7 @@ def face_direction(face, s, t) -> np.ndarray:
     out = np.empty((face.size, 3))
     _st_direction_many(np.ascontiguousarray(face.ravel()), np.ascontiguousarray(s.ravel()),
                        np.ascontiguousarray(t.ravel()), out)
-    out /= np.linalg.norm(out, axis=1, keepdims=True)
+    out /= transforms.row_norms(out, keepdims=True)
     return out.reshape(face.shape + (3,))
 
 

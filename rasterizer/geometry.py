@@ -145,4 +145,4 @@ def camera_rays(camera: Camera) -> np.ndarray:
     ys = (1 - (np.arange(h) + 0.5) / h * 2) * t
     d = np.stack(np.broadcast_arrays(xs[None, :], ys[:, None], -np.ones((h, 1))), axis=-1)
     d = d @ view[:3, :3]  # eye → world: rows of the view rotation
-    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+    return d / transforms.row_norms(d, keepdims=True)

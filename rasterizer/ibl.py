@@ -44,6 +44,8 @@ import numpy as np
 
 from scenes.envmaps import lookup, texel_directions, uv_to_direction
 
+from . import transforms
+
 ORDER = 2                    # Gauss-Legendre nodes per cell and axis (SH projection, downsample) …
 MIN_NODES = 128              # … at least this many along each axis (small maps: more per cell)
 DOWNSAMPLE_SIZE = (64, 128)  # (H, W) of the prefiltered maps and their input (at most the environment's)
@@ -240,7 +242,7 @@ def radiance(probe: Probe, pos, nrm, eye, mat, albedo, specular, exponent, work=
     and exponent (O,); rows (K,): its row in albedo instead (textured fragments:
     passes.Albedo); work: a frame.Work counting the prefiltered-map lookups."""
     view = np.asarray(eye, np.float64) - pos
-    view /= np.maximum(np.linalg.norm(view, axis=1, keepdims=True), 1e-300)
+    view /= np.maximum(transforms.row_norms(view, keepdims=True), 1e-300)
     mu = np.einsum("kc,kc->k", nrm, view)
     out = albedo[mat if rows is None else rows] / math.pi * np.maximum(irradiance(probe.irradiance, nrm), 0.0)
     glossy = (specular[mat].max(axis=1) > 0) & (mu > 0)

@@ -291,8 +291,9 @@ def fragment_attributes(v: View, frags: Fragments, shading: str):
 
 
 def geometric_normals(v: View, s: Surface) -> np.ndarray:
-    """(K, 3) float64 contiguous unit geometric (face) normals of the camera fragments."""
-    return np.ascontiguousarray(v.geo.face_normals[s.frags.tri], np.float64)
+    """(K, 3) float64 contiguous unit geometric (face) normals of the camera fragments
+    (a parallel gather: numpy's fancy indexing took a tenth of a shadow-map frame)."""
+    return s.frags.per_triangle(np.ascontiguousarray(v.geo.face_normals, np.float64))
 
 
 def _shade(v: View, frags: Fragments, pos, nrm, obj, shading: str, log: PassLog) -> Surface:

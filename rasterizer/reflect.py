@@ -10,6 +10,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from . import transforms
 from .passes import CameraPass, Surface, View, lit
 
 PER_CHOICES = ("pixel", "vertex")
@@ -21,7 +22,7 @@ def _reflect(i: np.ndarray, n: np.ndarray) -> np.ndarray:
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
-    length = np.linalg.norm(v, axis=-1, keepdims=True)
+    length = transforms.row_norms(v, keepdims=True)
     return np.divide(v, length, out=np.zeros_like(v), where=length > 0)
 
 

@@ -17,6 +17,16 @@ import numpy as np
 UP_LIMIT = 0.99
 
 
+def row_norms(v: np.ndarray, keepdims: bool = False) -> np.ndarray:
+    """Euclidean lengths of the 3-vectors v (..., 3) → (...) (or (..., 1) with
+    `keepdims`), in v's dtype: √((x² + y²) + z²), np.linalg.norm(v, axis=-1)'s value bit
+    for bit (its sum over 3 values runs in that order) without numpy's reduction over a
+    3-long last axis, which cost more than the rest of a per-pixel ray set-up."""
+    sq = v * v
+    n = np.sqrt((sq[..., 0] + sq[..., 1]) + sq[..., 2])
+    return n[..., None] if keepdims else n
+
+
 def unit(v) -> np.ndarray:
     """(3,) float64 v / |v|; ValueError for a zero-length vector."""
     v = np.asarray(v, dtype=np.float64)

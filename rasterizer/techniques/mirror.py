@@ -181,7 +181,7 @@ class _Recursion:
             missed = region.copy()
             missed[s.frags.pixels] = False
             dirs = self.rays[missed] @ np.linalg.inv(child)[:3, :3].T  # drawn → real directions
-            dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+            dirs /= transforms.row_norms(dirs, keepdims=True)
             env = sample_equirect(v.scene.environment.image, dirs)
             self.log.work.add(texture_taps=len(dirs))
             fb.color.reshape(-1, 4)[missed, :3] += (w[missed] * env).astype(np.float32)

@@ -209,7 +209,7 @@ def _extruded(positions: np.ndarray, lp: LightPoint, extrusion: float) -> np.nda
         d = positions - lp.position
     if extrusion == 0.0:
         return np.concatenate([d, np.zeros((len(d), 1))], axis=1)
-    length = np.linalg.norm(d, axis=1, keepdims=True)
+    length = transforms.row_norms(d, keepdims=True)
     step = np.divide(d, length, out=np.zeros_like(d), where=length > 0) * extrusion
     return np.concatenate([positions + step, np.ones((len(d), 1))], axis=1)
 

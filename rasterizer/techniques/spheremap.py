@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import transforms
 from ..frame import PassLog
 from ..passes import View
 from ..reflect import PER_CHOICES
@@ -61,7 +62,7 @@ def texel_reflections(resolution: int) -> tuple[np.ndarray, np.ndarray]:
     nz = np.sqrt(np.clip(1.0 - r2, 0.0, None))
     r = np.stack([2 * nz * x, 2 * nz * y, 2 * nz * nz - 1], axis=-1)
     r[~inside] = (0.0, 0.0, -1.0)
-    return r / np.linalg.norm(r, axis=-1, keepdims=True), inside
+    return r / transforms.row_norms(r, keepdims=True), inside
 
 
 def eye_to_world(view: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -88,7 +89,7 @@ def sphere_coords(r_eye: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
     r_eye (..., 3) (normalized here), and the (...,) bool mask of singular directions
     (m < EPS, where s, t are meaningless and the rim value is used)."""
     r = np.asarray(r_eye, np.float64)
-    length = np.linalg.norm(r, axis=-1, keepdims=True)
+    length = transforms.row_norms(r, keepdims=True)
     r = np.divide(r, length, out=np.zeros_like(r), where=length > 0)
     r[(length[..., 0] == 0)] = (0.0, 0.0, -1.0)  # no direction: treat as singular
     m = 2.0 * np.sqrt(r[..., 0] ** 2 + r[..., 1] ** 2 + (r[..., 2] + 1.0) ** 2)

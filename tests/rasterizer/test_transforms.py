@@ -85,3 +85,16 @@ def test_planar_shadow_projects_onto_the_plane_along_the_light(light_w):
         # s lies on the line through p and the light.
         d = light[:3] - p[:3] * light[3] if light_w else light[:3]
         np.testing.assert_allclose(np.cross(s[:3] - p[:3], d), 0, atol=1e-9)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_row_norms_are_numpys_norm_bit_for_bit(dtype):
+    """The per-pixel direction set-ups normalise with row_norms: the same values as
+    np.linalg.norm(v, axis=-1), so that their rays did not move."""
+    rng = np.random.default_rng(21)
+    v = (rng.normal(0, 1, (64, 48, 3)) * rng.uniform(1e-3, 1e3, (64, 48, 1))).astype(dtype)
+    got = transforms.row_norms(v)
+    assert got.dtype == dtype and got.shape == (64, 48)
+    np.testing.assert_array_equal(got, np.linalg.norm(v, axis=-1))
+    np.testing.assert_array_equal(transforms.row_norms(v.reshape(-1, 3), keepdims=True),
+                                  np.linalg.norm(v.reshape(-1, 3), axis=1, keepdims=True))
