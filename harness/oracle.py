@@ -7,10 +7,8 @@ All images are (H, W, ...) with row 0 at the top.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 
 from rasterizer.geometry import camera_matrices, camera_rays
@@ -119,31 +117,13 @@ def _shadow_rays(p: np.ndarray, n: np.ndarray, target: np.ndarray | None = None,
     if target is None:
         origins = p + n * side[:, None] * offset[:, None]
         return origins, d / np.linalg.norm(d, axis=1, keepdims=True), np.full(len(p), np.inf)
+    from .oracle_rays import rays_to_targets  # numba: loaded where rays are traced, not on import
+
     origins, dirs, maxt = (np.empty_like(p), np.empty_like(p), np.empty(len(p)))
-    _rays_to_targets(np.ascontiguousarray(p, np.float64), np.ascontiguousarray(n, np.float64),
-                     np.ascontiguousarray(target, np.float64), side, np.ascontiguousarray(offset, np.float64),
-                     origins, dirs, maxt)
+    rays_to_targets(np.ascontiguousarray(p, np.float64), np.ascontiguousarray(n, np.float64),
+                    np.ascontiguousarray(target, np.float64), side, np.ascontiguousarray(offset, np.float64),
+                    1 - SHADOW_EPSILON, origins, dirs, maxt)
     return origins, dirs, maxt
-
-
-@nb.njit(cache=True)
-def _rays_to_targets(p, n, target, side, offset, origins, dirs, maxt):
-    """One pass of numpy's steps for rays to target points (`_shadow_rays`), in its
-    order of operations, so that the rays are the same bit for bit: origin = p +
-    (n·side)·offset; d = target − origin; length = √((d₀² + d₁²) + d₂²) (numpy's
-    reduction order over 3 values); unit d (d itself where the length is 0);
-    maxt = length·(1 − SHADOW_EPSILON). All (K, 3) / (K,) float64."""
-    shorten = 1 - SHADOW_EPSILON
-    for i in range(p.shape[0]):
-        o0 = p[i, 0] + n[i, 0] * side[i] * offset[i]
-        o1 = p[i, 1] + n[i, 1] * side[i] * offset[i]
-        o2 = p[i, 2] + n[i, 2] * side[i] * offset[i]
-        d0, d1, d2 = target[i, 0] - o0, target[i, 1] - o1, target[i, 2] - o2
-        length = math.sqrt((d0 * d0 + d1 * d1) + d2 * d2)
-        scale = length if length > 0 else 1.0
-        origins[i, 0], origins[i, 1], origins[i, 2] = o0, o1, o2
-        dirs[i, 0], dirs[i, 1], dirs[i, 2] = d0 / scale, d1 / scale, d2 / scale
-        maxt[i] = length * shorten
 
 
 def primary(mi, mi_scene, scene: Scene) -> PrimaryHit:
