@@ -310,6 +310,9 @@ def _schedule(pool, jobs: int, tasks, needs, truths: dict, ready: set, cache_roo
                 pending[(truth_pool or pool).submit(truth_task, choice, scene, settings, cache_root, part)] = (
                     "truth", name)
                 continue
+            truths_out = sum(kind == "truth" for kind, _ in pending.values())
+            if truth_pool is not None and truths_out and len(pending) - truths_out >= jobs - truths_out:
+                return  # two pools: no more than `jobs` jobs run at once (the +1 waits in the truth pool)
             free = next((i for i, (_, need) in enumerate(waiting) if need <= ready), None)
             if free is None:
                 return

@@ -141,6 +141,8 @@ class FakePool:
         self.count = of or self
         self.lock = threading.Lock()
         self.jobs, self.outstanding, self.most, self.shutdowns = [], 0, 0, []
+        self.kinds: dict = {}  # (shared) jobs out per task name
+        self.beside_truth = 0  # (shared) most jobs out while a truth job was out
 
     def submit(self, fn, *args):
         import time
@@ -150,11 +152,16 @@ class FakePool:
             self.jobs.append((name, args))
             count.outstanding += 1
             count.most = max(count.most, count.outstanding)
+            count.kinds[name] = count.kinds.get(name, 0) + 1
+            if count.kinds.get("truth_task"):
+                count.beside_truth = max(count.beside_truth, count.kinds.get("unit_task", 0)
+                                         + min(count.kinds["truth_task"], 2))  # 2 workers: the rest wait
 
         def job():
             time.sleep(0.01)
             with count.lock:
                 count.outstanding -= 1
+                count.kinds[name] -= 1
             return {} if name == "truth_task" else [[] for _ in args[0]]
 
         return self.threads.submit(job)
@@ -190,6 +197,7 @@ def test_the_pool_gets_the_missing_ground_truth_first_then_the_tasks(tmp_path):
     assert all(name == "truth_task" and args[1] is b for name, args in truth_pool.jobs)  # in workers of their own
     assert pool.jobs and all(name == "unit_task" for name, _ in pool.jobs)
     assert pool.most <= 3  # jobs + 1 at most, in both pools together
+    assert pool.beside_truth <= 2  # and while ground truth renders, no more than jobs at work at once
     assert sorted(id(u) for u in done) == sorted(id(u) for u in units)  # every unit once
     # area_light's task waited for its ground truth
     area = [args[0][0].scene is b for _, args in pool.jobs]
