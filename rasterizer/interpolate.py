@@ -11,6 +11,25 @@ import numpy as np
 from .pipeline import VisBuffer
 
 
+@nb.njit(cache=True, inline="always")
+def _corners(tri, bary, triangles, p):
+    """Fragment p's triangle t, barycentrics b0, b1, b2 (b0 = 1 − b1 − b2 in float64) and
+    corner vertices i0, i1, i2 (unsigned indices: numba then emits no wraparound code)."""
+    t = np.uint64(tri[p])
+    b1 = np.float64(bary[p, 0])
+    b2 = np.float64(bary[p, 1])
+    b0 = 1.0 - b1 - b2
+    return t, b0, b1, b2, np.uint64(triangles[t, 0]), np.uint64(triangles[t, 1]), np.uint64(triangles[t, 2])
+
+
+@nb.njit(cache=True, inline="always")
+def _lerp3(attr, i0, i1, i2, b0, b1, b2):
+    """Σ b_i·attr[v_i] of a 3-vector attribute, into locals."""
+    return (b0 * attr[i0, 0] + b1 * attr[i1, 0] + b2 * attr[i2, 0],
+            b0 * attr[i0, 1] + b1 * attr[i1, 1] + b2 * attr[i2, 1],
+            b0 * attr[i0, 2] + b1 * attr[i1, 2] + b2 * attr[i2, 2])
+
+
 @nb.njit(cache=True, parallel=True)
 def _interpolate(tri, bary, triangles, attr, unit, out):
     """out[p] = Σ b_i·attr[v_i] over fragment p's triangle; renormalised when `unit`."""
@@ -44,15 +63,9 @@ def _interpolate3(tri, bary, triangles, attr, unit, out):
     out's dtype, as the general loop stores it, before it is scaled by 1/|v| (|v| of the
     unrounded value)."""
     for p in nb.prange(tri.shape[0]):
-        p = np.uint64(p)  # unsigned indices: no wraparound code
-        t = np.uint64(tri[p])
-        b1 = np.float64(bary[p, 0])
-        b2 = np.float64(bary[p, 1])
-        b0 = 1.0 - b1 - b2
-        i0, i1, i2 = np.uint64(triangles[t, 0]), np.uint64(triangles[t, 1]), np.uint64(triangles[t, 2])
-        v0 = b0 * attr[i0, 0] + b1 * attr[i1, 0] + b2 * attr[i2, 0]
-        v1 = b0 * attr[i0, 1] + b1 * attr[i1, 1] + b2 * attr[i2, 1]
-        v2 = b0 * attr[i0, 2] + b1 * attr[i1, 2] + b2 * attr[i2, 2]
+        p = np.uint64(p)
+        _, b0, b1, b2, i0, i1, i2 = _corners(tri, bary, triangles, p)
+        v0, v1, v2 = _lerp3(attr, i0, i1, i2, b0, b1, b2)
         norm2 = v0 * v0 + v1 * v1 + v2 * v2
         out[p, 0], out[p, 1], out[p, 2] = v0, v1, v2
         if unit and norm2 > 0.0:
@@ -105,21 +118,13 @@ def _attributes(tri, bary, triangles, positions, normals, face_normals, tri_obje
     into locals before the stores, so the compiler need not reload the inputs after
     each store (it cannot prove the arrays distinct)."""
     for p in nb.prange(tri.shape[0]):
-        p = np.uint64(p)  # unsigned indices: no wraparound code
-        t = np.uint64(tri[p])
-        b1 = np.float64(bary[p, 0])
-        b2 = np.float64(bary[p, 1])
-        b0 = 1.0 - b1 - b2
-        i0, i1, i2 = np.uint64(triangles[t, 0]), np.uint64(triangles[t, 1]), np.uint64(triangles[t, 2])
-        x = b0 * positions[i0, 0] + b1 * positions[i1, 0] + b2 * positions[i2, 0]
-        y = b0 * positions[i0, 1] + b1 * positions[i1, 1] + b2 * positions[i2, 1]
-        z = b0 * positions[i0, 2] + b1 * positions[i1, 2] + b2 * positions[i2, 2]
+        p = np.uint64(p)
+        t, b0, b1, b2, i0, i1, i2 = _corners(tri, bary, triangles, p)
+        x, y, z = _lerp3(positions, i0, i1, i2, b0, b1, b2)
         if flat:
             nx, ny, nz = face_normals[t, 0], face_normals[t, 1], face_normals[t, 2]
         else:
-            nx = b0 * normals[i0, 0] + b1 * normals[i1, 0] + b2 * normals[i2, 0]
-            ny = b0 * normals[i0, 1] + b1 * normals[i1, 1] + b2 * normals[i2, 1]
-            nz = b0 * normals[i0, 2] + b1 * normals[i1, 2] + b2 * normals[i2, 2]
+            nx, ny, nz = _lerp3(normals, i0, i1, i2, b0, b1, b2)
             norm2 = nx * nx + ny * ny + nz * nz
             if norm2 > 0.0:
                 inv = 1.0 / np.sqrt(norm2)
