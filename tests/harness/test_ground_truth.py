@@ -224,21 +224,30 @@ def test_units_spot_and_directional_lights_match_mitsuba(mi, tmp_path, light):
     assert frame.color.max() > 0.05  # the light reaches the plane
 
 
-def test_area_light_visibility_is_the_analytic_ramp_behind_a_half_plane(mi, tmp_path):
-    """A 2×2 rect light at y = 4 over a floor; a half-plane occluder at y = 2 covers x < 0.
-    From a floor point at x0 the light is blocked where x < −x0: V = (1 + x0)/2 for
-    |x0| ≤ 1 (the occluder sits exactly half way)."""
+def half_plane_visibility(mi, tmp_path, light, seed: int):
+    """(primary hit, V, σ) of `light` (centred over the origin at y = 4) from a floor
+    seen from above (48², 90°), with a half-plane occluder at y = 2 over x < 0; 256
+    stratified samples."""
     from harness.oracle import area_visibility
 
     cam = Camera((0.0, 1.5, 0.0), (0.0, 0.0, 0.0), (0, 0, -1), 90.0, 0.05, 50.0, 48, 48)
     mats = {"w": Material("w", (0.5, 0.5, 0.5))}
-    light = RectLight((0.0, 4.0, 0.0), (2.0, 0.0, 0.0), (0.0, 0.0, 2.0), (1.0, 1.0, 1.0))
-    assert light.normal[1] < 0
     plate = place("plate", shapes.plane((10.0, 40.0)), "w", (-5.0, 2.0, 0.0), (180, 0, 0))
-    scene = Scene("ramp", "test", (), cam, (light,), mats, (place("floor", shapes.plane((40.0, 40.0)), "w"), plate))
+    scene = Scene("half_plane", "test", (), cam, (light,), mats,
+                  (place("floor", shapes.plane((40.0, 40.0)), "w"), plate))
     ms = to_mitsuba(mi, scene, tmp_path)
     hit = primary(mi, ms, scene)
-    v, sigma = area_visibility(mi, ms, scene, hit, 0, samples=256, seed=3)
+    v, sigma = area_visibility(mi, ms, scene, hit, 0, samples=256, seed=seed)
+    return hit, v, sigma
+
+
+def test_area_light_visibility_is_the_analytic_ramp_behind_a_half_plane(mi, tmp_path):
+    """A 2×2 rect light at y = 4 over a floor; a half-plane occluder at y = 2 covers x < 0.
+    From a floor point at x0 the light is blocked where x < −x0: V = (1 + x0)/2 for
+    |x0| ≤ 1 (the occluder sits exactly half way)."""
+    light = RectLight((0.0, 4.0, 0.0), (2.0, 0.0, 0.0), (0.0, 0.0, 2.0), (1.0, 1.0, 1.0))
+    assert light.normal[1] < 0
+    hit, v, sigma = half_plane_visibility(mi, tmp_path, light, seed=3)
     floor = hit.object_id == 0
     x0 = hit.position[..., 0].astype(np.float64)
     inside = floor & (np.abs(x0) < 0.9)
@@ -259,16 +268,7 @@ def test_sphere_light_visibility_is_the_disc_segment_behind_a_half_plane(mi, tmp
     the distance to the centre) centred at x0/2: the light's visible share is the share
     of that disc at x > 0, 1 − (acos c − c·√(1 − c²))/π with c = x0 / (2R) (exact for a
     vanishing cone; the cone here is 7° wide at most, its section an ellipse within 1 %)."""
-    from harness.oracle import area_visibility
-
-    cam = Camera((0.0, 1.5, 0.0), (0.0, 0.0, 0.0), (0, 0, -1), 90.0, 0.05, 50.0, 48, 48)
-    mats = {"w": Material("w", (0.5, 0.5, 0.5))}
-    light = SphereLight((0.0, 4.0, 0.0), 0.5, (1.0, 1.0, 1.0))
-    plate = place("plate", shapes.plane((10.0, 40.0)), "w", (-5.0, 2.0, 0.0), (180, 0, 0))
-    scene = Scene("disc", "test", (), cam, (light,), mats, (place("floor", shapes.plane((40.0, 40.0)), "w"), plate))
-    ms = to_mitsuba(mi, scene, tmp_path)
-    hit = primary(mi, ms, scene)
-    v, sigma = area_visibility(mi, ms, scene, hit, 0, samples=256, seed=5)
+    hit, v, sigma = half_plane_visibility(mi, tmp_path, SphereLight((0.0, 4.0, 0.0), 0.5, (1.0, 1.0, 1.0)), seed=5)
     floor = hit.object_id == 0
     x0 = hit.position[..., 0].astype(np.float64)
     d = np.hypot(x0, 4.0)
