@@ -311,7 +311,7 @@ def _schedule(pool, jobs: int, tasks, needs, truths: dict, ready: set, cache_roo
                     "truth", name)
                 continue
             truths_out = sum(kind == "truth" for kind, _ in pending.values())
-            if truth_pool is not None and truths_out and len(pending) - truths_out >= jobs - truths_out:
+            if truth_pool is not None and truths_out and len(pending) >= jobs:
                 return  # two pools: no more than `jobs` jobs run at once (the +1 waits in the truth pool)
             free = next((i for i, (_, need) in enumerate(waiting) if need <= ready), None)
             if free is None:
@@ -334,7 +334,7 @@ def _schedule(pool, jobs: int, tasks, needs, truths: dict, ready: set, cache_roo
                     on_truth(scene.name, part, len(ready & made), len(made))
             else:
                 finished.append((item, result))
-        fill()  # the workers get their next job before this process journals the results
+        fill()  # the workers get their next job before this process takes the results in
         if truth_pool is not None and not queue and not any(kind == "truth" for kind, _ in pending.values()):
             truth_pool.shutdown(wait=False)  # no more ground truth: its workers exit
             truth_pool = None
