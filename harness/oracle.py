@@ -323,7 +323,7 @@ def mirror_chains(mi, mi_scene, scene: Scene, max_reflections: int) -> MirrorCha
         i = d[going]
         d[going] = i - 2 * n * np.einsum("kc,kc->k", n, i)[:, None]
         side = np.sign(np.einsum("kc,kc->k", n, d[going]))[:, None]
-        o[going] = p + n * side * ((1 + np.abs(p).max(axis=1)) * RAY_EPSILON)[:, None]
+        o[going] = p + n * side * ray_offsets(p)[:, None]
         bounces[going] += 1
     lit = np.zeros((len(scene.lights), k), bool)
     ends = end >= 0
