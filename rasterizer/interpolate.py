@@ -40,11 +40,7 @@ def _interpolate(tri, bary, triangles, attr, unit, out):
         return
     for p in nb.prange(k):
         p = np.uint64(p)  # unsigned indices: numba then emits no wraparound code
-        t = np.uint64(tri[p])
-        b1 = np.float64(bary[p, 0])
-        b2 = np.float64(bary[p, 1])
-        b0 = 1.0 - b1 - b2
-        i0, i1, i2 = np.uint64(triangles[t, 0]), np.uint64(triangles[t, 1]), np.uint64(triangles[t, 2])
+        _, b0, b1, b2, i0, i1, i2 = _corners(tri, bary, triangles, p)
         norm2 = 0.0
         for ch in range(c):
             v = b0 * attr[i0, ch] + b1 * attr[i1, ch] + b2 * attr[i2, ch]
