@@ -52,7 +52,9 @@ def case_geometry(case: str):
         return pos, nrm, tris, np.eye(4)
     if case == "sphere20k":
         m = shapes.icosphere(1.0, 5)
-        return m.positions, m.normals, m.triangles, proj @ view
+        # writable copies of the mesh's read-only arrays, as a render's world-space
+        # geometry is: numba compiles the kernels once per array type, read-only included
+        return np.array(m.positions), np.array(m.normals), np.array(m.triangles), proj @ view
     raise ValueError(f"unknown bench case '{case}' (known: {', '.join(CASES)})")
 
 

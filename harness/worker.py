@@ -123,7 +123,7 @@ def _unit_results(mi, unit: Unit, cache, truth: dict) -> list[tuple[int, dict, d
 
     memo = PassMemo(unit.scene)
     scene = unit.scene
-    _warm_up(unit)
+    warm_up(unit)
     out = []
     for index, case in unit.cases:
         maps: dict = {}
@@ -166,7 +166,7 @@ _SIZES = ("resolution", "samples", "blocker_samples", "filter_samples", "area_sa
 _WARM_UP_ENV_WIDTH = 16
 
 
-def _warm_up(unit: Unit) -> None:
+def warm_up(unit: Unit) -> None:
     """Render the unit's first case once at 16² with its size-like parameters at their
     minimum and the environment map subsampled to ~16 texels across (untimed): numba
     loads (or compiles) the kernels this technique needs, so the first record's times —

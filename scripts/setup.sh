@@ -117,3 +117,17 @@ elif as_root_apt; then
 else
   say "no Mesa EGL/llvmpipe and not root with apt; bench --peer will say how to get them"
 fi
+
+# 7. The rasterizer's numba kernels compiled into their cache (rasterizer/__pycache__), in
+#    one process per core (harness/prebuild.py): a fresh checkout's first run or test
+#    session otherwise compiles them one after another. Seconds when they are cached;
+#    skipped with PENUMBRA_NO_PREBUILD=1. Nothing depends on it: a kernel not compiled
+#    here compiles on first use.
+if [ -n "${PENUMBRA_NO_PREBUILD:-}" ]; then
+  say "PENUMBRA_NO_PREBUILD set: the numba kernels compile on first use"
+elif ! out=$("$VENV/bin/python" -m harness.prebuild 2>&1); then
+  printf '%s\n' "$out" | tail -n 20 >&2
+  say "prebuild failed (above); the numba kernels compile on first use"
+else
+  say "${out##*$'\n'}"
+fi

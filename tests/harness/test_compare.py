@@ -74,7 +74,7 @@ def test_the_documented_band_is_the_default_of_compare_and_of_every_default_path
 
     monkeypatch.setattr(variant, "choose_variant", lambda: None)
     monkeypatch.setattr(variant, "activate", lambda choice: None)
-    monkeypatch.setattr(worker, "_warm_up", lambda unit: None)
+    monkeypatch.setattr(worker, "warm_up", lambda unit: None)
     scene = scenes.load("box_on_plane", 16, 16)
     unit = plan.Unit(scene.name, scene, "shadow_map", "phong", ((0, Case("box_on_plane", "shadow_map")),),
                     ReferenceSettings())

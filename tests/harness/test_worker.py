@@ -110,7 +110,7 @@ suite = Suite((Case("env_checker", "cubemap"), Case("env_checker", "spheremap"),
                Case("env_floor", "cubemap+shadow_map")), size=32)
 units, _ = plan(suite)
 for unit in units:
-    worker._warm_up(unit)
+    worker.warm_up(unit)
     before = signatures()
     for _, case in unit.cases:
         render(unit.scene, case.technique, dict(case.params), case.shading, PassMemo(unit.scene))

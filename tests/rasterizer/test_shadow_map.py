@@ -488,7 +488,10 @@ def _step_map(r=4):
     columns at depth 0.2 (an occluder), right half empty (1)."""
     depth = np.ones((1, r, r), np.float32)
     depth[0, :, : r // 2] = 0.2
-    return shadowmaps.ShadowMap(0, shadowmaps.KIND_ORTHO, depth, np.eye(4)[None], np.zeros(3), 2.0 / r, r,
+    view_proj, origin = np.eye(4)[None], np.zeros(3)
+    for a in (depth, view_proj, origin):  # read-only, as ShadowMap's arrays are (and the kernels then the same)
+        a.flags.writeable = False
+    return shadowmaps.ShadowMap(0, shadowmaps.KIND_ORTHO, depth, view_proj, origin, 2.0 / r, r,
                                 "float32", 0.0, "none", "test")
 
 
