@@ -22,7 +22,8 @@ from .records import DASH, base_scene, format_number, has_work, metric_names, pa
 from .overview import family_tables, overview
 from .rows import STATUS_RANK, env_value, json_safe, record_row, shown_params, slug, status_text, threshold_matches
 from .scene_images import SceneImages, TechniqueImages
-from .scene_section import COLOUR_BAR, Indexed, default_sweep_metrics, finish_section, scene_section
+from .scene_section import (COLOUR_BAR, Indexed, default_sweep_metrics, finish_pictures, finish_section,
+                            scene_section)
 
 __all__ = ["SceneImages", "TechniqueImages", "write_report"]
 
@@ -290,8 +291,13 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
     with Drawer(jobs) as drawer:  # the plots are drawn while the pictures are written
         study_figs = _study_figures(records, scene_names, studies, scene_slug, drawer)
         im.write_png(img_dir / COLOUR_BAR, im.colour_bar())
-        scene_ctx = [scene_section(s, scene_slug[s], ix, scenes.get(s), img_dir, error_metric=error_metric,
-                                   sweeps=sweeps, study_figs=study_figs, drawer=drawer) for s in scene_names]
+        scene_ctx = []
+        for s in scene_names:  # a scene's pictures are written while the next scene's arrays are read
+            ctx = scene_section(s, scene_slug[s], ix, scenes.get(s), img_dir, error_metric=error_metric,
+                                sweeps=sweeps, study_figs=study_figs, drawer=drawer)
+            if scene_ctx:  # no more than two scenes' arrays held at once
+                scene_ctx[-1] = finish_pictures(scene_ctx[-1])
+            scene_ctx.append(ctx)
         study_figs = [{**f, "svg": Markup(svg)} for f in study_figs if (svg := f["svg"].result())]
         shown = {f["anchor"] for f in study_figs}
         scene_ctx = [{**c, "studies": [st for st in c["studies"] if st["anchor"] in shown]}

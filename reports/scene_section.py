@@ -51,13 +51,24 @@ def scene_section(name: str, scene_slug: str, ix: Indexed, images: SceneImages |
     if srecs:
         ctx.update(_plots(srecs, name, ctx["metrics"], error_metric, sweeps, study_figs, drawer))
     if images is not None:
-        ctx.update(_pictures(images, scene_slug, idx, ix, img_dir))
+        ctx.update(_pictures(images, scene_slug, idx, ix, img_dir, drawer))
     return ctx
 
 
+def finish_pictures(ctx: dict) -> dict:
+    """`ctx` (a scene_section's) with its pictures written: each card's figures in place
+    of their Future (an error writing one is raised here)."""
+    cards = [{**card, "figures": card["figures"].result()} for card in ctx["techniques"]]
+    return {**ctx, "techniques": cards,
+            "has_legend": any(fig.get("legend") for card in cards for fig in card["figures"])}
+
+
 def finish_section(ctx: dict) -> dict:
-    """`ctx` (a scene_section's) with its plots drawn: the SVG text in place of each
-    Future, and the plots that came back empty (None) left out."""
+    """`ctx` (a scene_section's) with its pictures written (`finish_pictures`) and its
+    plots drawn: the SVG text in place of each Future, and the plots that came back
+    empty (None) left out."""
+    if "has_legend" not in ctx:
+        ctx = finish_pictures(ctx)
     plots = []
     for pl in ctx["plots"]:
         panels = [{**pn, "svg": Markup(svg)} for pn in pl["panels"] if (svg := pn["svg"].result())]
@@ -86,8 +97,11 @@ def _reference_info(srecs: list[dict]) -> list | None:
     return [(k, env_value(v)) for k, v in meta.items()] if meta else None
 
 
-def _pictures(si: SceneImages, scene_slug: str, idx: list[int], ix: Indexed, img_dir: Path) -> dict:
-    """The reference picture and one card per technique; error maps share one scale."""
+def _pictures(si: SceneImages, scene_slug: str, idx: list[int], ix: Indexed, img_dir: Path,
+              drawer: Drawer) -> dict:
+    """The reference picture and one card per technique; error maps share one scale. Each
+    card's figures are a Future (drawer.picture: written on the drawer's threads) until
+    `finish_pictures`; the reference is written here."""
     sdir, rel = img_dir / scene_slug, f"images/{scene_slug}"
     im.srgb_png(sdir / "reference.png", si.reference)
     h, w = si.reference.shape[:2]
@@ -106,9 +120,8 @@ def _pictures(si: SceneImages, scene_slug: str, idx: list[int], ix: Indexed, img
             "label": _card_label(rec) if rec else key,
             "params": params_text(shown_params(rec)) if rec else "",
             "work": work_text(rec, WORK_COUNTERS) if rec else "", "work_title": work_title(rec) if rec else "",
-            "figures": _figures(t, sdir, rel, f, errs[key], vmax, si.band_px), "w": w, "h": h})
-    return {"reference": {"src": f"{rel}/reference.png", "w": w, "h": h}, "techniques": cards,
-            "has_legend": any(fig.get("legend") for card in cards for fig in card["figures"])}
+            "figures": drawer.picture(_figures, t, sdir, rel, f, errs[key], vmax, si.band_px), "w": w, "h": h})
+    return {"reference": {"src": f"{rel}/reference.png", "w": w, "h": h}, "techniques": cards}
 
 
 def _card_label(record: dict) -> str:

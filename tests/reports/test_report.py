@@ -406,9 +406,10 @@ def built(tmp_path_factory):
 
 
 def test_report_plots_drawn_in_worker_processes_give_the_same_page(built, tmp_path):
-    """jobs=2 draws the plots in spawned processes while the pictures are written: the
-    page and every picture are byte for byte those of the one-process report — also when
-    this process has imported colour-science, which changes numpy's print options."""
+    """jobs=2 draws the plots in spawned processes while the pictures are written on two
+    threads: the page and every picture are byte for byte those of the one-process
+    report — also when this process has imported colour-science, which changes numpy's
+    print options."""
     import colour  # noqa: F401
 
     args = (built["records"], built["scenes"], built["thresholds"], built["env"])
@@ -429,6 +430,22 @@ def test_drawer_raises_a_plots_error_where_its_result_is_taken():
         with pytest.raises(TypeError):
             future.result()
         assert drawer.submit(plot_sweep, [], "x", ["relmse"]).result() is None
+
+
+def test_drawer_writes_pictures_on_its_threads_and_raises_their_errors_where_taken():
+    import threading
+
+    from reports.drawing import Drawer
+
+    with Drawer(2) as drawer:
+        if drawer.jobs < 2:
+            pytest.skip("one CPU: the drawer makes pictures in this thread")
+        assert drawer.picture(lambda: threading.current_thread().name).result().startswith("picture")
+        future = drawer.picture(np.zeros, -1)
+        with pytest.raises(ValueError):
+            future.result()
+    with Drawer(1) as drawer:
+        assert drawer.picture(lambda: threading.current_thread()).result() is threading.current_thread()
 
 
 def test_report_exists_and_images_resolve(built):
