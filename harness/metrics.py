@@ -386,6 +386,15 @@ def relmse(test, reference, mask=None, eps: float = RELMSE_EPS) -> Metric:
     return _mean_metric(_relmse_map(t, r, eps), m)
 
 
+def relmse_regions(test, reference, masks, eps: float = RELMSE_EPS) -> dict[str, Metric]:
+    """name → `relmse` over each (H, W) bool mask of `masks` (a mapping), of one image
+    pair: the per-pixel map is computed once, so each equals relmse(test, reference,
+    mask) bit for bit (a record's relMSE by object: one map, not one per object)."""
+    t, r, _ = _env_inputs(test, reference, None)
+    per_pixel = _relmse_map(t, r, eps)
+    return {name: _mean_metric(per_pixel, _mask(mask, per_pixel.shape, name)) for name, mask in masks.items()}
+
+
 def psnr(test, reference, mask=None, peak: float | None = None) -> Metric:
     """`psnr` in dB: 10 log10(peak^2 / MSE), both images clipped to [0, peak].
 

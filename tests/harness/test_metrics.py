@@ -370,6 +370,20 @@ def test_relmse_closed_form_and_eps():
     assert math.isnan(M.relmse(test, ref, np.zeros((4, 5), bool)).value)
 
 
+def test_relmse_regions_equal_relmse_over_each_mask():
+    rng = np.random.default_rng(7)
+    ref, test = rng.random((6, 7, 3)), rng.random((6, 7, 3))
+    masks = {"a": rng.random((6, 7)) < 0.5, "b": np.ones((6, 7), bool), "none": np.zeros((6, 7), bool)}
+    got = M.relmse_regions(test, ref, masks)
+    assert list(got) == list(masks)
+    for name, mask in masks.items():
+        one = M.relmse(test, ref, mask)
+        assert got[name].count == one.count and np.array_equal(got[name].error_map, one.error_map)
+        assert got[name].value == one.value or (math.isnan(one.value) and math.isnan(got[name].value))
+    with pytest.raises(ValueError, match="a has shape"):
+        M.relmse_regions(test, ref, {"a": masks["a"][:, :3]})
+
+
 def test_psnr_known_mse():
     ref = np.ones((4, 4, 3))
     assert M.psnr(np.full((4, 4, 3), 0.9), ref).value == pytest.approx(20.0, abs=1e-9)  # MSE 0.01
