@@ -178,6 +178,25 @@ def _cube_texel(f, col, row, r, px, py, pz, ox, oy, oz, nx, ny, nz, plane, depth
     return _cube_sample(wx, wy, wz, qx, qy, qz, depth, vp, scale, r)
 
 
+@nb.njit(cache=True)
+def _add_face_quad(out, ku, biases, f, j0, i0, fx, fy, px, py, pz, depth, vp, scale):
+    """The weighted LINEAR compare of texels (j0 … j0 + 1, i0 … i0 + 1), all inside face
+    f, for the receiver point p: what `_cube_texel` gives for each (there a texel
+    centre's direction selects face f and that texel again, and the receiver depth is
+    p's in face f, the same for the four), with the projection done once."""
+    cz = vp[f, 2, 0] * px + vp[f, 2, 1] * py + vp[f, 2, 2] * pz + vp[f, 2, 3]
+    cw = vp[f, 3, 0] * px + vp[f, 3, 1] * py + vp[f, 3, 2] * pz + vp[f, 3, 3]
+    lit = not cw > 0.0  # p behind face f's light plane: (0, 1), lit, as _cube_sample
+    zr = 0.0 if lit else _q((cz / cw + 1.0) * 0.5, scale)
+    fu = np.uint64(f)
+    for di in range(2):
+        for dj in range(2):
+            wgt = (fx if dj else 1.0 - fx) * (fy if di else 1.0 - fy)
+            if wgt > 0.0:
+                zs = 1.0 if lit else np.float64(depth[fu, np.uint64(i0 + di), np.uint64(j0 + dj)])
+                _add_compares(out, ku, biases, zr, zs, wgt)
+
+
 @nb.njit(cache=True, inline="always")
 def _add_compares(out, ku, biases, zr, zs, weight):
     """out[ku, b] += weight where receiver depth zr − biases[b] ≤ stored depth zs (LEQUAL)."""
@@ -242,6 +261,9 @@ def _lookup(pos, nrm, kind, vp, depth, origin, texel_scale, biases, normal_offse
                     xs, ys = s2 * r - 0.5, (1.0 - t2) * r - 0.5
                     j0, i0 = math.floor(xs), math.floor(ys)
                     fx, fy = xs - j0, ys - i0
+                    if not plane and 0 <= j0 and j0 + 1 < r and 0 <= i0 and i0 + 1 < r:
+                        _add_face_quad(out, ku, biases, f2, int(j0), int(i0), fx, fy, px, py, pz, depth, vp, scale)
+                        continue
                     for di in range(2):
                         for dj in range(2):
                             wgt = (fx if dj else 1.0 - fx) * (fy if di else 1.0 - fy)

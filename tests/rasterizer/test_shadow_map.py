@@ -495,6 +495,26 @@ def _step_map(r=4):
                                 "float32", 0.0, "none", "test")
 
 
+def test_bilinear_cube_lookups_inside_a_face_equal_the_texel_by_texel_compare():
+    """A bilinear tap whose 2 × 2 texels lie in one face takes one projection for the
+    four (`_add_face_quad`); the same lookup at receiver-plane depths with zero normals
+    (the plane's point is then p itself, texel by texel through `_cube_texel`) must give
+    the same factors bit for bit, for points all around the light, seams included."""
+    scene = scenes.load("box_on_plane", width=16, height=16)
+    sm = shadowmaps.render_depth(scene_geometry(scene), scene, 0, 64)
+    assert sm.kind == shadowmaps.KIND_CUBE
+    rng = np.random.default_rng(3)
+    d = rng.normal(size=(20_000, 3))
+    pts = sm.origin + d / np.linalg.norm(d, axis=1, keepdims=True) * rng.uniform(0.5, 6.0, (len(d), 1))
+    zero = np.zeros_like(pts)
+    biases = np.array([0.0, 1e-3, 1e-2])
+    for pcf in (1, 3):
+        quad = shadowlookup.lookup(sm, pts, zero, biases, pcf=pcf, pcf_filter="bilinear")
+        texels = shadowlookup.lookup(sm, pts, zero, biases, pcf=pcf, pcf_filter="bilinear", receiver_plane=True)
+        np.testing.assert_array_equal(quad, texels)
+        assert 0.05 < (quad < 1).mean() and ((quad > 0) & (quad < 1)).any()  # shadows and partial compares
+
+
 def test_bilinear_compare_weights_the_four_compared_texels():
     """At window depth 0.5 the left texels shadow and the right ones light: across the
     edge at xw = 2 a LINEAR compare ramps from 0 (xw ≤ 1.5) to 1 (xw ≥ 2.5), the compare
