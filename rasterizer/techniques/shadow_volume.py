@@ -129,7 +129,10 @@ class Caster:
     welded position; closed: edge-manifold and consistently wound (silhouette volumes
     possible); edges (e, 2) int32 undirected welded edges (a < b) with adj (e, 2) int32 the
     local triangle holding a→b and the one holding b→a (closed meshes only);
-    points (k, 3) float64 its distinct world vertices (for the near-clip volume test)."""
+    points (k, 3) float64 its distinct world vertices (for the near-clip volume test);
+    normals (m, 3) float64 each triangle's (p1 − p0) × (p2 − p0) (unnormalised) and
+    corner0 (m, 3) float64 its p0, world: what `facing` needs of the triangles for any
+    light (a multi_light frame asks for hundreds of lights)."""
 
     obj: int
     name: str
@@ -139,6 +142,8 @@ class Caster:
     edges: np.ndarray
     adj: np.ndarray
     points: np.ndarray
+    normals: np.ndarray
+    corner0: np.ndarray
 
 
 def _topology(positions: np.ndarray, tris: np.ndarray):
@@ -192,7 +197,10 @@ def casters(v: View, which: str = "all") -> list[Caster]:
             continue
         rep, closed, edges, adj = _topology(g.positions, tris)
         points = g.positions[np.unique(rep)]
-        out.append(Caster(obj, names[obj], tris, rep, closed, edges, adj, points))
+        p = g.positions[tris]
+        normals = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+        out.append(Caster(obj, names[obj], tris, rep, closed, edges, adj, points, normals,
+                          np.ascontiguousarray(p[:, 0])))
     return out
 
 
@@ -214,13 +222,12 @@ def _extruded(positions: np.ndarray, lp: LightPoint, extrusion: float) -> np.nda
     return np.concatenate([positions + step, np.ones((len(d), 1))], axis=1)
 
 
-def _facing(positions: np.ndarray, tris: np.ndarray, lp: LightPoint) -> np.ndarray:
-    """(m,) float64 sign-carrying measure of each triangle facing the light:
-    ((p1 − p0) × (p2 − p0)) · (l − p0), or · (−d) for a directional light."""
-    p = positions[tris]
-    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    to_light = -lp.direction[None, :] if lp.direction is not None else lp.position - p[:, 0]
-    return np.einsum("mc,mc->m", n, to_light)
+def facing(c: "Caster", lp: LightPoint) -> np.ndarray:
+    """(m,) float64 sign-carrying measure of each of caster c's triangles facing the
+    light: ((p1 − p0) × (p2 − p0)) · (l − p0), or · (−d) for a directional light (the
+    cross products are c's, made once per render)."""
+    to_light = -lp.direction[None, :] if lp.direction is not None else lp.position - c.corner0
+    return np.einsum("mc,mc->m", c.normals, to_light)
 
 
 # --- volume geometry -------------------------------------------------------------------
@@ -244,8 +251,8 @@ def _side_quads(u: np.ndarray, v: np.ndarray, n: int) -> np.ndarray:
     return np.concatenate([t1, t2]).astype(np.int32)
 
 
-def light_edges(c: Caster, positions: np.ndarray, lp: LightPoint, volumes: str = "silhouette",
-                facing: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+def light_edges(c: Caster, lp: LightPoint, volumes: str = "silhouette",
+                facing_values: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
     """The edges that bound caster c's shadow as seen from the light, each directed as
     the light-facing triangle that holds it winds it: u, w, o (e,) int32 welded vertex
     ids — the edge u → w and the third corner o of that triangle (the shadow's side of
@@ -253,9 +260,9 @@ def light_edges(c: Caster, positions: np.ndarray, lp: LightPoint, volumes: str =
 
     silhouette (closed meshes): the edges between a light-facing and a back-facing
     triangle; triangle (open meshes, or asked for): all three edges of every triangle
-    not seen edge-on, each triangle oriented towards the light. facing: _facing's values
-    of c's triangles, when the caller has them."""
-    f = _facing(positions, c.tris, lp) if facing is None else facing
+    not seen edge-on, each triangle oriented towards the light. facing_values: `facing`'s
+    values of c's triangles, when the caller has them."""
+    f = facing(c, lp) if facing_values is None else facing_values
     if volumes == "silhouette" and c.closed:
         lit = f > 0
         la, lb = lit[c.adj[:, 0]], lit[c.adj[:, 1]]
@@ -285,8 +292,8 @@ def volume_triangles(c: Caster, positions: np.ndarray, lp: LightPoint, volumes: 
     faces are drawn (z-pass with infinite volumes, where the near caps coincide with the
     occluder's own depth and the far caps lie at depth 1: neither ever passes LESS)."""
     n = len(positions)
-    f = _facing(positions, c.tris, lp)
-    u, w, _, kind = light_edges(c, positions, lp, volumes, f)
+    f = facing(c, lp)
+    u, w, _, kind = light_edges(c, lp, volumes, f)
     parts = [_side_quads(u, w, n)]
     if caps:
         if kind == "silhouette":

@@ -469,7 +469,7 @@ def wedge_edges(cs: list, positions: np.ndarray, light, index: int, n_objects: i
     for c in cs:
         if c.obj == n_objects + index:
             continue
-        u, w, o, kind = sv.light_edges(c, positions, lp)
+        u, w, o, kind = sv.light_edges(c, lp)
         parts.append(np.stack([u, w, o], axis=1))
         kinds.append(f"{c.name}: {len(u)} {kind} edges")
     ids = np.concatenate(parts) if parts else np.zeros((0, 3), np.int32)
