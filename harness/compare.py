@@ -90,21 +90,22 @@ def region_metrics(scene: Scene, frame, ref: Reference, orc: Oracles, flip_map: 
     area lights have no such binary region and skip it. relmse_by_object: object name →
     relMSE over the pixels that see it. mirror: (H, W) bool planar-mirror pixels
     (regions.planar_mirror_pixels)."""
-    found, floors = {}, {}
     objects = regions.object_pixels(scene, orc.object_id)
-    masks = {**{f"object {name}": mask for name, mask in objects.items()}, "mirror_relmse": mirror}
+    masks = {f"object {name}": mask for name, mask in objects.items()}
     if mirror.any():
+        masks["mirror_relmse"] = mirror
         lit_end = mirror & orc.chain_lit
         if lit_end.any() and not lights_of(scene, AREA_LIGHTS):
             masks["mirror_lit_relmse"] = lit_end
     relmses = m.relmse_regions(frame.color, ref.mean, masks)  # one relMSE map for every region
-    if mirror.any():
+    found, floors = {}, {}
+    if "mirror_relmse" in masks:
         found["mirror_relmse"] = relmses["mirror_relmse"]
         found["mirror_flip"] = m.flip(frame.color, ref.mean, mirror, precomputed=flip_map)
         floors["mirror_relmse"] = m.noise_floor(ref.mean, ref.variance, mirror)
-        if "mirror_lit_relmse" in masks:
-            found["mirror_lit_relmse"] = relmses["mirror_lit_relmse"]
-            floors["mirror_lit_relmse"] = m.noise_floor(ref.mean, ref.variance, masks["mirror_lit_relmse"])
+    if "mirror_lit_relmse" in masks:
+        found["mirror_lit_relmse"] = relmses["mirror_lit_relmse"]
+        floors["mirror_lit_relmse"] = m.noise_floor(ref.mean, ref.variance, masks["mirror_lit_relmse"])
     by_object = {name: m.summarize({"v": relmses[f"object {name}"]})["v"] for name in objects}
     return found, floors, by_object
 
