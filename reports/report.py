@@ -298,6 +298,8 @@ def write_report(out_dir, records: list[dict], scenes: dict[str, SceneImages] | 
             if scene_ctx:  # no more than two scenes' arrays held at once
                 scene_ctx[-1] = finish_pictures(scene_ctx[-1])
             scene_ctx.append(ctx)
+        if scene_ctx:
+            scene_ctx[-1] = finish_pictures(scene_ctx[-1])
         study_figs = [{**f, "svg": Markup(svg)} for f in study_figs if (svg := f["svg"].result())]
         shown = {f["anchor"] for f in study_figs}
         scene_ctx = [{**c, "studies": [st for st in c["studies"] if st["anchor"] in shown]}

@@ -42,7 +42,7 @@ def scene_section(name: str, scene_slug: str, ix: Indexed, images: SceneImages |
                   error_metric, sweeps, study_figs: list[dict], drawer: Drawer) -> dict:
     """The template's context of one scene (`images` may be None: tables and plots
     only). Its plots are submitted to `drawer` before the pictures are written, and
-    are Futures in the context until `finish_section`."""
+    are Futures in the context until `finish_section`; its pictures until `finish_pictures`."""
     idx = [i for i, r in enumerate(ix.records) if str(r.get("scene", "")) == name]
     srecs = [ix.records[i] for i in idx]
     ctx = {"name": name, "slug": scene_slug, **_tables(idx, ix),
@@ -64,11 +64,9 @@ def finish_pictures(ctx: dict) -> dict:
 
 
 def finish_section(ctx: dict) -> dict:
-    """`ctx` (a scene_section's) with its pictures written (`finish_pictures`) and its
-    plots drawn: the SVG text in place of each Future, and the plots that came back
-    empty (None) left out."""
-    if "has_legend" not in ctx:
-        ctx = finish_pictures(ctx)
+    """`ctx` (a scene_section's, its pictures written: `finish_pictures`) with its plots
+    drawn: the SVG text in place of each Future, and the plots that came back empty
+    (None) left out."""
     plots = []
     for pl in ctx["plots"]:
         panels = [{**pn, "svg": Markup(svg)} for pn in pl["panels"] if (svg := pn["svg"].result())]
