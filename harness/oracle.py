@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rasterizer import transforms
 from rasterizer.geometry import camera_matrices, camera_rays
 from scenes.model import DirectionalLight, PointLight, RectLight, Scene, SphereLight, SpotLight
 
@@ -116,7 +117,7 @@ def _shadow_rays(p: np.ndarray, n: np.ndarray, target: np.ndarray | None = None,
     offset = ray_offsets(p) if offset is None else offset
     if target is None:
         origins = p + n * side[:, None] * offset[:, None]
-        return origins, d / np.linalg.norm(d, axis=1, keepdims=True), np.full(len(p), np.inf)
+        return origins, d / transforms.row_norms(d, keepdims=True), np.full(len(p), np.inf)
     from .oracle_rays import rays_to_targets  # numba: loaded where rays are traced, not on import
 
     origins, dirs, maxt = (np.empty_like(p), np.empty_like(p), np.empty(len(p)))
@@ -222,13 +223,13 @@ def sphere_cone(light: SphereLight, pos: np.ndarray) -> SphereCone:
     """The cone of `light` from each surface point pos (K, 3)."""
     c = np.asarray(light.position, float)
     w = c - pos
-    dist = np.linalg.norm(w, axis=-1)
+    dist = transforms.row_norms(w)
     inside = dist <= light.radius
     w = w / np.where(dist > 0, dist, 1)[..., None]
     cos_max = np.sqrt(np.clip(1 - (light.radius / np.maximum(dist, light.radius)) ** 2, 0, 1))
     a = np.where(np.abs(w[..., 1:2]) < 0.9, [0.0, 1.0, 0.0], [1.0, 0.0, 0.0])
     t1 = np.cross(w, a)
-    t1 /= np.linalg.norm(t1, axis=-1, keepdims=True)
+    t1 /= transforms.row_norms(t1, keepdims=True)
     t2 = np.cross(w, t1)
     return SphereCone(w, dist, cos_max, t1, t2, inside)
 

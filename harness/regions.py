@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from rasterizer.shading import build_emitters, direct_radiance
+from rasterizer.transforms import row_norms
 from scenes.model import Scene
 
 #: A light's shadow "shows" where its direct radiance exceeds this fraction of the
@@ -70,7 +71,8 @@ def unshadowed_direct(scene: Scene, object_id: np.ndarray, position: np.ndarray,
     expo = np.array([m.exponent for m in mats], np.float64)
     pos = position.reshape(-1, 3)[on].astype(np.float64)
     nrm = normal.reshape(-1, 3)[on].astype(np.float64)
-    nrm /= np.where(np.linalg.norm(nrm, axis=1, keepdims=True) > 0, np.linalg.norm(nrm, axis=1, keepdims=True), 1)
+    length = row_norms(nrm, keepdims=True)
+    nrm /= np.where(length > 0, length, 1)
     direct = direct_radiance(pos, nrm, np.asarray(scene.camera.origin, np.float64), object_id.reshape(-1)[on],
                              albedo, spec, expo, build_emitters(scene.lights))
     out[:, on] = (direct @ _LUMINANCE).T

@@ -168,7 +168,7 @@ def area_depth(geo, scene, light_index: int, resolution: int, slope_bias: float,
         up = transforms.unit(light.v)
         what = "rect: perspective from its centre along its normal, x/y along u/v"
     else:
-        dist = np.linalg.norm(rel, axis=1)
+        dist = transforms.row_norms(rel)
         mean = (rel / np.where(dist > 0, dist, 1.0)[:, None]).sum(axis=0) if len(rel) else np.zeros(3)
         axis = transforms.unit(mean) if np.linalg.norm(mean) > 1e-9 else np.array([0.0, -1.0, 0.0])
         up = up_for(axis)
