@@ -10,9 +10,10 @@ Diffuse — irradiance from 9 spherical-harmonic coefficients (Ramamoorthi & Han
 
 L is the environment as Mitsuba evaluates it: the bilinear interpolant of the texels
 in the `envmap` mapping (scenes.envmaps; directions by `uv_to_direction`, values by
-`lookup`). The integral is a Gauss-Legendre rule (≥ `ORDER`² nodes) on every cell
-between four texel centres, where that interpolant is smooth, with the mapping's
-solid angle dω = 2π²·sin(πv) du dv (θ = πv, φ = 2πu): a constant environment L
+`lookup`, whose arithmetic texture_sampling.sample_equirect repeats). The integral is
+a Gauss-Legendre rule (≥ `ORDER`² nodes) on every cell between four texel centres,
+where that interpolant is smooth, with the mapping's solid angle
+dω = 2π²·sin(πv) du dv (θ = πv, φ = 2πu): a constant environment L
 projects to L_00 = 2√π·L and nothing else, so E(n) = πL to float precision.
 
 Specular — a prefiltered environment matched to the normalized Blinn-Phong lobe
@@ -42,9 +43,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scenes.envmaps import lookup, texel_directions, uv_to_direction
+from scenes.envmaps import texel_directions, uv_to_direction
 
 from . import transforms
+from .texture_sampling import sample_equirect
 
 ORDER = 2                    # Gauss-Legendre nodes per cell and axis (SH projection, downsample) …
 MIN_NODES = 128              # … at least this many along each axis (small maps: more per cell)
@@ -251,7 +253,7 @@ def radiance(probe: Probe, pos, nrm, eye, mat, albedo, specular, exponent, work=
         if sel.any():
             r = 2.0 * mu[sel, None] * nrm[sel] - view[sel]
             a = np.interp(mu[sel], np.linspace(0.0, 1.0, len(table)), table)
-            out[sel] += specular[mat[sel]] * a[:, None] * lookup(env, r)
+            out[sel] += specular[mat[sel]] * a[:, None] * sample_equirect(env, r)
             if work is not None:
                 work.add(texture_taps=len(r))
     return np.where((mu > 0)[:, None], out, 0.0).astype(np.float32)

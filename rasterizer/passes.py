@@ -30,8 +30,8 @@ from .interpolate import Fragments
 from .pipeline import VisBuffer, draw
 from .shading import Emitters, build_emitters, combine, direct_radiance, surface_terms
 from .state import Cull, PipelineState
-from .texture_sampling import sample_albedo
-from .textures import TextureSet, sample_equirect, texture_set
+from .texture_sampling import sample_albedo, sample_equirect
+from .textures import TextureSet, texture_set
 
 SHADING_MODES = ("flat", "gouraud", "phong")
 

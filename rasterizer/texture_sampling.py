@@ -1,12 +1,15 @@
-"""Albedo-texture sampling per fragment: the kernels behind rasterizer.textures' notes
-(OpenGL's nearest, bilinear and trilinear filters; the level of detail from the exact
-window derivatives of the texture coordinates)."""
+"""Texture sampling kernels: albedo textures per fragment, behind rasterizer.textures'
+notes (OpenGL's nearest, bilinear and trilinear filters; the level of detail from the
+exact window derivatives of the texture coordinates), and the equirect environment
+lookup (`sample_equirect`, in the scene model's own mapping and filter)."""
 from __future__ import annotations
 
 import math
 
 import numba as nb
 import numpy as np
+
+from scenes import envmaps
 
 from .textures import TextureSet
 
@@ -185,3 +188,60 @@ def uv_derivatives(pixels, tri, bary, shape, triangles, uvs, positions, clip_fro
                   np.ascontiguousarray(bary, np.float32), np.ascontiguousarray(triangles, np.int32),
                   np.ascontiguousarray(uvs, np.float64), clip, int(shape[1]), int(shape[0]), out)
     return out
+
+
+# ----------------------------------------------------------------------------- environment maps
+
+
+@nb.njit(cache=True, parallel=True)
+def _equirect(texels, height, width, d, out):
+    """out (N, 3) float32 ← the bilinear radiance of an equirect map (texels (H·W, 3)
+    float32, row-major) along finite directions d (N, 3) float64: scenes.envmaps.lookup's
+    arithmetic operation for operation (Mitsuba's `envmap` mapping: u wraps on texel
+    centres, v is align-corners), one direction at a time."""
+    for k in nb.prange(d.shape[0]):
+        # Direction → (u, v): envmaps.direction_to_uv (|d| as np.linalg.norm sums it).
+        dx, dy, dz = d[k, 0], d[k, 1], d[k, 2]
+        length = math.sqrt((dx * dx + dy * dy) + dz * dz)
+        safe = length if length > 0 else 1.0
+        x, y, z = dx / safe, dy / safe, dz / safe
+        u = math.atan2(x, -z) / (2 * np.pi)
+        u = u - math.floor(u)
+        if u >= 1.0:  # −tiny + 1 rounds to 1.0
+            u = 0.0
+        v = math.acos(min(max(y, -1.0), 1.0)) / np.pi
+        # (u, v) → the 2 × 2 texels around it and their weights.
+        xt = (u * width - 0.5) % width  # texel j's centre at x = j
+        yt = v * (height - 1)
+        fx = math.floor(xt)
+        x0 = np.int64(fx) % width
+        y0 = min(np.int64(math.floor(yt)), height - 2)
+        wx, wy = xt - fx, yt - y0
+        x1 = (x0 + 1) % width
+        ax = 1 - wx
+        r0, r1 = y0 * width, (y0 + 1) * width
+        for c in range(3):
+            top = np.float64(texels[r0 + x0, c]) * ax + np.float64(texels[r0 + x1, c]) * wx
+            bottom = np.float64(texels[r1 + x0, c]) * ax + np.float64(texels[r1 + x1, c]) * wx
+            out[k, c] = np.float32(top * (1 - wy) + bottom * wy)
+
+
+def sample_equirect(image: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """Radiance of a distant environment along world directions, in the scene model's
+    own mapping and bilinear filter (scenes.envmaps.lookup, Mitsuba's `envmap`
+    convention), so one EXR is the same sky in both renderers: a parallel kernel
+    (`_equirect`) with envmaps.lookup's arithmetic; directions that are not finite go
+    through envmaps.lookup itself (which raises as it always has).
+
+    image: (H, W, 3) float32 equirect map (H ≥ 2); directions: (..., 3) (need not be
+    unit) → (..., 3) float32."""
+    d = np.asarray(directions)
+    flat = np.ascontiguousarray(d.reshape(-1, 3), np.float64)
+    img = np.asarray(image, np.float32)
+    if img.ndim != 3 or img.shape[0] < 2 or img.shape[2] != 3 or not np.isfinite(flat).all():
+        return envmaps.lookup(image, directions)
+    out = np.empty((len(flat), 3), np.float32)
+    if len(flat):
+        h, w = img.shape[:2]
+        _equirect(np.ascontiguousarray(img).reshape(h * w, 3), h, w, flat, out)
+    return out.reshape(d.shape[:-1] + (3,))

@@ -1,27 +1,14 @@
-"""Texture sampling.
+"""Albedo textures: the notes below, their mip pyramids and the packed TextureSet.
 
-Equirectangular environment lookups use the scene model's own mapping and bilinear
-filter (scenes.envmaps.lookup, Mitsuba's `envmap` convention: u wraps on texel centres,
-v is align-corners), so one EXR is the same sky in both renderers. Albedo textures:
-the notes below `sample_equirect`; their per-fragment sampling kernels are
-rasterizer.texture_sampling's (this module stays free of numba: the geometry imports it).
+Their per-fragment sampling kernels, and the equirect environment lookup
+(`sample_equirect`), are rasterizer.texture_sampling's (this module stays free of
+numba: the geometry imports it).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
-
-from scenes.envmaps import lookup
-
-
-def sample_equirect(image: np.ndarray, directions: np.ndarray) -> np.ndarray:
-    """Radiance of a distant environment along world directions.
-
-    image: (H, W, 3) float32 equirect map; directions: (..., 3) (need not be unit)
-    → (..., 3) float32."""
-    return lookup(image, directions)
-
 
 # ----------------------------------------------------------------------------- albedo textures
 #

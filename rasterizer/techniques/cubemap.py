@@ -20,7 +20,7 @@ So both sides of a seam or corner filter the same texels with the same weights.
 
 Sources (`source`):
 - static: the scene's equirect environment resampled at the texel centres'
-  directions (rasterizer.textures.sample_equirect); one cube map shared by all mirrors.
+  directions (rasterizer.texture_sampling.sample_equirect); one cube map shared by all mirrors.
 - rendered: "take six photos at the object's position": per reflective object, six
   90° square renders with the `forward` technique from the centre of the object's
   bounding box, of the scene without that object and with the environment as the
@@ -47,7 +47,7 @@ from ..geometry import camera_rays
 from ..lights import is_area
 from ..passes import CameraPass, close_frame, open_frame
 from ..reflect import PER_CHOICES, mirror_fragments, reflection_vectors, with_reflection
-from ..textures import sample_equirect
+from ..texture_sampling import sample_equirect
 from ..schema import Param, Technique, area_samples
 
 # How far beyond a face edge (in s or t units) an outside tap is re-looked-up: small

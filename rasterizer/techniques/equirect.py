@@ -2,7 +2,7 @@
 
 The mirror fragments look up the scene's equirectangular environment along the
 world-space reflection vector R = I − 2N(N·I) (rasterizer.reflect) with Mitsuba's
-`envmap` mapping and bilinear filter (rasterizer.textures.sample_equirect), so the
+`envmap` mapping and bilinear filter (rasterizer.texture_sampling.sample_equirect), so the
 result differs from the exact-direction oracle only by R's evaluation (`per = pixel`:
 per fragment; `per = vertex`: per vertex, interpolated) and float rounding — the
 baseline the parameterized maps (sphere map, cube map) are measured against.
@@ -21,7 +21,7 @@ from ..compose import Shadows, camera_shadows
 from ..frame import PassLog
 from ..passes import CameraPass, View, background, close_frame, open_frame
 from ..reflect import PER_CHOICES, mirror_fragments, reflection_vectors, with_reflection
-from ..textures import sample_equirect
+from ..texture_sampling import sample_equirect
 from ..schema import Param, Technique, area_samples
 
 # env_along(v, r_world (M, 3) float64 unit world directions, log) -> (M, 3) radiance

@@ -54,7 +54,7 @@ from ..reflect import mirror_fragments, reflected_image, shade_with_reflection
 from ..schema import Param, Technique, area_samples
 from ..shading import combine
 from ..state import Blend, Cull, DepthState, Func, PipelineState, StencilFace, StencilOp, StencilState
-from ..textures import sample_equirect
+from ..texture_sampling import sample_equirect
 
 _NO_COLOR = (False, False, False, False)
 _ACCUMULATE = PipelineState(blend=Blend.ADD)

@@ -10,7 +10,7 @@ a GL texture) inside the disc of radius ½ around (½, ½) sees the ball's eye-s
 which reflects the view vector I = (0, 0, −1) into R = I − 2n(n·I)
 = (2 n_z x, 2 n_z y, 2 n_z² − 1); the texel holds the environment along R rotated to world
 space by the camera's view matrix (R_world = Vᵀ R_eye, V's rotation is orthonormal),
-from the equirect image with Mitsuba's mapping (rasterizer.textures.sample_equirect).
+from the equirect image with Mitsuba's mapping (rasterizer.texture_sampling.sample_equirect).
 The whole rim (|(x, y)| → 1) converges to the single direction R = (0, 0, −1); texels
 outside the disc are filled with that *rim value* (the environment along eye −z), so
 bilinear taps that straddle the rim blend towards the limit the rim approaches.
@@ -35,7 +35,7 @@ from .. import transforms
 from ..frame import PassLog
 from ..passes import View
 from ..reflect import PER_CHOICES
-from ..textures import sample_equirect
+from ..texture_sampling import sample_equirect
 from ..schema import Param, Technique, area_samples
 from .equirect import render_reflections
 

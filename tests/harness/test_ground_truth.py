@@ -13,7 +13,7 @@ from harness.mitsuba_scene import to_mitsuba
 from harness.oracle import environment_reflection, hard_visibility, primary
 from harness.reference import ReferenceSettings, oracles, reference
 from rasterizer import render
-from rasterizer.textures import sample_equirect
+from rasterizer.texture_sampling import sample_equirect
 from scenes import shapes
 from scenes.model import (Camera, DirectionalLight, Environment, Material, Object, PointLight, RectLight, Scene,
                           SphereLight, SpotLight)

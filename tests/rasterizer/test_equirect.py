@@ -13,7 +13,7 @@ from rasterizer.frame import PassLog
 from rasterizer.passes import camera_pass, lit, prepare, surface
 from rasterizer.reflect import mirror_fragments, reflection_vectors
 from rasterizer.techniques import TechniqueError, get
-from rasterizer.textures import sample_equirect
+from rasterizer.texture_sampling import sample_equirect
 
 SIZE = 128
 

@@ -12,7 +12,7 @@ import scenes
 from rasterizer import render, transforms
 from rasterizer.techniques import TechniqueError, get, registry
 from rasterizer.techniques import spheremap as sm
-from rasterizer.textures import sample_equirect
+from rasterizer.texture_sampling import sample_equirect
 from scenes import envmaps
 
 SIZE = 128

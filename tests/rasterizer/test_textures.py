@@ -1,5 +1,6 @@
 """Albedo textures in the rasterizer: texel addressing, wrap modes, mip levels, the
-level of detail's derivatives, trilinear blending and the shading modes' modulation."""
+level of detail's derivatives, trilinear blending and the shading modes' modulation;
+the equirect environment lookup against the scene model's."""
 from __future__ import annotations
 
 import dataclasses
@@ -13,9 +14,9 @@ from rasterizer.geometry import camera_matrices, scene_geometry
 from rasterizer.interpolate import Fragments
 from rasterizer.pipeline import draw
 from rasterizer.state import Cull, PipelineState
-from rasterizer.texture_sampling import sample_albedo, uv_derivatives
+from rasterizer.texture_sampling import sample_albedo, sample_equirect, uv_derivatives
 from rasterizer.textures import mip_levels, texture_set
-from scenes import shapes
+from scenes import envmaps, shapes
 from scenes.model import Camera, DirectionalLight, Material, Object, PointLight, Scene, Texture
 from scenes.textures import checker
 
@@ -258,3 +259,50 @@ def test_texture_upload_is_its_own_pass_skipped_without_textures_and_reused_with
     assert [p["status"] for p in entry(again)] == ["reused"]
     lit = first.object_id == 0
     np.testing.assert_array_equal(first.color[lit], ran.color[lit])
+
+
+# --- environment lookups -----------------------------------------------------------
+
+
+def _directions(rng, n):
+    """n directions of every length, with the mapping's special cases first: the poles,
+    the zero vector, the u seam from both sides, texel centres and rows exactly."""
+    d = rng.normal(size=(n, 3)) * rng.choice([1e-200, 1e-3, 1.0, 1e3], size=(n, 1))
+    special = [[0, 1, 0], [0, -1, 0], [0, 0, 0], [0, 0, -1], [1e-17, 0.3, -1], [-1e-17, 0.3, -1],
+               [0, 0, 1], [1, 0, 0], [-1, 0, 0]]
+    centres = envmaps.texel_directions(8, 16).reshape(-1, 3)
+    return np.concatenate([special, centres, d])
+
+
+@pytest.mark.parametrize("shape", [(2, 3), (8, 16), (64, 128)])
+def test_equirect_lookup_is_the_scene_models_bilinear_envmap(shape):
+    rng = np.random.default_rng(7)
+    image = rng.random(shape + (3,)).astype(np.float32) * 10
+    d = _directions(rng, 5000)
+    expected = envmaps.lookup(image, d)
+    # the same operations; numpy's and libm's arctan2/arccos may differ by an ulp
+    np.testing.assert_allclose(sample_equirect(image, d), expected, rtol=1e-6, atol=1e-6)
+    block = sample_equirect(image, d[9:9 + 128].reshape(8, 16, 3))  # any leading shape, float32 input too
+    np.testing.assert_allclose(block.reshape(-1, 3), expected[9:9 + 128], rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(sample_equirect(image, d.astype(np.float32)),
+                               envmaps.lookup(image, d.astype(np.float32)), rtol=1e-6, atol=1e-6)
+
+
+def test_equirect_lookup_hits_texel_centres_and_wraps_in_u():
+    image = np.random.default_rng(3).random((8, 16, 3)).astype(np.float32)
+    centres = envmaps.texel_directions(8, 16)[1:-1]  # rows 0 and 7 are the poles: one direction each
+    np.testing.assert_allclose(sample_equirect(image, centres), image[1:-1], rtol=1e-6, atol=1e-7)
+    # halfway between the last column's centre and the first's, across the seam at u = 0
+    u, v = np.array([0.0, 1.0 - 1e-12]), np.array([3 / 7, 3 / 7])
+    seam = sample_equirect(image, envmaps.uv_to_direction(u, v))
+    np.testing.assert_allclose(seam, [(image[3, 0] + image[3, 15]) / 2] * 2, rtol=1e-5)
+
+
+def test_equirect_lookup_of_non_finite_directions_is_the_scene_models():
+    image = np.random.default_rng(5).random((4, 8, 3)).astype(np.float32)
+    bad = np.array([[np.nan, 0.0, 1.0], [0.0, 1.0, 0.0], [np.inf, 0.0, 1.0], [0.3, -0.2, 0.5]])
+    with np.errstate(invalid="ignore"):
+        expected = envmaps.lookup(image, bad)
+        got = sample_equirect(image, bad)
+    assert np.isnan(got[[0, 2]]).all() and np.isfinite(got[[1, 3]]).all()
+    np.testing.assert_array_equal(got, expected)
