@@ -41,6 +41,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from scenes.envmaps import texel_directions, uv_to_direction
@@ -217,17 +218,71 @@ class Probe:
     albedo: np.ndarray
 
 
+@nb.njit(cache=True, parallel=True)
+def _node_rows(img, i0, ty, row_w, st, ct, j0, j1, tx, gu, sphi, cphi, cols, n_cols, sh, cells):
+    """One pass over the quadrature nodes (sphere_quadrature's, row by row of nodes):
+    each node's value (`samples`' bilinear arithmetic), solid angle and direction
+    (uv_to_direction's) are made in registers and summed into its node row's SH
+    moments sh (Fv, 9, 3) (Σ w·Y_lm·L, `_project`) and binned texels cells (Fv, n_cols, 4)
+    (Σ w·L, Σ w: `_bin`; a node row falls into one target row). Per node row:
+    img (H, W, 3) float64, i0 (Fv,) int64 / ty (Fv,) the texel rows and weight, row_w
+    (Fv,) 2π²·sin θ·g_v, st, ct (Fv,) sin θ, cos θ. Per node column: j0, j1 (Fu,) int64 /
+    tx (Fu,) texel columns and weight, gu (Fu,), sphi, cphi (Fu,) sin φ, cos φ, cols (Fu,)
+    int64 the target column."""
+    for a in nb.prange(i0.shape[0]):
+        r0, r1, wy = i0[a], i0[a] + 1, ty[a]
+        for b in range(j0.shape[0]):
+            weight = row_w[a] * gu[b]
+            x, y, z = sphi[b] * st[a], ct[a], -cphi[b] * st[a]
+            basis = (_C0, _C1 * y, _C1 * z, _C1 * x, _C2 * x * y, _C2 * y * z, _C20 * (3.0 * z * z - 1.0),
+                     _C2 * x * z, _C22 * (x * x - y * y))
+            col = cols[b]
+            cells[a, col, 3] += weight
+            for c in range(3):
+                left = img[r0, j0[b], c] * (1.0 - wy) + img[r1, j0[b], c] * wy
+                right = img[r0, j1[b], c] * (1.0 - wy) + img[r1, j1[b], c] * wy
+                value = left * (1.0 - tx[b]) + right * tx[b]
+                cells[a, col, c] += value * weight
+                for k in range(9):
+                    sh[a, k, c] += basis[k] * weight * value
+
+
+def _moments(image: np.ndarray, h: int, w: int, order: int = ORDER):
+    """The environment's L_lm (9, 3) float64 (project_sh) and its (h, w) downsample:
+    radiance (h, w, 3) float64 and solid angles (h, w) (downsample), from one pass over
+    the quadrature nodes (`_node_rows`) with no per-node arrays; equal to those numpy
+    definitions up to the order of the sums (~1e-15 relative)."""
+    img = np.ascontiguousarray(image, np.float64)
+    height, width = img.shape[:2]
+    v, gv = _gauss(height - 1, 0.0, order)
+    u, gu = _gauss(width, 0.5, order)
+    theta, phi = np.pi * v, 2 * np.pi * u
+    y = v * (height - 1)
+    i0 = np.minimum(np.floor(y).astype(np.int64), height - 2)
+    x = u * width - 0.5
+    j0 = np.floor(x).astype(np.int64)
+    cols = np.floor((u % 1.0) * w).astype(np.int64) % w
+    rows = np.rint(v * (h - 1)).astype(np.int64)
+    sh, cells = np.zeros((len(v), 9, 3)), np.zeros((len(v), w, 4))
+    _node_rows(img, i0, y - i0, 2.0 * math.pi**2 * np.sin(math.pi * v) * gv, np.sin(theta), np.cos(theta),
+               j0 % width, (j0 + 1) % width, x - j0, gu, np.sin(phi), np.cos(phi), cols, w, sh, cells)
+    binned = np.zeros((h, w, 4))
+    np.add.at(binned, rows, cells)
+    area = binned[..., 3]
+    mean = np.divide(binned[..., :3], area[..., None], out=np.zeros((h, w, 3)), where=area[..., None] > 0)
+    return sh.sum(axis=0), mean, area
+
+
 def build_probe(image: np.ndarray, exponents) -> Probe:
     """The probe of an environment (H, W, 3) for the given Blinn-Phong exponents."""
     exps = np.unique(np.asarray(list(exponents), np.float64))
-    u, v, dirs, weights, values = samples(image)
     h, w = min(DOWNSAMPLE_SIZE[0], image.shape[0]), min(DOWNSAMPLE_SIZE[1], image.shape[1])
-    small, area = _bin(u, v, weights, values, h, w)
+    l_lm, small, area = _moments(image, h, w)
     maps = np.zeros((len(exps), h, w, 3), np.float32)
     albedo = np.zeros((len(exps), ALBEDO_NODES))
     for k, e in enumerate(exps):
         maps[k], albedo[k] = prefilter(small, area, blinn_to_phong(e)), directional_albedo(e)
-    return Probe(A_HAT[:, None] * _project(dirs, weights, values), exps, maps, albedo)
+    return Probe(A_HAT[:, None] * l_lm, exps, maps, albedo)
 
 
 def specular_exponents(specular: np.ndarray, exponent: np.ndarray) -> np.ndarray:

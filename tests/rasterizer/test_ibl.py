@@ -73,6 +73,23 @@ def test_quadrature_samples_are_the_lookup_interpolant():
     np.testing.assert_allclose(values, lookup(image, d), rtol=1e-6, atol=1e-6)
 
 
+@pytest.mark.parametrize("size", [(2, 3), (9, 14), (64, 128), (100, 300)])
+def test_probe_moments_are_the_numpy_projection_and_downsample(size):
+    """build_probe's one-pass kernel (ibl._moments) against the definitions it fuses:
+    project_sh / irradiance_sh and downsample, up to the order of the sums."""
+    image = np.random.default_rng(size[1]).uniform(0, 5, size + (3,)).astype(np.float32)
+    h, w = min(ibl.DOWNSAMPLE_SIZE[0], size[0]), min(ibl.DOWNSAMPLE_SIZE[1], size[1])
+    l_lm, small, area = ibl._moments(image, h, w)
+    np.testing.assert_allclose(l_lm, ibl.project_sh(image), rtol=1e-12, atol=1e-12)
+    ref_small, ref_area = ibl.downsample(image)
+    np.testing.assert_allclose(small, ref_small, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(area, ref_area, rtol=1e-12, atol=1e-15)
+    probe = ibl.build_probe(image, [20.0])
+    np.testing.assert_allclose(probe.irradiance, ibl.irradiance_sh(image), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(probe.maps[0], ibl.prefilter(ref_small, ref_area, ibl.blinn_to_phong(20.0)),
+                               rtol=1e-6)
+
+
 def test_band_limited_environments_match_funk_hecke():
     # L = 1 + a·ω and L = (a·ω)² have no SH content above l = 2: E(n) is exact,
     # π + (2π/3)·a·n and π/3 + (π/4)·(2/3)·P2(a·n) (only the bilinear texels differ).
