@@ -129,9 +129,28 @@ def irradiance_sh(image: np.ndarray, order: int = ORDER) -> np.ndarray:
     return A_HAT[:, None] * project_sh(image, order)
 
 
+@nb.njit(cache=True, parallel=True)
+def _irradiance(e_lm, normals, out):
+    """out (K, 3) ← Σ_lm E_lm·Y_lm(n) per normal, the basis in sh_basis's order."""
+    for p in nb.prange(normals.shape[0]):
+        x, y, z = normals[p, 0], normals[p, 1], normals[p, 2]
+        basis = (_C0, _C1 * y, _C1 * z, _C1 * x, _C2 * x * y, _C2 * y * z, _C20 * (3.0 * z * z - 1.0),
+                 _C2 * x * z, _C22 * (x * x - y * y))
+        for c in range(3):
+            acc = 0.0
+            for k in range(9):
+                acc += basis[k] * e_lm[k, c]
+            out[p, c] = acc
+
+
 def irradiance(e_lm: np.ndarray, normals: np.ndarray) -> np.ndarray:
-    """E(n) (K, 3) float64 irradiance (W/m²) on unit normals (K, 3) from E_lm (9, 3)."""
-    return sh_basis(normals) @ e_lm
+    """E(n) (K, 3) float64 irradiance (W/m²) on unit normals (K, 3) from E_lm (9, 3):
+    sh_basis(normals) @ e_lm, one kernel pass (`_irradiance`) without the (K, 9) basis."""
+    n = np.ascontiguousarray(np.asarray(normals, np.float64).reshape(-1, 3))
+    out = np.empty((len(n), 3))
+    if len(n):
+        _irradiance(np.ascontiguousarray(e_lm, np.float64), n, out)
+    return out.reshape(np.shape(normals)[:-1] + (3,))
 
 
 # ----------------------------------------------------------------------------- specular

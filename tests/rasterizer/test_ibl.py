@@ -90,6 +90,14 @@ def test_probe_moments_are_the_numpy_projection_and_downsample(size):
                                rtol=1e-6)
 
 
+def test_irradiance_is_the_sh_basis_times_the_coefficients():
+    rng = np.random.default_rng(11)
+    e_lm, n = rng.normal(size=(9, 3)), unit(rng, 2000)
+    np.testing.assert_allclose(ibl.irradiance(e_lm, n), ibl.sh_basis(n) @ e_lm, rtol=1e-12, atol=1e-12)
+    grid = n[:1000].reshape(10, 100, 3)  # any leading shape
+    np.testing.assert_allclose(ibl.irradiance(e_lm, grid), ibl.sh_basis(grid) @ e_lm, rtol=1e-12, atol=1e-12)
+
+
 def test_band_limited_environments_match_funk_hecke():
     # L = 1 + a·ω and L = (a·ω)² have no SH content above l = 2: E(n) is exact,
     # π + (2π/3)·a·n and π/3 + (π/4)·(2/3)·P2(a·n) (only the bilinear texels differ).
