@@ -159,13 +159,24 @@ def _direct_at(p, pos, nrm, eye, mat, rows, albedo, spec, expo, e_light, e_kind,
             out[p, li, c] += np.float32(f * e_power[e, c] * scale * cos_i)
 
 
+@nb.njit(cache=True, inline="always")
+def _zero_rows(p, out):
+    """out[p] (L, 3) ← 0: a kernel that accumulates into its own output zeroes it as it
+    goes, instead of a separate memset pass over the whole array."""
+    for li in range(out.shape[1]):
+        for c in range(3):
+            out[p, li, c] = np.float32(0.0)
+
+
 @nb.njit(cache=True, parallel=True)
 def _direct(pos, nrm, eye, mat, rows, albedo, spec, expo, e_light, e_kind, e_pos, e_power, e_axis, e_cone, out):
     """Per-light direct radiance towards the eye (`_direct_at` for every fragment);
-    out: (K, L, 3) float32, zeroed by the caller."""
+    out: (K, L, 3) float32, every value written (each fragment's rows zeroed first)."""
     for p in nb.prange(pos.shape[0]):
-        _direct_at(np.uint64(p), pos, nrm, eye, mat, rows, albedo, spec, expo,
-                   e_light, e_kind, e_pos, e_power, e_axis, e_cone, out)
+        p = np.uint64(p)
+        _zero_rows(p, out)
+        _direct_at(p, pos, nrm, eye, mat, rows, albedo, spec, expo, e_light, e_kind, e_pos, e_power, e_axis,
+                   e_cone, out)
 
 
 @nb.njit(cache=True, parallel=True)
@@ -174,8 +185,9 @@ def _terms(tri, pos, nrm, eye, mat, rows, face_normals, ambient_light, albedo, s
     """The unshadowed terms of K fragments in one pass: ambient (K, 3) float32 =
     ambient_light (3,) × albedo + ibl (K, 3) (or nothing when ibl has no rows), emitted
     (K, 3) float32 = emission where the fragment's face (face_normals[tri], (M, 3)) faces
-    the eye, else 0; and with `with_direct` `_direct_at` into direct (K, L, 3) float32,
-    zeroed by the caller. Other arguments as `_direct_at`."""
+    the eye, else 0; and with `with_direct` `_direct_at` into direct (K, L, 3) float32
+    (each fragment's rows zeroed first; without, direct is left alone). Other arguments
+    as `_direct_at`."""
     has_ibl = ibl.shape[0] > 0
     for p in nb.prange(pos.shape[0]):
         p = np.uint64(p)
@@ -190,6 +202,7 @@ def _terms(tri, pos, nrm, eye, mat, rows, face_normals, ambient_light, albedo, s
         for c in range(3):
             emitted[p, c] = np.float32(emission[m, c]) if facing else np.float32(0.0)
         if with_direct:
+            _zero_rows(p, direct)
             _direct_at(p, pos, nrm, eye, mat, rows, albedo, spec, expo, e_light, e_kind, e_pos, e_power, e_axis,
                        e_cone, direct)
 
@@ -214,7 +227,9 @@ def surface_terms(tri, pos, nrm, eye, mat, face_normals, ambient_light, albedo, 
     of its material row (textured fragments: passes.Albedo; albedo then (R, 3))."""
     k = pos.shape[0]
     ambient, emitted = np.empty((k, 3), np.float32), np.empty((k, 3), np.float32)
-    direct = np.zeros((k, emitters.n_lights, 3), np.float32)
+    with_direct = bool(with_direct) and emitters.kind.shape[0] > 0
+    shape = (k, emitters.n_lights, 3)
+    direct = np.empty(shape, np.float32) if with_direct else np.zeros(shape, np.float32)
     albedo, spec, expo = _tables(albedo, spec, expo)
     ibl = np.zeros((0, 3), np.float32) if ibl is None else np.ascontiguousarray(ibl, np.float32)
     if k:
@@ -225,8 +240,7 @@ def surface_terms(tri, pos, nrm, eye, mat, face_normals, ambient_light, albedo, 
                np.ascontiguousarray(face_normals, np.float64),
                np.asarray(ambient_light, np.float64).reshape(3), albedo, spec, expo,
                np.ascontiguousarray(emission, np.float64).reshape(-1, 3), ibl,
-               bool(with_direct) and emitters.kind.shape[0] > 0,
-               emitters.light, emitters.kind, emitters.pos, emitters.power, emitters.axis, emitters.cone,
+               with_direct, emitters.light, emitters.kind, emitters.pos, emitters.power, emitters.axis, emitters.cone,
                ambient, emitted, direct)
     return ambient, emitted, direct
 
@@ -237,8 +251,9 @@ def direct_radiance(pos, nrm, eye, mat, albedo, spec, expo, emitters: Emitters, 
     pos, nrm: (K, 3) world-space position and unit normal; mat: (K,) int row of each
     point in the material tables albedo, spec (O, 3) and expo (O,); rows (K,): its row
     in albedo instead (textured fragments: passes.Albedo; albedo then (R, 3))."""
-    out = np.zeros((pos.shape[0], emitters.n_lights, 3), np.float32)
-    if pos.shape[0] and emitters.kind.shape[0]:
+    lit = pos.shape[0] and emitters.kind.shape[0]
+    out = (np.empty if lit else np.zeros)((pos.shape[0], emitters.n_lights, 3), np.float32)
+    if lit:
         mat = np.ascontiguousarray(mat, np.int32)
         _direct(
             np.ascontiguousarray(pos), np.ascontiguousarray(nrm),

@@ -143,3 +143,27 @@ def test_back_of_a_one_sided_surface_is_black():
     frame = render(plane_scene(light), "forward")
     covered = frame.object_id == 0
     assert covered.any() and np.all(frame.color[covered] == 0.0)
+
+
+def test_unlit_fragments_get_zero_direct_light_whatever_the_memory_held():
+    """The shading kernels write every value of their (K, L, 3) outputs (no memset
+    beforehand): fragments no light reaches — seen from below, or facing away from the
+    light — come out exactly 0, also where the allocator hands back memory full of ones."""
+    from rasterizer.shading import surface_terms
+
+    k = 4096
+    rng = np.random.default_rng(4)
+    pos = rng.normal(size=(k, 3))
+    nrm = np.tile([0.0, 1.0, 0.0], (k, 1))
+    lights = build_emitters([DirectionalLight((0.0, 1.0, 0.0), (1.0, 1.0, 1.0)), PointLight((0, -9, 0), (5, 5, 5))])
+    eye = np.array([0.0, 50.0, 0.0])  # above every fragment; both lights shine from below
+    tables = (np.zeros(k, np.int32), np.full((1, 3), 0.5), np.full((1, 3), 0.2), np.full(1, 10.0))
+    for _ in range(3):
+        np.ones((k, 2, 3), np.float32).sum()  # freed memory full of ones for the next allocation
+        np.testing.assert_array_equal(direct_radiance(pos, nrm, eye, *tables, lights), 0.0)
+        np.ones((k, 2, 3), np.float32).sum()
+        _, _, direct = surface_terms(np.zeros(k, np.int32), pos, nrm, eye, tables[0], np.zeros((1, 3)), (0, 0, 0),
+                                     *tables[1:], np.zeros((1, 3)), lights)
+        np.testing.assert_array_equal(direct, 0.0)
+    lit = direct_radiance(pos, -nrm, -eye, *tables, lights)  # the same fragments seen and lit from below
+    assert (lit[:, 0] > 0).all() and (lit[:, 1] > 0).all()
