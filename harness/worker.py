@@ -185,6 +185,7 @@ def warm_up(unit: Unit) -> None:
     if env is not None and env.image.shape[1] > _WARM_UP_ENV_WIDTH:
         step = env.image.shape[1] // _WARM_UP_ENV_WIDTH
         image = np.ascontiguousarray(env.image[::step, ::step])
+        image.flags.writeable = env.image.flags.writeable  # read-only as the scene's: numba types them apart
         small = dataclasses.replace(small, environment=dataclasses.replace(env, image=image))
     from .tuned import without_tuned
 
