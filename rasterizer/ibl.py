@@ -129,13 +129,19 @@ def irradiance_sh(image: np.ndarray, order: int = ORDER) -> np.ndarray:
     return A_HAT[:, None] * project_sh(image, order)
 
 
+@nb.njit(cache=True, inline="always")
+def _sh9(x, y, z):
+    """sh_basis of one unit direction (x, y, z), as a 9-tuple in its order."""
+    return (_C0, _C1 * y, _C1 * z, _C1 * x, _C2 * x * y, _C2 * y * z, _C20 * (3.0 * z * z - 1.0),
+            _C2 * x * z, _C22 * (x * x - y * y))
+
+
 @nb.njit(cache=True, parallel=True)
 def _irradiance(e_lm, normals, out):
     """out (K, 3) ← Σ_lm E_lm·Y_lm(n) per normal, the basis in sh_basis's order."""
     for p in nb.prange(normals.shape[0]):
         x, y, z = normals[p, 0], normals[p, 1], normals[p, 2]
-        basis = (_C0, _C1 * y, _C1 * z, _C1 * x, _C2 * x * y, _C2 * y * z, _C20 * (3.0 * z * z - 1.0),
-                 _C2 * x * z, _C22 * (x * x - y * y))
+        basis = _sh9(x, y, z)
         for c in range(3):
             acc = 0.0
             for k in range(9):
@@ -238,23 +244,22 @@ class Probe:
 
 
 @nb.njit(cache=True, parallel=True)
-def _node_rows(img, i0, ty, row_w, st, ct, j0, j1, tx, gu, sphi, cphi, cols, n_cols, sh, cells):
+def _node_rows(img, i0, ty, row_w, st, ct, j0, j1, tx, gu, sphi, cphi, cols, sh, cells):
     """One pass over the quadrature nodes (sphere_quadrature's, row by row of nodes):
     each node's value (`samples`' bilinear arithmetic), solid angle and direction
     (uv_to_direction's) are made in registers and summed into its node row's SH
-    moments sh (Fv, 9, 3) (Σ w·Y_lm·L, `_project`) and binned texels cells (Fv, n_cols, 4)
+    moments sh (Fv, 9, 3) (Σ w·Y_lm·L, `_project`) and binned texels cells (Fv, w, 4)
     (Σ w·L, Σ w: `_bin`; a node row falls into one target row). Per node row:
     img (H, W, 3) float64, i0 (Fv,) int64 / ty (Fv,) the texel rows and weight, row_w
     (Fv,) 2π²·sin θ·g_v, st, ct (Fv,) sin θ, cos θ. Per node column: j0, j1 (Fu,) int64 /
     tx (Fu,) texel columns and weight, gu (Fu,), sphi, cphi (Fu,) sin φ, cos φ, cols (Fu,)
-    int64 the target column."""
+    int64 the target column (of w)."""
     for a in nb.prange(i0.shape[0]):
         r0, r1, wy = i0[a], i0[a] + 1, ty[a]
         for b in range(j0.shape[0]):
             weight = row_w[a] * gu[b]
             x, y, z = sphi[b] * st[a], ct[a], -cphi[b] * st[a]
-            basis = (_C0, _C1 * y, _C1 * z, _C1 * x, _C2 * x * y, _C2 * y * z, _C20 * (3.0 * z * z - 1.0),
-                     _C2 * x * z, _C22 * (x * x - y * y))
+            basis = _sh9(x, y, z)
             col = cols[b]
             cells[a, col, 3] += weight
             for c in range(3):
@@ -284,7 +289,7 @@ def _moments(image: np.ndarray, h: int, w: int, order: int = ORDER):
     rows = np.rint(v * (h - 1)).astype(np.int64)
     sh, cells = np.zeros((len(v), 9, 3)), np.zeros((len(v), w, 4))
     _node_rows(img, i0, y - i0, 2.0 * math.pi**2 * np.sin(math.pi * v) * gv, np.sin(theta), np.cos(theta),
-               j0 % width, (j0 + 1) % width, x - j0, gu, np.sin(phi), np.cos(phi), cols, w, sh, cells)
+               j0 % width, (j0 + 1) % width, x - j0, gu, np.sin(phi), np.cos(phi), cols, sh, cells)
     binned = np.zeros((h, w, 4))
     np.add.at(binned, rows, cells)
     area = binned[..., 3]
