@@ -230,8 +230,8 @@ def sample_equirect(image: np.ndarray, directions: np.ndarray) -> np.ndarray:
     """Radiance of a distant environment along world directions, in the scene model's
     own mapping and bilinear filter (scenes.envmaps.lookup, Mitsuba's `envmap`
     convention), so one EXR is the same sky in both renderers: a parallel kernel
-    (`_equirect`) with envmaps.lookup's arithmetic; directions that are not finite go
-    through envmaps.lookup itself (which raises as it always has).
+    (`_equirect`) with envmaps.lookup's arithmetic; directions that are not finite, and
+    maps of another shape, go through envmaps.lookup itself (NaN where it gives NaN).
 
     image: (H, W, 3) float32 equirect map (H ≥ 2); directions: (..., 3) (need not be
     unit) → (..., 3) float32."""
