@@ -95,6 +95,24 @@ def sphere_quadrature(height: int, width: int, order: int = ORDER):
     return u, v, uv_to_direction(u[None, :], v[:, None]), weights
 
 
+def _texel_taps(height: int, width: int, u: np.ndarray, v: np.ndarray):
+    """The bilinear taps of nodes at u (Fu,), v (Fv,) in an (height, width) envmap
+    (`lookup`'s convention: v align-corners, u on texel centres, wrapping): texel rows
+    i0 (Fv,) int64 and i0 + 1 with weight ty (Fv,) on the second; texel columns
+    j0, j1 (Fu,) int64 (wrapped) with weight tx (Fu,) on j1."""
+    y = v * (height - 1)
+    i0 = np.minimum(np.floor(y).astype(np.int64), height - 2)
+    x = u * width - 0.5
+    j0 = np.floor(x).astype(np.int64)
+    return i0, y - i0, j0 % width, (j0 + 1) % width, x - j0
+
+
+def _target_cells(u: np.ndarray, v: np.ndarray, h: int, w: int):
+    """The (h, w) downsample's texel row (Fv,) and column (Fu,) int64 of each node row
+    and column: the nearest texel of the same mapping."""
+    return np.rint(v * (h - 1)).astype(np.int64), np.floor((u % 1.0) * w).astype(np.int64) % w
+
+
 def samples(image: np.ndarray, order: int = ORDER):
     """The environment (H, W, 3) at its quadrature nodes (see sphere_quadrature):
     → u, v, directions, weights as there, radiance (Fv, Fu, 3) float64: the bilinear
@@ -102,14 +120,10 @@ def samples(image: np.ndarray, order: int = ORDER):
     img = np.asarray(image, np.float64)
     h, w = img.shape[:2]
     u, v, dirs, weights = sphere_quadrature(h, w, order)
-    y = v * (h - 1)
-    i0 = np.minimum(np.floor(y).astype(np.int64), h - 2)
-    ty = (y - i0)[:, None, None]
+    i0, ty, j0, j1, tx = _texel_taps(h, w, u, v)
+    ty, tx = ty[:, None, None], tx[None, :, None]
     rows = img[i0] * (1.0 - ty) + img[i0 + 1] * ty  # (Fv, W, 3)
-    x = u * w - 0.5
-    j0 = np.floor(x).astype(np.int64)
-    tx = (x - j0)[None, :, None]
-    values = rows[:, j0 % w] * (1.0 - tx) + rows[:, (j0 + 1) % w] * tx
+    values = rows[:, j0] * (1.0 - tx) + rows[:, j1] * tx
     return u, v, dirs, weights, values
 
 
@@ -178,8 +192,7 @@ def downsample(image: np.ndarray, size=DOWNSAMPLE_SIZE, order: int = ORDER):
 
 
 def _bin(u, v, weights, values, h: int, w: int):
-    rows = np.rint(v * (h - 1)).astype(np.int64)
-    cols = np.floor((u % 1.0) * w).astype(np.int64) % w
+    rows, cols = _target_cells(u, v, h, w)
     cell = (rows[:, None] * w + cols[None, :]).reshape(-1)
     area = np.bincount(cell, weights.reshape(-1), h * w)
     weighted = values.reshape(-1, 3) * weights.reshape(-1, 1)
@@ -281,15 +294,11 @@ def _moments(image: np.ndarray, h: int, w: int, order: int = ORDER):
     v, gv = _gauss(height - 1, 0.0, order)
     u, gu = _gauss(width, 0.5, order)
     theta, phi = np.pi * v, 2 * np.pi * u
-    y = v * (height - 1)
-    i0 = np.minimum(np.floor(y).astype(np.int64), height - 2)
-    x = u * width - 0.5
-    j0 = np.floor(x).astype(np.int64)
-    cols = np.floor((u % 1.0) * w).astype(np.int64) % w
-    rows = np.rint(v * (h - 1)).astype(np.int64)
+    i0, ty, j0, j1, tx = _texel_taps(height, width, u, v)
+    rows, cols = _target_cells(u, v, h, w)
     sh, cells = np.zeros((len(v), 9, 3)), np.zeros((len(v), w, 4))
-    _node_rows(img, i0, y - i0, 2.0 * math.pi**2 * np.sin(math.pi * v) * gv, np.sin(theta), np.cos(theta),
-               j0 % width, (j0 + 1) % width, x - j0, gu, np.sin(phi), np.cos(phi), cols, sh, cells)
+    _node_rows(img, i0, ty, 2.0 * math.pi**2 * np.sin(math.pi * v) * gv, np.sin(theta), np.cos(theta),
+               j0, j1, tx, gu, np.sin(phi), np.cos(phi), cols, sh, cells)
     binned = np.zeros((h, w, 4))
     np.add.at(binned, rows, cells)
     area = binned[..., 3]
